@@ -1,0 +1,3 @@
+from motionbridge.cli import main
+
+raise SystemExit(main())
