@@ -2,7 +2,8 @@
 
 The shipped defaults live in ``motionbridge/defaults/*.toml`` (one file per subsystem, so that every
 section is documented next to its siblings); the user's file may override any key that the defaults
-define and nothing else. Nothing is read from environment variables or home directories.
+define and nothing else (an empty table in the defaults, such as ``[platform.custom]``, is open: the
+subsystem that reads it validates every field). Nothing is read from environment variables or home directories.
 
 Each subsystem turns its table into a frozen dataclass with :func:`from_table`, which checks field
 names and types and lets the dataclass's own ``__post_init__`` check ranges; every error is a
@@ -54,7 +55,8 @@ def _merge(base: dict[str, Any], override: Mapping[str, Any], where: str) -> dic
         if isinstance(base[key], dict):
             if not isinstance(value, Mapping):
                 raise ConfigError(f"{path}: must be a table, got {type(value).__name__}")
-            out[key] = _merge(base[key], value, path)
+            # An empty table in the defaults is open: its owner validates it with from_table.
+            out[key] = _merge(base[key], value, path) if base[key] else dict(value)
         else:
             out[key] = value
     return out
