@@ -48,10 +48,16 @@ def test_paper_jacobian_acts_on_base_angular_velocity(x, v):
     q_d1 = kin.jacobian(GEOM, x) @ v
     twist = np.concatenate([v[:3], W_base(x[3:]) @ v[3:]])
     np.testing.assert_allclose(kin.jacobian_omega(GEOM, x) @ twist, q_d1, atol=1e-12)
-    # and the literal eq 6 (beta_dot in place of omega) is wrong away from zero attitude
-    if np.linalg.norm(x[3:] - N0[3:]) > 0.1 and np.linalg.norm(v[3:]) > 0.2:
-        literal = kin.jacobian_omega(GEOM, x) @ v
-        assert np.max(np.abs(literal - q_d1)) > 1e-4
+
+
+def test_literal_eq_6_is_wrong_away_from_zero_attitude():
+    """beta_dot in place of omega_B (eq 6 as printed) misses W: at 15 deg pitch a roll rate differs."""
+    x = N0 + [0, 0, 0, 0.0, np.radians(15), np.radians(10)]
+    v = np.array([0, 0, 0, 0.5, 0.0, 0.0])
+    literal = kin.jacobian_omega(GEOM, x) @ v
+    exact = (kin.inverse_lengths(GEOM, x + 1e-7 * v) - kin.inverse_lengths(GEOM, x - 1e-7 * v)) / 2e-7
+    np.testing.assert_allclose(kin.jacobian(GEOM, x) @ v, exact, atol=1e-7)
+    assert np.max(np.abs(literal - exact)) > 1e-3
 
 
 @settings(max_examples=40, deadline=None)
