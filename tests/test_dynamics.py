@@ -141,13 +141,14 @@ def test_q_guard_falls_back_to_reference_then_least_squares():
 
 @settings(max_examples=20, deadline=None)
 @given(poses, rates, accs, accs)
-def test_middle_force_rate_against_a_fine_difference(x, v1, v2, a3):
+def test_force_rates_against_a_fine_difference(x, v1, v2, a3):
     v3 = a3 * 5.0
-    ref = frc.middle_force_reference(GEOM, x, x, v1, v2, v3)
+    ref = frc.force_reference(GEOM, x, x, v1, v2, v3)
 
     def f(t):
         xt = x + v1 * t + v2 * t * t / 2 + v3 * t**3 / 6
-        return frc.force_distribution(GEOM, xt, xt, v1 + v2 * t + v3 * t * t / 2, v2 + v3 * t).middle_n
+        return frc.force_distribution(GEOM, xt, xt, v1 + v2 * t + v3 * t * t / 2, v2 + v3 * t).force_n
 
     h = 1e-6
     np.testing.assert_allclose(ref.force_d1_n_s, (f(h) - f(-h)) / (2 * h), rtol=1e-4, atol=0.1)
+    assert ref.middle_d1_n_s == ref.force_d1_n_s[6]

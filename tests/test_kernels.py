@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from motionbridge.platform.forces import middle_force_reference
+from motionbridge.platform.forces import force_reference
 from motionbridge.platform.geometry import servoflight
 from motionbridge.platform.kinematics import cylinder_references
 from motionbridge.platform.limits import TABLE1
@@ -27,7 +27,7 @@ def test_compiled_references_and_forces_match_numpy(u, a, b, c, d):
     for name in ("length_m", "length_d1", "length_d2", "length_d3", "stroke_m"):
         np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=1e-12, atol=1e-12)
     np.testing.assert_array_equal(fast.within_strokes, ref.within_strokes)
-    ff, fr = TICK.forces(xm, x, v1, v2, v3), middle_force_reference(GEOM, xm, x, v1, v2, v3)
+    ff, fr = TICK.forces(xm, x, v1, v2, v3), force_reference(GEOM, xm, x, v1, v2, v3)
     np.testing.assert_allclose(ff.distribution.force_n, fr.distribution.force_n, rtol=1e-9, atol=1e-6)
     np.testing.assert_allclose(ff.force_d1_n_s, fr.force_d1_n_s, rtol=1e-6, atol=1e-3)
 

@@ -190,14 +190,13 @@ def all_finite(a):
 
 
 @njit(cache=True)
-def middle_force_with_rate(base, top, midb, midt, mass, cg_C, I_O_C, xm, x, v1, v2, v3, h, cond_max, out7, tmp):
-    """Forces at (xm; x', x'') into out7, and the middle force's rate along the reference
+def forces_with_rate(base, top, midb, midt, mass, cg_C, I_O_C, xm, x, v1, v2, v3, h, cond_max, out7, rate7, tmp):
+    """Forces at (xm; x', x'') into out7 and their rates along the reference into rate7
     (central difference over +-h of the reference's Taylor expansion, xm advanced at x').
-    Returns (cond, rate); cond = inf if any of the three Q matrices was too ill-conditioned."""
+    Returns cond(Q), inf if any of the three Q matrices was too ill-conditioned."""
     cond = force_distribution(base, top, midb, midt, mass, cg_C, I_O_C, xm, v1, v2, cond_max, out7)
     if not (cond <= cond_max):
-        return np.inf, 0.0
-    f_mid = np.empty(2)
+        return np.inf
     xm_s = np.empty(6); a1 = np.empty(6); a2 = np.empty(6)
     for j in range(2):
         s = h if j == 0 else -h
@@ -207,9 +206,13 @@ def middle_force_with_rate(base, top, midb, midt, mass, cg_C, I_O_C, xm, x, v1, 
             a2[k] = v2[k] + s * v3[k]
         c = force_distribution(base, top, midb, midt, mass, cg_C, I_O_C, xm_s, a1, a2, cond_max, tmp)
         if not (c <= cond_max):
-            return np.inf, 0.0
-        f_mid[j] = tmp[6]
-    return cond, (f_mid[0] - f_mid[1]) / (2.0 * h)
+            return np.inf
+        for k in range(7):
+            if j == 0:
+                rate7[k] = tmp[k]
+            else:
+                rate7[k] = (rate7[k] - tmp[k]) / (2.0 * h)
+    return cond
 
 
 @njit(cache=True)

@@ -89,33 +89,42 @@ def force_distribution(geom: PlatformGeometry, pose_meas, x_ref, x_ref_d1, x_ref
 
 
 @dataclass(frozen=True, eq=False)
-class MiddleForceReference:
-    """The middle cylinder's force reference and its time derivative (inputs of eq 47)."""
+class ForceReference:
+    """The seven force references and their time derivatives (the force controller's eq 47 needs
+    the middle one's rate; the position controllers use the outer ones as load feed-forward)."""
 
-    force_n: float
-    force_d1_n_s: float
+    force_n: np.ndarray  # (7,)
+    force_d1_n_s: np.ndarray  # (7,)
     distribution: ForceDistribution
 
+    @property
+    def middle_n(self) -> float:
+        return float(self.force_n[6])
 
-def middle_force_reference(geom: PlatformGeometry, pose_meas, x_ref, x_ref_d1, x_ref_d2, x_ref_d3,
-                           h_s: float = 1e-3, cond_max: float = 1e4) -> MiddleForceReference:
-    """F_ref and F_ref' for the force controller (eq 47).
+    @property
+    def middle_d1_n_s(self) -> float:
+        return float(self.force_d1_n_s[6])
 
-    F_ref' is the derivative along the reference: a central difference over +-h_s of the
-    distribution evaluated on the reference's Taylor expansion (x, x', x'' advanced with x', x'', x'''),
-    the measured pose advanced with the reference's rate. The error is O(h^2 x''''), below 0.1 N/s
-    for the cueing's smooth references (checked against a fine difference in the tests).
+
+def _taylor(xm, x, v1, v2, v3, h):
+    """The measured pose and the reference h seconds ahead along the reference's Taylor expansion."""
+    return xm + h * v1, x + h * v1 + 0.5 * h * h * v2, v1 + h * v2 + 0.5 * h * h * v3, v2 + h * v3
+
+
+def force_reference(geom: PlatformGeometry, pose_meas, x_ref, x_ref_d1, x_ref_d2, x_ref_d3,
+                    h_s: float = 1e-3, cond_max: float = 1e4) -> ForceReference:
+    """The seven forces (eq 70) and their rates along the reference.
+
+    The rates are a central difference over +-h_s of the distribution evaluated on the reference's
+    Taylor expansion (x, x', x'' advanced with x', x'', x'''), the measured pose advanced with the
+    reference's rate. The error is O(h^2 x''''): checked against a fine difference in the tests.
     """
     x, v1, v2, v3 = (np.asarray(a, dtype=float) for a in (x_ref, x_ref_d1, x_ref_d2, x_ref_d3))
     xm = np.asarray(pose_meas, dtype=float)
     now = force_distribution(geom, xm, x, v1, v2, cond_max)
-    fwd = force_distribution(geom, xm + h_s * v1, x + h_s * v1 + 0.5 * h_s**2 * v2,
-                             v1 + h_s * v2 + 0.5 * h_s**2 * v3, v2 + h_s * v3, cond_max)
-    bwd = force_distribution(geom, xm - h_s * v1, x - h_s * v1 + 0.5 * h_s**2 * v2,
-                             v1 - h_s * v2 + 0.5 * h_s**2 * v3, v2 - h_s * v3, cond_max)
-    rate = (fwd.middle_n - bwd.middle_n) / (2.0 * h_s)
-    return MiddleForceReference(now.middle_n, rate, now)
+    fwd = force_distribution(geom, *_taylor(xm, x, v1, v2, v3, h_s), cond_max)
+    bwd = force_distribution(geom, *_taylor(xm, x, v1, v2, v3, -h_s), cond_max)
+    return ForceReference(now.force_n, (fwd.force_n - bwd.force_n) / (2.0 * h_s), now)
 
 
-__all__ = ["ForceDistribution", "MiddleForceReference", "force_distribution", "middle_force_reference",
-           "q_matrix"]
+__all__ = ["ForceDistribution", "ForceReference", "force_distribution", "force_reference", "q_matrix"]

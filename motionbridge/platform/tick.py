@@ -1,7 +1,7 @@
 """The platform's per-tick computations on the compiled kernels: references and forces.
 
 :class:`PlatformTick` gives the same results as :func:`kinematics.cylinder_references` and
-:func:`forces.middle_force_reference` (the readable references, checked against each other in
+:func:`forces.force_reference` (the readable references, checked against each other in
 ``tests/test_kernels.py``) at a few microseconds a call, for the 1 kHz loop.
 """
 
@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from motionbridge.platform import _kernels as K
-from motionbridge.platform.forces import ForceDistribution, MiddleForceReference, middle_force_reference
+from motionbridge.platform.forces import ForceDistribution, ForceReference, force_reference
 from motionbridge.platform.geometry import PlatformGeometry
 from motionbridge.platform.kinematics import CylinderReferences, ForwardKinematicsResult
 
@@ -55,18 +55,19 @@ class PlatformTick:
         within = (stroke >= self._lo) & (stroke <= self._hi)
         return CylinderReferences(out[0], out[1], out[2], out[3], stroke, within)
 
-    def forces(self, pose_meas, x, x_d1, x_d2, x_d3) -> MiddleForceReference:
-        """Eq 70 and the middle force's rate (as :func:`forces.middle_force_reference`)."""
+    def forces(self, pose_meas, x, x_d1, x_d2, x_d3) -> ForceReference:
+        """Eq 70 and the forces' rates (as :func:`forces.force_reference`)."""
         xm = self._vec(pose_meas, "pose_meas")
         x, v1, v2, v3 = (self._vec(a, n) for a, n in ((x, "x"), (x_d1, "x_d1"), (x_d2, "x_d2"), (x_d3, "x_d3")))
         f = np.empty(7)
-        cond, rate = K.middle_force_with_rate(self._base, self._top, self._midb, self._midt, self.geom.mass_kg,
-                                              self._cg, self._I_O, xm, x, v1, v2, v3, self.h_s, self.cond_max,
-                                              f, self._f)
+        rate = np.empty(7)
+        cond = K.forces_with_rate(self._base, self._top, self._midb, self._midt, self.geom.mass_kg,
+                                  self._cg, self._I_O, xm, x, v1, v2, v3, self.h_s, self.cond_max,
+                                  f, rate, self._f)
         if np.isfinite(cond):
-            return MiddleForceReference(float(f[6]), float(rate), ForceDistribution(f, float(cond), True, "measured"))
+            return ForceReference(f, rate, ForceDistribution(f, float(cond), True, "measured"))
         # rare: an ill-conditioned Q somewhere along the difference; the guarded numpy path decides
-        return middle_force_reference(self.geom, xm, x, v1, v2, v3, self.h_s, self.cond_max)
+        return force_reference(self.geom, xm, x, v1, v2, v3, self.h_s, self.cond_max)
 
     def forward_kinematics(self, lengths_m, x0, tol_m: float = 1e-9, max_iter: int = 12,
                            cond_max: float = 1e4) -> ForwardKinematicsResult:
