@@ -1,0 +1,356 @@
+"""JSBSim wrapper: load an aircraft, start it (runway / cruise / approach), trim it, step it.
+
+``FlightModel(params).start("cruise")`` returns the trimmed :class:`AircraftMotion`;
+``step(command)`` advances one frame (``1 / rate_hz``) and returns the next one. Any failure (load
+error, exception inside JSBSim, NaN/inf, divergence beyond :class:`Limits`) raises
+:class:`FlightModelError` with a reason the runtime can act on; nothing non-finite is ever returned.
+
+Trim. JSBSim's own trim (``do_trim``) marches the engines to steady state with 0.5 s steps; with a
+constant-speed propeller of realistic (small) inertia its explicit rpm and governor updates diverge
+(measured here with JSBSim 1.3.3: "Trim Failed" at every speed for the DA42). The model is therefore
+trimmed the way a pilot trims: it is flown, in simulated time, by four PI loops (airspeed -> pitch attitude -> elevator,
+flight path -> power, bank -> aileron, sideslip -> rudder) with the altitude
+held at the target, until every acceleration and rate has been below the tolerances of
+:class:`TrimParams` for ``settle_time_s``. The loops' outputs then become the trim (elevator, aileron
+and rudder trim, power lever), so that a centred stick flies the trimmed state. The trim works for
+any JSBSim aircraft (tests check the DA42 and JSBSim's c310).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import warnings
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from motionbridge.conventions import G0_MPS2
+from motionbridge.flightmodel.errors import AircraftNotFoundError, FlightModelError, TrimError
+from motionbridge.flightmodel.motion import (
+    PROPERTIES, AircraftMotion, air_start_properties, ground_start_properties, jsbsim_controls,
+    loading_properties, mass_kg, motion_from_properties,
+)
+from motionbridge.flightmodel.params import AirStart, FlightModelParams, RunwayStart
+from motionbridge.flightmodel.pilot_input import PilotCommand
+
+TRIM_PROPS = ("fcs/pitch-trim-cmd-norm", "fcs/roll-trim-cmd-norm", "fcs/yaw-trim-cmd-norm")
+
+
+def project_aircraft_dir() -> Path:
+    """The project's ``aircraft/`` folder: beside the ``motionbridge`` package (the repository root)."""
+    return Path(__file__).resolve().parents[2] / "aircraft"
+
+
+def jsbsim_root() -> Path:
+    import jsbsim
+
+    return Path(jsbsim.get_default_root_dir())
+
+
+@dataclass(frozen=True)
+class AircraftLocation:
+    name: str
+    aircraft_dir: Path     # folder that holds <name>/<name>.xml
+    source: str            # "project" or "jsbsim"
+
+
+def find_aircraft(name: str, aircraft_dir: str | Path = "") -> AircraftLocation:
+    """Where the aircraft ``name`` lives: the project's (or the configured) folder first, then JSBSim's."""
+    first = Path(aircraft_dir) if str(aircraft_dir) else project_aircraft_dir()
+    candidates = [(first, "project"), (jsbsim_root() / "aircraft", "jsbsim")]
+    for folder, source in candidates:
+        if (folder / name / f"{name}.xml").is_file():
+            return AircraftLocation(name, folder, source)
+    looked = ", ".join(str(f) for f, _ in candidates)
+    raise AircraftNotFoundError(f"aircraft {name!r} not found (looked for {name}/{name}.xml in {looked})")
+
+
+@contextlib.contextmanager
+def _quiet():
+    """Silence JSBSim's console output (it writes to the C stdout/stderr) while loading."""
+    saved = []
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        for fd in (1, 2):
+            saved.append((fd, os.dup(fd)))
+            os.dup2(devnull, fd)
+        os.close(devnull)
+    except OSError:
+        pass
+    try:
+        yield
+    finally:
+        for fd, copy in saved:
+            os.dup2(copy, fd)
+            os.close(copy)
+
+
+class FlightModel:
+    """One JSBSim aircraft, stepped at ``params.rate_hz``; see the module docstring."""
+
+    def __init__(self, params: FlightModelParams | None = None):
+        import jsbsim
+
+        self.params = params or FlightModelParams()
+        self.location = find_aircraft(self.params.aircraft, self.params.aircraft_dir)
+        root = jsbsim_root()
+        try:
+            with _quiet():
+                jsbsim.FGJSBBase().debug_lvl = 0
+                fdm = jsbsim.FGFDMExec(str(root))
+                fdm.set_debug_level(0)
+                fdm.set_aircraft_path(str(self.location.aircraft_dir))
+                fdm.set_engine_path(str(root / "engine"))
+                fdm.set_systems_path(str(root / "systems"))
+                ok = fdm.load_model(self.params.aircraft)
+        except Exception as exc:  # JSBSim raises its own BaseError subclasses and RuntimeError
+            raise FlightModelError(f"aircraft {self.params.aircraft!r}: JSBSim failed to load it ({exc})",
+                                   "load") from None
+        if not ok:
+            raise FlightModelError(f"aircraft {self.params.aircraft!r}: JSBSim could not load "
+                                   f"{self.location.aircraft_dir / self.params.aircraft}", "load")
+        self.fdm = fdm
+        fdm.set_dt(self.params.dt_s)
+        self.n_engines = fdm.get_propulsion().get_num_engines()
+        pm = fdm.get_property_manager()
+        self._nodes = [pm.get_node(p, True) for p in PROPERTIES]
+        self.trim_command: PilotCommand | None = None
+        self.start_name: str | None = None
+        self._brake_release: float | None = None
+        self._last: AircraftMotion | None = None
+        self._apply_loading()
+
+    # ------------------------------------------------------------------ helpers
+    def _set(self, props: dict) -> None:
+        for k, v in props.items():
+            self.fdm[k] = v
+
+    def _apply_loading(self) -> None:
+        p = self.params
+        n_pm = len(p.payload_kg)
+        if n_pm:
+            for i in range(n_pm):
+                if not self.fdm.get_property_manager().hasNode(f"inertia/pointmass-weight-lbs[{i}]"):
+                    raise FlightModelError(f"payload_kg has {n_pm} entries but {p.aircraft} has only {i} "
+                                           "point masses", "load")
+        for i in range(len(p.fuel_kg)):
+            if not self.fdm.get_property_manager().hasNode(f"propulsion/tank[{i}]/contents-lbs"):
+                raise FlightModelError(f"fuel_kg has {len(p.fuel_kg)} entries but {p.aircraft} has only {i} "
+                                       "tanks", "load")
+        self._set(loading_properties(p.payload_kg, p.fuel_kg))
+
+    def set_loading(self, payload_kg=(), fuel_kg=()) -> None:
+        """Change point masses / fuel (kg) before :meth:`start` (tests use it to fly at a stated mass)."""
+        self.params = replace(self.params, payload_kg=tuple(payload_kg), fuel_kg=tuple(fuel_kg))
+        self._apply_loading()
+
+    @property
+    def mass_kg(self) -> float:
+        return mass_kg(self.fdm["inertia/weight-lbs"])
+
+    @property
+    def t_s(self) -> float:
+        return float(self.fdm["simulation/sim-time-sec"])
+
+    def _run(self) -> None:
+        try:
+            ok = self.fdm.run()
+        except Exception as exc:
+            raise FlightModelError(f"JSBSim raised {type(exc).__name__}: {exc}", "jsbsim", self.t_s) from None
+        if not ok:
+            raise FlightModelError("JSBSim stopped the simulation (run() returned False)", "jsbsim", self.t_s)
+
+    def _read(self, command: PilotCommand) -> AircraftMotion:
+        return motion_from_properties([n.get_double_value() for n in self._nodes], command)
+
+    def check(self, m: AircraftMotion) -> AircraftMotion:
+        """Raise :class:`FlightModelError` if ``m`` is non-finite or beyond the divergence limits."""
+        ok, bad = m.finite()
+        if not ok:
+            raise FlightModelError(f"non-finite flight-model output ({bad}) at t={m.t_s:.3f} s",
+                                   "non_finite", m.t_s)
+        L = self.params.limits
+        checks = (
+            (float(np.max(np.abs(m.omega_B_radps))), L.max_rate_radps, "body rate [rad/s]"),
+            (float(np.max(np.abs(m.omega_d1_B_radps2))), L.max_rate_d1_radps2, "angular acceleration [rad/s^2]"),
+            (float(np.linalg.norm(m.f_pilot_B_mps2)), L.max_specific_force_mps2, "specific force [m/s^2]"),
+            (m.tas_mps, L.max_tas_mps, "true airspeed [m/s]"),
+            (m.altitude_m, L.max_altitude_m, "altitude [m]"),
+        )
+        for value, limit, what in checks:
+            if value > limit:
+                raise FlightModelError(f"flight model diverged: {what} {value:.4g} beyond {limit:.4g} "
+                                       f"at t={m.t_s:.3f} s", "divergence", m.t_s)
+        if m.height_agl_m < L.min_height_agl_m:
+            raise FlightModelError(f"flight model diverged: {m.height_agl_m:.3g} m below the ground "
+                                   f"at t={m.t_s:.3f} s", "divergence", m.t_s)
+        return m
+
+    # ------------------------------------------------------------------ start and trim
+    def start(self, name: str | None = None) -> AircraftMotion:
+        """Put the aircraft in the named initial condition, trimmed; returns the trimmed motion."""
+        cond = self.params.start_condition(name)
+        if self.trim_command is not None:
+            raise FlightModelError("start() is called once per FlightModel (JSBSim keeps engine and gear "
+                                   "state across initial conditions): make a new FlightModel", "jsbsim", self.t_s)
+        self.start_name = name or self.params.start
+        for p in TRIM_PROPS:
+            self.fdm[p] = 0.0
+        if isinstance(cond, RunwayStart):
+            m = self._start_runway(cond)
+        else:
+            m = self._start_air(cond)
+        self._last = self.check(m)
+        return self._last
+
+    def _init(self, ic: dict, command: PilotCommand) -> None:
+        self._set(ic)
+        self._set(jsbsim_controls(command, self.params.flap_detents_norm, self.n_engines))
+        # surfaces, flaps and gear start where they are commanded (no transit at t=0)
+        self.fdm["fcs/flap-pos-deg"] = 0.0
+        try:
+            with _quiet():
+                ok = self.fdm.run_ic()
+        except Exception as exc:
+            raise FlightModelError(f"JSBSim initial condition failed: {exc}", "jsbsim", 0.0) from None
+        if not ok:
+            raise FlightModelError("JSBSim rejected the initial condition", "jsbsim", 0.0)
+        self.fdm["propulsion/set-running"] = -1
+        self.fdm["gear/gear-pos-norm"] = float(command.gear)
+
+    def _start_runway(self, cond: RunwayStart) -> AircraftMotion:
+        cmd = PilotCommand(throttle=0.0, flaps=0, gear=1)
+        self._init(air_start_properties(cond.elevation_m + 30.0, 0.0, 0.0, cond.heading_rad,
+                                        cond.elevation_m), cmd)   # once, to place the CG
+        gr = self.fdm.get_ground_reactions()
+        with warnings.catch_warnings():   # the binding returns numpy.matrix (PendingDeprecationWarning)
+            warnings.simplefilter("ignore", PendingDeprecationWarning)
+            contact_z_in = [float(np.asarray(gr.get_gear_unit(i).get_location()).ravel()[2])
+                            for i in range(gr.get_num_gear_units())]
+        self._init(ground_start_properties(cond.elevation_m, cond.heading_rad,
+                                           float(self.fdm["inertia/cg-z-in"]), contact_z_in), cmd)
+        self._brakes(1.0)
+        self._brake_release = cond.brake_release_throttle
+        # let the gear settle on its springs with the engines idling
+        n = int(round(3.0 * self.params.rate_hz))
+        m = None
+        for _ in range(n):
+            self._run()
+        m = self._read(cmd)
+        for _ in range(n):   # settled: rates and accelerations must have died out
+            self._run()
+            m = self.check(self._read(cmd))
+        self.trim_command = cmd.restamped()
+        return m
+
+    def _brakes(self, value: float) -> None:
+        for side in ("left", "right"):
+            self.fdm[f"fcs/{side}-brake-cmd-norm"] = value
+
+    def _start_air(self, cond: AirStart) -> AircraftMotion:
+        cmd = PilotCommand(throttle=0.5, flaps=cond.flaps, gear=cond.gear)
+        self._init(air_start_properties(cond.altitude_m, cond.ias_mps, cond.gamma_rad,
+                                        terrain_elevation_m=cond.terrain_elevation_m), cmd)
+        self._brake_release = None
+        self._brakes(0.0)
+        return self._trim_air(cond, cmd)
+
+    def _trim_air(self, cond: AirStart, cmd: PilotCommand) -> AircraftMotion:
+        """Closed-loop trim (module docstring). Raises :class:`TrimError` if it does not settle."""
+        tp = self.params.trim
+        dt = self.params.dt_s
+        fdm = self.fdm
+        h_ft = fdm["position/h-sl-ft"]
+        thr_i, theta_i, elev_i, ail_i, rud_i = 0.5, float(fdm["attitude/theta-rad"]), 0.0, 0.0, 0.0
+        steady_for = 0.0
+        n_max = int(math.ceil(tp.max_time_s / dt))
+        saturated = ""
+        for k in range(n_max):
+            m = self._read(cmd)
+            ok, bad = m.finite()
+            if not ok:
+                raise TrimError(f"trim: non-finite {bad} while trimming at {cond.ias_mps:.1f} m/s")
+            # "pitch for airspeed, power for flight path": stable on both sides of the power curve.
+            # airspeed -> pitch attitude (PI) -> elevator (PI + rate damping), JSBSim sign: + nose down
+            e_v = cond.ias_mps - m.ias_mps
+            theta_i = min(0.5, max(-0.5, theta_i - 0.002 * e_v * dt))
+            theta_cmd = theta_i - 0.01 * e_v
+            e_th = theta_cmd - m.euler_rad[1]
+            elev_i = min(1.0, max(-1.0, elev_i - 0.6 * e_th * dt))
+            elev = min(1.0, max(-1.0, elev_i - 3.0 * e_th + 1.5 * m.omega_B_radps[1]))
+            # flight path -> power lever (PI)
+            climb_target = m.tas_mps * math.sin(cond.gamma_rad)
+            e_h = climb_target - m.climb_rate_mps
+            thr_i = min(1.0, max(0.0, thr_i + 0.03 * e_h * dt))
+            thr = min(1.0, max(0.0, thr_i + 0.08 * e_h))
+            # wings level -> aileron; no sideslip -> rudder (JSBSim rudder + = nose left)
+            phi, p, r, beta = m.euler_rad[0], m.omega_B_radps[0], m.omega_B_radps[2], m.beta_rad
+            ail_i = min(1.0, max(-1.0, ail_i - 0.3 * phi * dt))
+            ail = min(1.0, max(-1.0, ail_i - 1.5 * phi - 0.5 * p))
+            rud_i = min(1.0, max(-1.0, rud_i - 0.8 * beta * dt))
+            rud = min(1.0, max(-1.0, rud_i - 3.0 * beta + 0.8 * r))
+            fdm["fcs/pitch-trim-cmd-norm"] = elev
+            fdm["fcs/roll-trim-cmd-norm"] = ail
+            fdm["fcs/yaw-trim-cmd-norm"] = rud
+            for i in range(self.n_engines):
+                fdm[f"fcs/throttle-cmd-norm[{i}]"] = thr
+            saturated = ("power lever at full" if thr >= 1.0 and e_h > tp.tol_climb_mps else
+                         "power lever at idle" if thr <= 0.0 and e_h < -tp.tol_climb_mps else
+                         "elevator at its stop" if abs(elev) >= 1.0 else "")
+            udot = np.array([fdm["accelerations/udot-ft_sec2"], fdm["accelerations/vdot-ft_sec2"],
+                             fdm["accelerations/wdot-ft_sec2"]]) * 0.3048
+            steady = (abs(e_v) < tp.tol_speed_mps and abs(e_h) < tp.tol_climb_mps
+                      and np.max(np.abs(m.omega_B_radps)) < tp.tol_rate_radps
+                      and np.max(np.abs(udot)) < tp.tol_accel_mps2
+                      and abs(phi) < tp.tol_angle_rad and abs(beta) < tp.tol_angle_rad
+                      and not saturated)
+            steady_for = steady_for + dt if steady else 0.0
+            if steady_for >= tp.settle_time_s:
+                break
+            fdm["position/h-sl-ft"] = h_ft   # hold the altitude: trim at the target density
+            self._run()
+        else:
+            why = f" ({saturated})" if saturated else ""
+            raise TrimError(f"trim failed: {self.params.aircraft} did not settle at "
+                            f"{cond.ias_mps:.2f} m/s IAS, flight path {cond.gamma_rad:.4f} rad, "
+                            f"flaps {cond.flaps}, gear {cond.gear} within {tp.max_time_s:g} s{why}; "
+                            f"last airspeed {m.ias_mps:.2f} m/s, climb {m.climb_rate_mps:.2f} m/s")
+        self.trim_command = replace(cmd, throttle=float(min(1.0, max(0.0, thr)))).restamped()
+        self.trim_time_s = self.t_s
+        return self._read(self.trim_command)
+
+    # ------------------------------------------------------------------ stepping
+    def apply(self, command: PilotCommand) -> None:
+        """Write a pilot command to JSBSim (signs mapped in :func:`jsbsim_controls`)."""
+        self._set(jsbsim_controls(command, self.params.flap_detents_norm, self.n_engines))
+        if self._brake_release is not None and command.throttle > self._brake_release:
+            self._brakes(0.0)
+            self._brake_release = None
+
+    def step(self, command: PilotCommand) -> AircraftMotion:
+        """Apply ``command``, advance one frame, return the checked motion."""
+        if self.trim_command is None:
+            raise FlightModelError("step() before start(): no initial condition", "jsbsim", None)
+        self.apply(command)
+        self._run()
+        self._last = self.check(self._read(command))
+        return self._last
+
+    @property
+    def last(self) -> AircraftMotion | None:
+        return self._last
+
+    def run_for(self, duration_s: float, command: PilotCommand) -> AircraftMotion:
+        """Hold ``command`` for ``duration_s`` (simulated) and return the last motion."""
+        m = self._last
+        for _ in range(int(round(duration_s * self.params.rate_hz))):
+            m = self.step(command)
+        return m
+
+
+def specific_force_level_flight_B_mps2() -> np.ndarray:
+    """The specific force felt in steady level flight, body axes: (0, 0, -g0)."""
+    return np.array([0.0, 0.0, -G0_MPS2])

@@ -1,0 +1,204 @@
+"""The JSBSim boundary: :class:`AircraftMotion` out, controls and initial conditions in, all in SI.
+
+This module is the only code in motionbridge that converts between JSBSim's feet, knots, pounds and
+degrees and SI: :func:`motion_from_properties` (outputs), :func:`jsbsim_controls` (pilot command to
+JSBSim's control properties, with JSBSim's signs) and :func:`air_start_properties` /
+:func:`loading_properties` (initial conditions and mass). Frames: body axes (x forward, y right, z down), Euler ZYX (phi, theta, psi), as in
+:mod:`motionbridge.conventions`. ``f_pilot_B_mps2`` is the specific force at the pilot's eye point
+(JSBSim ``accelerations/a-pilot-*``: the non-gravitational acceleration, CG value plus the lever-arm
+terms omega' x r + omega x (omega x r)); in steady level flight it is about (0, 0, -g).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from motionbridge.conventions import DEG_TO_RAD, FT_TO_M, FPM_TO_MPS, KT_TO_MPS
+from motionbridge.flightmodel.pilot_input import PilotCommand
+
+# JSBSim properties read every step, in the order :func:`motion_from_properties` expects them.
+PROPERTIES = (
+    "simulation/sim-time-sec",
+    "accelerations/a-pilot-x-ft_sec2", "accelerations/a-pilot-y-ft_sec2", "accelerations/a-pilot-z-ft_sec2",
+    "velocities/p-rad_sec", "velocities/q-rad_sec", "velocities/r-rad_sec",
+    "accelerations/pdot-rad_sec2", "accelerations/qdot-rad_sec2", "accelerations/rdot-rad_sec2",
+    "attitude/phi-rad", "attitude/theta-rad", "attitude/psi-rad",
+    "velocities/vc-kts", "velocities/vtrue-kts", "position/h-sl-ft", "position/h-agl-ft",
+    "velocities/h-dot-fps", "aero/alpha-rad", "aero/beta-rad", "accelerations/Nz",
+    "fcs/elevator-pos-rad", "fcs/left-aileron-pos-rad", "fcs/rudder-pos-rad", "fcs/flap-pos-deg",
+    "gear/gear-pos-norm", "fcs/throttle-pos-norm[0]",
+)
+
+
+@dataclass(frozen=True)
+class ControlPositions:
+    """Surface and lever positions as the model sees them (after trim, limits and actuators)."""
+
+    elevator_rad: float   # JSBSim sign: trailing edge down positive (stick aft -> negative)
+    aileron_rad: float    # left aileron, trailing edge down positive (stick right -> positive)
+    rudder_rad: float     # trailing edge left positive (right pedal -> negative)
+    flap_rad: float
+    gear_pos: float       # 0 up .. 1 down
+    throttle_pos: float   # engine 0 load 0..1 (after the FADEC's altitude limit)
+
+
+@dataclass(frozen=True)
+class AircraftMotion:
+    """One step of the aircraft's motion at the pilot's seat, SI, body axes."""
+
+    t_s: float
+    f_pilot_B_mps2: np.ndarray       # specific force at the eye point (3,)
+    omega_B_radps: np.ndarray        # body rates p, q, r (3,)
+    omega_d1_B_radps2: np.ndarray    # body angular accelerations p', q', r' (3,)
+    euler_rad: np.ndarray            # phi, theta, psi (3,)
+    ias_mps: float                   # calibrated airspeed (the model has no position error: IAS = CAS)
+    tas_mps: float
+    altitude_m: float                # above mean sea level
+    height_agl_m: float
+    climb_rate_mps: float
+    alpha_rad: float
+    beta_rad: float
+    load_factor: float               # normal load factor at the CG (1 in level flight, + when pulling)
+    controls: ControlPositions
+    command: PilotCommand            # the pilot command that was applied for this step
+
+    def finite(self) -> tuple[bool, str]:
+        """(True, "") if every number is finite, else (False, name of the first bad field)."""
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, np.ndarray):
+                if not np.all(np.isfinite(v)):
+                    return False, f.name
+            elif isinstance(v, float) and not math.isfinite(v):
+                return False, f.name
+        for f in fields(ControlPositions):
+            if not math.isfinite(getattr(self.controls, f.name)):
+                return False, f"controls.{f.name}"
+        return True, ""
+
+    def summary(self) -> dict:
+        """Edge units (degrees, knots, feet) for people and JSON."""
+        return {
+            "t_s": self.t_s,
+            "airspeed_kias": self.ias_mps / KT_TO_MPS,
+            "tas_kt": self.tas_mps / KT_TO_MPS,
+            "altitude_ft": self.altitude_m / FT_TO_M,
+            "climb_fpm": self.climb_rate_mps / FPM_TO_MPS,
+            "pitch_deg": float(self.euler_rad[1]) / DEG_TO_RAD,
+            "roll_deg": float(self.euler_rad[0]) / DEG_TO_RAD,
+            "heading_deg": (float(self.euler_rad[2]) / DEG_TO_RAD) % 360.0,
+            "alpha_deg": self.alpha_rad / DEG_TO_RAD,
+            "load_factor": self.load_factor,
+            "throttle": self.command.throttle,
+            "flaps": self.command.flaps,
+            "gear": self.command.gear,
+        }
+
+
+def motion_from_properties(values, command: PilotCommand) -> AircraftMotion:
+    """:class:`AircraftMotion` from the values of :data:`PROPERTIES` (JSBSim units), in that order."""
+    v = [float(x) for x in values]
+    if len(v) != len(PROPERTIES):
+        raise ValueError(f"expected {len(PROPERTIES)} property values, got {len(v)}")
+    (t, ax, ay, az, p, q, r, pd, qd, rd, phi, theta, psi, vc_kt, vt_kt, h_ft, agl_ft, hdot_fps,
+     alpha, beta, nz, de, da, dr, flap_deg, gear, thr) = v
+    return AircraftMotion(
+        t_s=t,
+        f_pilot_B_mps2=np.array([ax, ay, az]) * FT_TO_M,
+        omega_B_radps=np.array([p, q, r]),
+        omega_d1_B_radps2=np.array([pd, qd, rd]),
+        euler_rad=np.array([phi, theta, psi]),
+        ias_mps=vc_kt * KT_TO_MPS,
+        tas_mps=vt_kt * KT_TO_MPS,
+        altitude_m=h_ft * FT_TO_M,
+        height_agl_m=agl_ft * FT_TO_M,
+        climb_rate_mps=hdot_fps * FT_TO_M,
+        alpha_rad=alpha,
+        beta_rad=beta,
+        load_factor=nz,
+        controls=ControlPositions(elevator_rad=de, aileron_rad=da, rudder_rad=dr,
+                                  flap_rad=flap_deg * DEG_TO_RAD, gear_pos=gear, throttle_pos=thr),
+        command=command,
+    )
+
+
+
+LB_TO_KG = 0.45359237  # avoirdupois pound (exact)
+
+
+def jsbsim_controls(cmd: PilotCommand, flap_detents_norm, n_engines: int) -> dict[str, float]:
+    """JSBSim control properties for a pilot command: the ONE place where the signs are mapped.
+
+    JSBSim (and FlightGear) conventions: ``fcs/elevator-cmd-norm`` -1 is nose up (trailing edge up),
+    ``fcs/aileron-cmd-norm`` +1 rolls right, ``fcs/rudder-cmd-norm`` +1 yaws nose left (FlightGear
+    passes -rudder). The project's command: pitch +1 = stick aft (nose up), roll +1 = right,
+    yaw +1 = right pedal (nose right). Hence elevator = -pitch, aileron = +roll, rudder = -yaw;
+    tests/test_flightmodel_da42.py checks each sign on the flying model.
+    """
+    out = {
+        "fcs/elevator-cmd-norm": -float(cmd.pitch),
+        "fcs/aileron-cmd-norm": float(cmd.roll),
+        "fcs/rudder-cmd-norm": -float(cmd.yaw),
+        "fcs/flap-cmd-norm": float(flap_detents_norm[cmd.flaps]),
+        "gear/gear-cmd-norm": float(cmd.gear),
+    }
+    for i in range(n_engines):
+        out[f"fcs/throttle-cmd-norm[{i}]"] = float(cmd.throttle)
+        # single-lever operation of aircraft without a FADEC: mixture rich, propeller lever forward
+        # (an aircraft's own FCS, like the DA42's FADEC channel, may override these properties)
+        out[f"fcs/mixture-cmd-norm[{i}]"] = 1.0
+        out[f"fcs/advance-cmd-norm[{i}]"] = 1.0
+    return out
+
+
+def air_start_properties(altitude_m: float, ias_mps: float, gamma_rad: float, heading_rad: float = 0.0,
+                         terrain_elevation_m: float = 0.0) -> dict:
+    """JSBSim ``ic/`` properties for an airborne start."""
+    return {
+        "ic/terrain-elevation-ft": terrain_elevation_m / FT_TO_M,
+        "ic/h-sl-ft": altitude_m / FT_TO_M,
+        "ic/vc-kts": ias_mps / KT_TO_MPS,
+        "ic/gamma-deg": gamma_rad / DEG_TO_RAD,
+        "ic/psi-true-deg": heading_rad / DEG_TO_RAD,
+        "ic/phi-deg": 0.0,
+        "ic/beta-deg": 0.0,
+        "ic/p-rad_sec": 0.0,
+        "ic/q-rad_sec": 0.0,
+        "ic/r-rad_sec": 0.0,
+    }
+
+
+IN_TO_FT = 1.0 / 12.0
+
+
+def ground_start_properties(elevation_m: float, heading_rad: float, cg_z_in: float, contact_z_in) -> dict:
+    """JSBSim ``ic/`` properties for a start on the runway (at rest, the lowest contact just touching).
+
+    ``cg_z_in`` and ``contact_z_in`` are structural-frame heights (JSBSim inches, z up).
+    """
+    return {
+        "ic/terrain-elevation-ft": elevation_m / FT_TO_M,
+        "ic/h-agl-ft": (cg_z_in - min(contact_z_in)) * IN_TO_FT + 0.01,
+        "ic/vc-kts": 0.0,
+        "ic/u-fps": 0.0, "ic/v-fps": 0.0, "ic/w-fps": 0.0,
+        "ic/psi-true-deg": heading_rad / DEG_TO_RAD,
+        "ic/phi-deg": 0.0, "ic/theta-deg": 0.0,
+        "ic/p-rad_sec": 0.0, "ic/q-rad_sec": 0.0, "ic/r-rad_sec": 0.0,
+    }
+
+
+def loading_properties(payload_kg, fuel_kg) -> dict:
+    """Point-mass weights and tank contents (JSBSim pounds) from kilograms."""
+    out = {}
+    for i, m in enumerate(payload_kg):
+        out[f"inertia/pointmass-weight-lbs[{i}]"] = m / LB_TO_KG
+    for i, m in enumerate(fuel_kg):
+        out[f"propulsion/tank[{i}]/contents-lbs"] = m / LB_TO_KG
+    return out
+
+
+def mass_kg(weight_lbs: float) -> float:
+    return weight_lbs * LB_TO_KG

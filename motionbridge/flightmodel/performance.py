@@ -1,0 +1,147 @@
+"""Performance checks of a flight model against published figures (stall, cruise, climb).
+
+Each function flies the model offline (simulated time) and returns a named result; the DA42 tests
+compare them with the figures cited in ``aircraft/DA42/README.md``.
+
+* :func:`stall_speed` - the FAR 23.201-style stall: trimmed at about 1.4 Vs, power idle, the stick
+  is used to hold altitude while the speed bleeds off; the stall speed is the lowest calibrated
+  airspeed reached before the aircraft can no longer hold altitude (it sinks more than 15 m).
+* :func:`level_speed_at_power` - steady level flight speed at a fixed power lever (root search on
+  the trim speed until the trimmed lever equals the given one).
+* :func:`climb_rate_at_power` - steady climb rate at a fixed power lever and airspeed (root search
+  on the flight path until the trimmed lever equals the given one); the altitude is held during the
+  trim, so the figure is for the density of the given altitude.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from motionbridge.flightmodel.errors import TrimError
+from motionbridge.flightmodel.model import FlightModel
+from motionbridge.flightmodel.params import AirStart, FlightModelParams
+from motionbridge.flightmodel.pilot_input import PilotCommand
+
+
+@dataclass(frozen=True)
+class StallResult:
+    stall_ias_mps: float
+    mass_kg: float
+    flaps: int
+    alpha_at_stall_rad: float
+
+
+@dataclass(frozen=True)
+class LevelSpeedResult:
+    ias_mps: float
+    tas_mps: float
+    throttle: float
+    altitude_m: float
+    mass_kg: float
+
+
+@dataclass(frozen=True)
+class ClimbResult:
+    climb_rate_mps: float
+    ias_mps: float
+    throttle: float
+    altitude_m: float
+    mass_kg: float
+
+
+def _model(params: FlightModelParams, payload_kg, fuel_kg, start: AirStart, name: str = "cruise") -> FlightModel:
+    p = replace(params, payload_kg=tuple(payload_kg), fuel_kg=tuple(fuel_kg), **{name: start})
+    return FlightModel(p)
+
+
+def trim_throttle(params: FlightModelParams, start: AirStart, payload_kg=(), fuel_kg=()) -> tuple[float, FlightModel]:
+    fm = _model(params, payload_kg, fuel_kg, start)
+    fm.start("cruise")
+    return fm.trim_command.throttle, fm
+
+
+def _solve(f, lo: float, hi: float, target: float, xtol: float):
+    """x in [lo, hi] where the trimmed power lever f(x) equals ``target`` (Brent's method).
+
+    A trim that fails because it needs more than full power counts as lever 1.5, one that needs less
+    than idle as -0.5, so the search brackets the root even where the model cannot trim.
+    """
+    from scipy.optimize import brentq
+
+    def g(x):
+        try:
+            return f(x) - target
+        except TrimError as exc:
+            if "at full" in str(exc):
+                return 1.5 - target
+            if "at idle" in str(exc):
+                return -0.5 - target
+            raise
+
+    return brentq(g, lo, hi, xtol=xtol)
+
+
+def level_speed_at_power(params: FlightModelParams, altitude_m: float, throttle: float,
+                         payload_kg=(), fuel_kg=(), ias_range_mps=(55.0, 100.0)) -> LevelSpeedResult:
+    """Level-flight speed on the fast side of the power curve at lever ``throttle`` (< 1)."""
+    models = {}
+
+    def thr(ias):
+        t, fm = trim_throttle(params, AirStart(altitude_m=altitude_m, ias_mps=ias), payload_kg, fuel_kg)
+        models[ias] = fm
+        return t
+
+    ias = _solve(thr, ias_range_mps[0], ias_range_mps[1], throttle, xtol=0.01)
+    fm = models.get(ias) or trim_throttle(params, AirStart(altitude_m=altitude_m, ias_mps=ias), payload_kg, fuel_kg)[1]
+    m = fm.last
+    return LevelSpeedResult(ias_mps=m.ias_mps, tas_mps=m.tas_mps, throttle=fm.trim_command.throttle,
+                            altitude_m=m.altitude_m, mass_kg=fm.mass_kg)
+
+
+def climb_rate_at_power(params: FlightModelParams, altitude_m: float, ias_mps: float, throttle: float,
+                        payload_kg=(), fuel_kg=(), gamma_range_rad=(0.0, 0.25),
+                        terrain_elevation_m: float | None = None) -> ClimbResult:
+    """Steady climb rate at airspeed ``ias_mps`` and lever ``throttle`` (< 1), altitude held."""
+    models = {}
+    terrain = min(0.0, altitude_m - 300.0) if terrain_elevation_m is None else terrain_elevation_m
+
+    def thr(gamma):
+        t, fm = trim_throttle(params, AirStart(altitude_m=altitude_m, ias_mps=ias_mps, gamma_rad=gamma,
+                                               terrain_elevation_m=terrain), payload_kg, fuel_kg)
+        models[gamma] = fm
+        return t
+
+    gamma = _solve(thr, gamma_range_rad[0], gamma_range_rad[1], throttle, xtol=1e-4)
+    fm = models.get(gamma) or trim_throttle(params, AirStart(altitude_m=altitude_m, ias_mps=ias_mps, gamma_rad=gamma,
+                                                             terrain_elevation_m=terrain), payload_kg, fuel_kg)[1]
+    m = fm.last
+    return ClimbResult(climb_rate_mps=m.climb_rate_mps, ias_mps=m.ias_mps, throttle=fm.trim_command.throttle,
+                       altitude_m=m.altitude_m, mass_kg=fm.mass_kg)
+
+
+def stall_speed(params: FlightModelParams, flaps: int, payload_kg=(), fuel_kg=(), gear: int | None = None,
+                entry_ias_mps: float = 45.0, altitude_m: float = 1524.0, max_time_s: float = 90.0) -> StallResult:
+    gear = (1 if flaps == 2 else 0) if gear is None else gear
+    fm = _model(params, payload_kg, fuel_kg, AirStart(altitude_m=altitude_m, ias_mps=entry_ias_mps,
+                                                       flaps=flaps, gear=gear))
+    m = fm.start("cruise")
+    h0 = m.altitude_m
+    trim = fm.trim_command
+    pitch_i = 0.0
+    v_min, alpha_at = m.ias_mps, m.alpha_rad
+    dt = fm.params.dt_s
+    for _ in range(int(max_time_s / dt)):
+        # altitude hold with the stick (pitch +1 = aft): PI on altitude, damping on climb rate and q
+        e = h0 - m.altitude_m
+        pitch_i = min(1.0, max(-1.0, pitch_i + 0.004 * e * dt))
+        pitch = min(1.0, max(-1.0, pitch_i + 0.02 * e - 0.05 * m.climb_rate_mps - 0.5 * m.omega_B_radps[1]))
+        m = fm.step(PilotCommand(pitch=pitch, throttle=0.0, flaps=flaps, gear=gear,
+                                 roll=min(1.0, max(-1.0, -1.0 * m.euler_rad[0] - 0.3 * m.omega_B_radps[0]))))
+        if m.ias_mps < v_min:
+            v_min, alpha_at = m.ias_mps, m.alpha_rad
+        if h0 - m.altitude_m > 15.0:
+            break
+    else:
+        raise RuntimeError("stall not reached: the aircraft held altitude for the whole run")
+    return StallResult(stall_ias_mps=v_min, mass_kg=fm.mass_kg, flaps=flaps, alpha_at_stall_rad=alpha_at)
