@@ -1,0 +1,548 @@
+"""The plant's hot path, compiled with numba (``@njit(cache=True)``) over flat float64 arrays.
+
+Same equations as the readable reference (:mod:`motionbridge.platform.pneumatics` for the air side,
+:func:`motionbridge.platform.plant.platform_rhs_reference` for the rigid body), written again as
+scalar loops so that one control tick of the seven-cylinder platform costs microseconds; the tests
+check the two against each other at random states. Layouts of the state vector (``IX_*``), the
+per-cylinder parameter matrix (``C_*`` columns) and the global parameter vector (``G_*``) are
+defined here and packed by :mod:`motionbridge.platform.plant`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+N_CYL = 7
+
+# ---------------------------------------------------------------- state vector
+IX_POS = 0  # (3) position of C's origin in B, m
+IX_VEL = 3  # (3) its velocity in B, m/s
+IX_QUAT = 6  # (4) attitude quaternion (w, x, y, z), C -> B
+IX_OMEGA = 10  # (3) angular velocity in C, rad/s
+IX_P1 = 13  # (7) rod-side pressure, Pa
+IX_P2 = IX_P1 + N_CYL  # (7) bore-side pressure, Pa
+IX_T1 = IX_P2 + N_CYL  # (7) rod-side temperature, K
+IX_T2 = IX_T1 + N_CYL  # (7) bore-side temperature, K
+IX_SPOOL = IX_T2 + N_CYL  # (7) spool position, -1..1
+IX_Z = IX_SPOOL + N_CYL  # (7) LuGre bristle deflection, m
+IX_PRES = IX_Z + N_CYL  # reservoir pressure, Pa
+IX_PMAN = IX_PRES + 1  # valve manifold pressure, Pa
+IX_M1 = IX_PMAN + 1  # (7) integral of chamber 1's net mass inflow, kg (bookkeeping)
+IX_M2 = IX_M1 + N_CYL  # (7) same, chamber 2
+IX_QOUT = IX_M2 + N_CYL  # integral of heat lost to the walls, J
+IX_HIN = IX_QOUT + 1  # integral of enthalpy carried in through the valves, J
+N_STATE = IX_HIN + 1
+
+# ---------------------------------------------------------------- per-cylinder parameters (columns)
+C_A1, C_A2, C_STROKE, C_LRET, C_V01, C_V02, C_MPIST = 0, 1, 2, 3, 4, 5, 6
+C_CSUP, C_CEXH, C_B, C_RLAM, C_CLEAK, C_DZ, C_TAU, C_RATE, C_CTUBE = 7, 8, 9, 10, 11, 12, 13, 14, 15
+C_HWALL, C_BORE, C_ROD, C_PLEAK = 16, 17, 18, 19
+C_FS, C_FC, C_VISC, C_VS, C_SIG0, C_SIG1, C_VSIG1, C_VSMOOTH, C_STICTION = 20, 21, 22, 23, 24, 25, 26, 27, 28
+C_KSTOP, C_CSTOP = 29, 30
+N_CPAR = 31
+
+# ---------------------------------------------------------------- global parameters
+G_R, G_KAPPA, G_TS, G_TW, G_TAMB, G_P0 = 0, 1, 2, 3, 4, 5
+G_MASS, G_CG, G_IO = 6, 7, 10  # mass, cg (3), inertia about C's origin in C (9, row-major)
+G_GRAV = 19  # gravity along +z of B, m/s^2
+G_VRES, G_VMAN, G_CLINE, G_BLINE, G_RLAMLINE = 20, 21, 22, 23, 24
+G_COMPMAX, G_PSET, G_BAND = 25, 26, 27
+G_LINE_ON, G_SAG_ON = 28, 29
+N_GPAR = 30
+
+# ---------------------------------------------------------------- auxiliary outputs (per cylinder rows)
+A_STROKE, A_STROKE_D1, A_FPNEU, A_FFRIC, A_FSTOP, A_WSUP, A_LEN = 0, 1, 2, 3, 4, 5, 6
+N_AUX = 7
+
+RHO0 = 1.185
+T0 = 293.15
+
+
+@njit(cache=True, error_model="numpy")
+def psi_iso(r, b, rlam):
+    if r <= b:
+        return 1.0
+    if r <= rlam:
+        x = (r - b) / (1.0 - b)
+        v = 1.0 - x * x
+        return math.sqrt(v) if v > 0.0 else 0.0
+    xl = (rlam - b) / (1.0 - b)
+    pl = math.sqrt(1.0 - xl * xl)
+    rr = r if r < 1.0 else 1.0
+    return pl * (1.0 - rr) / (1.0 - rlam)
+
+
+@njit(cache=True, error_model="numpy")
+def flow_iso(c, pa, ta, pb, tb, b, rlam):
+    """Signed mass flow a -> b; also returns the upstream temperature."""
+    if c <= 0.0:
+        return 0.0, ta
+    if pa >= pb:
+        return c * RHO0 * pa * math.sqrt(T0 / ta) * psi_iso(pb / pa, b, rlam), ta
+    return -c * RHO0 * pb * math.sqrt(T0 / tb) * psi_iso(pa / pb, b, rlam), tb
+
+
+@njit(cache=True, error_model="numpy")
+def series_c(ca, cb):
+    if cb <= 0.0:
+        return ca
+    if ca <= 0.0:
+        return 0.0
+    return ca * cb / math.sqrt(ca * ca + cb * cb)
+
+
+N_WORK = 9 + 36 + 6 + 6 + 9 + 9 + 36 + 6 + 6
+
+
+@njit(cache=True, error_model="numpy", fastmath=True)
+def rhs(x, target, P, G, base, top, dx, aux, ws):
+    """dx += f(x, u) (dx must come zeroed): ``target`` (7) spool targets, ``base``/``top`` (7, 3)
+    joints in B / C, ``aux`` (7, N_AUX) per-cylinder outputs, ``ws`` a work array of N_WORK floats."""
+    R = G[G_R]
+    kap = G[G_KAPPA]
+    Ts = G[G_TS]
+    Tw = G[G_TW]
+    Tamb = G[G_TAMB]
+    p0 = G[G_P0]
+    cp = kap * R / (kap - 1.0)
+    grav = G[G_GRAV]
+
+    # ---------------- attitude
+    qw, qx, qy, qz = x[IX_QUAT], x[IX_QUAT + 1], x[IX_QUAT + 2], x[IX_QUAT + 3]
+    qn = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    a_, b_, c_, d_ = qw / qn, qx / qn, qy / qn, qz / qn
+    Rm = ws[0:9].reshape((3, 3))
+    Rm[0, 0] = 1.0 - 2.0 * (c_ * c_ + d_ * d_)
+    Rm[0, 1] = 2.0 * (b_ * c_ - a_ * d_)
+    Rm[0, 2] = 2.0 * (b_ * d_ + a_ * c_)
+    Rm[1, 0] = 2.0 * (b_ * c_ + a_ * d_)
+    Rm[1, 1] = 1.0 - 2.0 * (b_ * b_ + d_ * d_)
+    Rm[1, 2] = 2.0 * (c_ * d_ - a_ * b_)
+    Rm[2, 0] = 2.0 * (b_ * d_ - a_ * c_)
+    Rm[2, 1] = 2.0 * (c_ * d_ + a_ * b_)
+    Rm[2, 2] = 1.0 - 2.0 * (b_ * b_ + c_ * c_)
+    wc0, wc1, wc2 = x[IX_OMEGA], x[IX_OMEGA + 1], x[IX_OMEGA + 2]
+    wb0 = Rm[0, 0] * wc0 + Rm[0, 1] * wc1 + Rm[0, 2] * wc2
+    wb1 = Rm[1, 0] * wc0 + Rm[1, 1] * wc1 + Rm[1, 2] * wc2
+    wb2 = Rm[2, 0] * wc0 + Rm[2, 1] * wc1 + Rm[2, 2] * wc2
+    vx, vy, vz = x[IX_VEL], x[IX_VEL + 1], x[IX_VEL + 2]
+
+    M = ws[9:45].reshape((6, 6))
+    M[:, :] = 0.0
+    h = ws[45:51]
+    h[:] = 0.0
+    Jr = ws[51:57]
+
+    # ---------------- supply
+    p_res = x[IX_PRES]
+    p_man = x[IX_PMAN] if G[G_LINE_ON] > 0.5 else p_res
+    w_valves = 0.0
+
+    for i in range(N_CYL):
+        # kinematics of leg i
+        rx = Rm[0, 0] * top[i, 0] + Rm[0, 1] * top[i, 1] + Rm[0, 2] * top[i, 2]
+        ry = Rm[1, 0] * top[i, 0] + Rm[1, 1] * top[i, 1] + Rm[1, 2] * top[i, 2]
+        rz = Rm[2, 0] * top[i, 0] + Rm[2, 1] * top[i, 1] + Rm[2, 2] * top[i, 2]
+        lx = x[IX_POS] + rx - base[i, 0]
+        ly = x[IX_POS + 1] + ry - base[i, 1]
+        lz = x[IX_POS + 2] + rz - base[i, 2]
+        L = math.sqrt(lx * lx + ly * ly + lz * lz)
+        nx, ny, nz = lx / L, ly / L, lz / L
+        # joint velocity v + w_B x r
+        jvx = vx + wb1 * rz - wb2 * ry
+        jvy = vy + wb2 * rx - wb0 * rz
+        jvz = vz + wb0 * ry - wb1 * rx
+        Ld = nx * jvx + ny * jvy + nz * jvz
+        # w_B x (w_B x r)
+        cx = wb1 * rz - wb2 * ry
+        cy = wb2 * rx - wb0 * rz
+        cz = wb0 * ry - wb1 * rx
+        ccx = wb1 * cz - wb2 * cy
+        ccy = wb2 * cx - wb0 * cz
+        ccz = wb0 * cy - wb1 * cx
+        bias = nx * ccx + ny * ccy + nz * ccz + (jvx * jvx + jvy * jvy + jvz * jvz - Ld * Ld) / L
+        # J row: [n, c x R^T n]
+        ncx = Rm[0, 0] * nx + Rm[1, 0] * ny + Rm[2, 0] * nz
+        ncy = Rm[0, 1] * nx + Rm[1, 1] * ny + Rm[2, 1] * nz
+        ncz = Rm[0, 2] * nx + Rm[1, 2] * ny + Rm[2, 2] * nz
+        tx, ty, tz = top[i, 0], top[i, 1], top[i, 2]
+        Jr[0] = nx
+        Jr[1] = ny
+        Jr[2] = nz
+        Jr[3] = ty * ncz - tz * ncy
+        Jr[4] = tz * ncx - tx * ncz
+        Jr[5] = tx * ncy - ty * ncx
+
+        s = L - P[i, C_LRET]
+        sd = Ld
+        A1 = P[i, C_A1]
+        A2 = P[i, C_A2]
+        S = P[i, C_STROKE]
+        V1 = P[i, C_V01] + A1 * (S - s)
+        V2 = P[i, C_V02] + A2 * s
+        V1d = -A1 * sd
+        V2d = A2 * sd
+        p1 = x[IX_P1 + i]
+        p2 = x[IX_P2 + i]
+        T1 = x[IX_T1 + i]
+        T2 = x[IX_T2 + i]
+        xs = x[IX_SPOOL + i]
+        z = x[IX_Z + i]
+
+        # valve
+        dz = P[i, C_DZ]
+        span = 1.0 - dz
+        op = (xs - dz) / span if xs > dz else 0.0
+        on = (-xs - dz) / span if -xs > dz else 0.0
+        cl = P[i, C_CLEAK]
+        ct = P[i, C_CTUBE]
+        bb = P[i, C_B]
+        rl = P[i, C_RLAM]
+        c_p2 = series_c(P[i, C_CSUP] * op + cl, ct)
+        c_1r = series_c(P[i, C_CEXH] * op + cl, ct)
+        c_p1 = series_c(P[i, C_CSUP] * on + cl, ct)
+        c_2r = series_c(P[i, C_CEXH] * on + cl, ct)
+        w_p2, t_p2 = flow_iso(c_p2, p_man, Ts, p2, T2, bb, rl)
+        w_2r, t_2r = flow_iso(c_2r, p2, T2, p0, Tamb, bb, rl)
+        w_p1, t_p1 = flow_iso(c_p1, p_man, Ts, p1, T1, bb, rl)
+        w_1r, t_1r = flow_iso(c_1r, p1, T1, p0, Tamb, bb, rl)
+        w21 = P[i, C_PLEAK] * (p2 - p1)
+        tl = T2 if w21 >= 0.0 else T1
+        w1 = w_p1 - w_1r + w21
+        w2 = w_p2 - w_2r - w21
+        wt1v = w_p1 * t_p1 - w_1r * t_1r
+        wt2v = w_p2 * t_p2 - w_2r * t_2r
+        wt1 = wt1v + w21 * tl
+        wt2 = wt2v - w21 * tl
+        # heat exchange
+        hw = P[i, C_HWALL]
+        q1 = 0.0
+        q2 = 0.0
+        if hw > 0.0:
+            bore = P[i, C_BORE]
+            rod = P[i, C_ROD]
+            len1 = P[i, C_V01] / A1 + S - s
+            len2 = P[i, C_V02] / A2 + s
+            aw1 = math.pi * (bore + rod) * len1 + 2.0 * A1
+            aw2 = math.pi * bore * len2 + 2.0 * A2
+            q1 = hw * aw1 * (Tw - T1)
+            q2 = hw * aw2 * (Tw - T2)
+        p1d = (kap * R * wt1 + (kap - 1.0) * q1 - kap * p1 * V1d) / V1
+        p2d = (kap * R * wt2 + (kap - 1.0) * q2 - kap * p2 * V2d) / V2
+        dx[IX_P1 + i] = p1d
+        dx[IX_P2 + i] = p2d
+        dx[IX_T1 + i] = T1 * (p1d / p1 + V1d / V1) - R * T1 * T1 * w1 / (p1 * V1)
+        dx[IX_T2 + i] = T2 * (p2d / p2 + V2d / V2) - R * T2 * T2 * w2 / (p2 * V2)
+        dx[IX_M1 + i] = w1
+        dx[IX_M2 + i] = w2
+        dx[IX_QOUT] -= q1 + q2
+        dx[IX_HIN] += cp * (wt1v + wt2v)
+        w_valves += w_p1 + w_p2
+
+        # spool
+        tgt = target[i]
+        if tgt > 1.0:
+            tgt = 1.0
+        elif tgt < -1.0:
+            tgt = -1.0
+        sdot = (tgt - xs) / P[i, C_TAU]
+        rmax = P[i, C_RATE]
+        if sdot > rmax:
+            sdot = rmax
+        elif sdot < -rmax:
+            sdot = -rmax
+        dx[IX_SPOOL + i] = sdot
+
+        # friction
+        if P[i, C_STICTION] > 0.5:
+            Fs = P[i, C_FS]
+            Fc = P[i, C_FC]
+            vs = P[i, C_VS]
+            g = Fc + (Fs - Fc) * math.exp(-(sd / vs) * (sd / vs))
+            sig0 = P[i, C_SIG0]
+            zd = sd - sig0 * abs(sd) * z / g
+            vv = sd / P[i, C_VSIG1]
+            ff = sig0 * z + P[i, C_SIG1] * math.exp(-vv * vv) * zd + P[i, C_VISC] * sd
+        else:
+            zd = 0.0
+            ff = P[i, C_FC] * math.tanh(sd / P[i, C_VSMOOTH]) + P[i, C_VISC] * sd
+        dx[IX_Z + i] = zd
+
+        # end stops
+        k = P[i, C_KSTOP]
+        c = P[i, C_CSTOP]
+        fst = 0.0
+        if s < 0.0:
+            f = k * (-s) - c * sd
+            if f > 0.0:
+                fst = f
+        elif s > S:
+            f = k * (s - S) + c * sd
+            if f > 0.0:
+                fst = -f
+        fpn = A2 * p2 - A1 * p1 - p0 * (A2 - A1)
+        fax = fpn - ff + fst
+        mp = P[i, C_MPIST]
+        # generalized forces: J^T (F - m bias) + piston weight at the top joint
+        fgen = fax - mp * bias
+        for a in range(6):
+            h[a] += Jr[a] * fgen
+            mj = mp * Jr[a]
+            for bcol in range(a + 1):
+                M[a, bcol] += mj * Jr[bcol]
+        # piston weight m g e_z at the joint: force (0,0,m g), moment c x R^T (0,0,m g)
+        wgt = mp * grav
+        gcx, gcy, gcz = Rm[2, 0] * wgt, Rm[2, 1] * wgt, Rm[2, 2] * wgt
+        h[2] += wgt
+        h[3] += ty * gcz - tz * gcy
+        h[4] += tz * gcx - tx * gcz
+        h[5] += tx * gcy - ty * gcx
+
+        aux[i, A_STROKE] = s
+        aux[i, A_STROKE_D1] = sd
+        aux[i, A_FPNEU] = fpn
+        aux[i, A_FFRIC] = ff
+        aux[i, A_FSTOP] = fst
+        aux[i, A_WSUP] = w_p1 + w_p2
+        aux[i, A_LEN] = L
+
+    # ---------------- supply dynamics (isothermal reservoir and manifold at the supply temperature)
+    if G[G_SAG_ON] > 0.5:
+        band = G[G_BAND]
+        frac = (G[G_PSET] - p_res) / band
+        if frac < 0.0:
+            frac = 0.0
+        elif frac > 1.0:
+            frac = 1.0
+        w_comp = G[G_COMPMAX] * frac
+    else:
+        w_comp = -1.0  # marker: stiff supply
+    if G[G_LINE_ON] > 0.5:
+        w_line, _t = flow_iso(G[G_CLINE], p_res, Ts, p_man, Ts, G[G_BLINE], G[G_RLAMLINE])
+        dx[IX_PMAN] = R * Ts * (w_line - w_valves) / G[G_VMAN]
+        dx[IX_PRES] = R * Ts * (w_comp - w_line) / G[G_VRES] if w_comp >= 0.0 else 0.0
+    else:
+        dx[IX_PRES] = R * Ts * (w_comp - w_valves) / G[G_VRES] if w_comp >= 0.0 else 0.0
+        dx[IX_PMAN] = dx[IX_PRES]
+
+    # ---------------- rigid body: body terms
+    m = G[G_MASS]
+    rcx, rcy, rcz = G[G_CG], G[G_CG + 1], G[G_CG + 2]
+    Io = ws[57:66].reshape((3, 3))
+    for a in range(3):
+        for bcol in range(3):
+            Io[a, bcol] = G[G_IO + 3 * a + bcol]
+    # M_body = [[m I, -m R [rc]x], [m [rc]x R^T, I_o]]
+    # [rc]x
+    S3 = ws[66:75].reshape((3, 3))
+    S3[:, :] = 0.0
+    S3[0, 1] = -rcz
+    S3[0, 2] = rcy
+    S3[1, 0] = rcz
+    S3[1, 2] = -rcx
+    S3[2, 0] = -rcy
+    S3[2, 1] = rcx
+    # (only the lower triangle is filled: the Cholesky factorisation below reads nothing else)
+    for a in range(3):
+        M[a, a] += m
+        for bcol in range(3):
+            acc = 0.0
+            for k3 in range(3):
+                acc += Rm[a, k3] * S3[k3, bcol]
+            M[3 + bcol, a] += -m * acc  # (m [rc]x R^T)[bcol, a] = -m (R [rc]x)[a, bcol]
+            if bcol <= a:
+                M[3 + a, 3 + bcol] += Io[a, bcol]
+    # w_C x (w_C x rc) in C, rotated to B
+    ux = wc1 * rcz - wc2 * rcy
+    uy = wc2 * rcx - wc0 * rcz
+    uz = wc0 * rcy - wc1 * rcx
+    ex = wc1 * uz - wc2 * uy
+    ey = wc2 * ux - wc0 * uz
+    ez = wc0 * uy - wc1 * ux
+    h[0] += -m * (Rm[0, 0] * ex + Rm[0, 1] * ey + Rm[0, 2] * ez)
+    h[1] += -m * (Rm[1, 0] * ex + Rm[1, 1] * ey + Rm[1, 2] * ez)
+    h[2] += m * grav - m * (Rm[2, 0] * ex + Rm[2, 1] * ey + Rm[2, 2] * ez)
+    # m rc x (R^T g) - w x I_o w
+    gx, gy, gz = Rm[2, 0] * m * grav, Rm[2, 1] * m * grav, Rm[2, 2] * m * grav
+    h[3] += rcy * gz - rcz * gy
+    h[4] += rcz * gx - rcx * gz
+    h[5] += rcx * gy - rcy * gx
+    iw0 = Io[0, 0] * wc0 + Io[0, 1] * wc1 + Io[0, 2] * wc2
+    iw1 = Io[1, 0] * wc0 + Io[1, 1] * wc1 + Io[1, 2] * wc2
+    iw2 = Io[2, 0] * wc0 + Io[2, 1] * wc1 + Io[2, 2] * wc2
+    h[3] -= wc1 * iw2 - wc2 * iw1
+    h[4] -= wc2 * iw0 - wc0 * iw2
+    h[5] -= wc0 * iw1 - wc1 * iw0
+
+    # ---------------- solve M a = h (Cholesky, M is symmetric positive definite)
+    Lc = ws[75:111].reshape((6, 6))
+    Lc[:, :] = 0.0
+    for a in range(6):
+        for bcol in range(a + 1):
+            acc = M[a, bcol]
+            for k3 in range(bcol):
+                acc -= Lc[a, k3] * Lc[bcol, k3]
+            if a == bcol:
+                Lc[a, a] = math.sqrt(acc)
+            else:
+                Lc[a, bcol] = acc / Lc[bcol, bcol]
+    yv = ws[111:117]
+    for a in range(6):
+        acc = h[a]
+        for k3 in range(a):
+            acc -= Lc[a, k3] * yv[k3]
+        yv[a] = acc / Lc[a, a]
+    av = ws[117:123]
+    for a in range(5, -1, -1):
+        acc = yv[a]
+        for k3 in range(a + 1, 6):
+            acc -= Lc[k3, a] * av[k3]
+        av[a] = acc / Lc[a, a]
+
+    dx[IX_POS] = vx
+    dx[IX_POS + 1] = vy
+    dx[IX_POS + 2] = vz
+    dx[IX_VEL] = av[0]
+    dx[IX_VEL + 1] = av[1]
+    dx[IX_VEL + 2] = av[2]
+    # q' = 1/2 q (x) (0, w_C)
+    dx[IX_QUAT] = 0.5 * (-qx * wc0 - qy * wc1 - qz * wc2)
+    dx[IX_QUAT + 1] = 0.5 * (qw * wc0 + qy * wc2 - qz * wc1)
+    dx[IX_QUAT + 2] = 0.5 * (qw * wc1 + qz * wc0 - qx * wc2)
+    dx[IX_QUAT + 3] = 0.5 * (qw * wc2 + qx * wc1 - qy * wc0)
+    dx[IX_OMEGA] = av[3]
+    dx[IX_OMEGA + 1] = av[4]
+    dx[IX_OMEGA + 2] = av[5]
+
+
+@njit(cache=True)
+def rhs_eval(x, target, P, G, base, top):
+    """rhs() returning fresh arrays (for tests and the reference comparison)."""
+    dx = np.zeros(N_STATE)
+    aux = np.zeros((N_CYL, N_AUX))
+    ws = np.zeros(N_WORK)
+    rhs(x, target, P, G, base, top, dx, aux, ws)
+    return dx, aux
+
+
+@njit(cache=True)
+def delayed_target(hist, delay, u, i, k):
+    """Spool target of cylinder i at substep k of this tick: the command ``delay[i]`` substeps ago.
+
+    ``hist`` (dmax, 7) holds the targets of the last dmax substeps, oldest first.
+    """
+    dmax = hist.shape[0]
+    j = dmax - delay[i] + k
+    return hist[j, i] if j < dmax else u[i]
+
+
+@njit(cache=True)
+def shift_history(hist, u, n):
+    """Append n substeps of the command u to the history (keeping its length)."""
+    dmax = hist.shape[0]
+    if n >= dmax:
+        for j in range(dmax):
+            for i in range(N_CYL):
+                hist[j, i] = u[i]
+        return
+    for j in range(dmax - n):
+        for i in range(N_CYL):
+            hist[j, i] = hist[j + n, i]
+    for j in range(dmax - n, dmax):
+        for i in range(N_CYL):
+            hist[j, i] = u[i]
+
+
+@njit(cache=True)
+def rk4_tick(x, u_cmd, play, width, sat, hist, delay, n, h_s, P, G, base, top, target_last, aux):
+    """Advance x in place by n RK4 substeps of h_s with the valve command u_cmd (7).
+
+    The valve electronics clip the command to [-1, 1] (``sat`` flags where they did) and the
+    spool's hysteresis is a backlash of total ``width`` whose output ``play`` is updated in place
+    (pneumatics.backlash); that output, delayed per cylinder, is the spool's target.
+
+    Cylinder i's spool target at substep k is the command ``delay[i]`` substeps earlier (from
+    ``hist``, then u); the history is updated. The quaternion is renormalised after each substep.
+    On return ``aux`` holds the outputs at the final state and ``target_last`` the last targets.
+    Returns False as soon as the state becomes non-finite or a pressure/temperature non-positive.
+    """
+    ns = x.shape[0]
+    k1 = np.zeros(ns)
+    k2 = np.zeros(ns)
+    k3 = np.zeros(ns)
+    k4 = np.zeros(ns)
+    xt = np.empty(ns)
+    ws = np.zeros(N_WORK)
+    tg = np.empty(N_CYL)
+    u = np.empty(N_CYL)
+    for i in range(N_CYL):
+        c = u_cmd[i]
+        sat[i] = c > 1.0 or c < -1.0
+        c = min(max(c, -1.0), 1.0)
+        hw = 0.5 * width[i]
+        play[i] = min(max(play[i], c - hw), c + hw)
+        u[i] = play[i]
+    for step in range(n):
+        for i in range(N_CYL):
+            tg[i] = delayed_target(hist, delay, u, i, step)
+        k1[:] = 0.0
+        rhs(x, tg, P, G, base, top, k1, aux, ws)
+        for j in range(ns):
+            xt[j] = x[j] + 0.5 * h_s * k1[j]
+        k2[:] = 0.0
+        rhs(xt, tg, P, G, base, top, k2, aux, ws)
+        for j in range(ns):
+            xt[j] = x[j] + 0.5 * h_s * k2[j]
+        k3[:] = 0.0
+        rhs(xt, tg, P, G, base, top, k3, aux, ws)
+        for j in range(ns):
+            xt[j] = x[j] + h_s * k3[j]
+        k4[:] = 0.0
+        rhs(xt, tg, P, G, base, top, k4, aux, ws)
+        ok = True
+        for j in range(ns):
+            x[j] += h_s / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            if not math.isfinite(x[j]):
+                ok = False
+        if not ok:
+            return False
+        qn = math.sqrt(x[IX_QUAT] ** 2 + x[IX_QUAT + 1] ** 2 + x[IX_QUAT + 2] ** 2 + x[IX_QUAT + 3] ** 2)
+        for j in range(4):
+            x[IX_QUAT + j] /= qn
+        for i in range(N_CYL):
+            if x[IX_P1 + i] <= 0.0 or x[IX_P2 + i] <= 0.0 or x[IX_T1 + i] <= 0.0 or x[IX_T2 + i] <= 0.0:
+                return False
+    for i in range(N_CYL):
+        target_last[i] = tg[i]
+    shift_history(hist, u, n)
+    k1[:] = 0.0
+    rhs(x, target_last, P, G, base, top, k1, aux, ws)
+    return True
+
+
+@njit(cache=True)
+def read_sensors(x, aux, s_home, s_home_reading, res, quantise, noise, lo, hi, p_low,
+                 stroke, p1, p2, flags):
+    """Encoders (quantised relative to the homing reference) and pressure sensors (noise, range).
+
+    ``noise`` (15): standard-normal draws times the sensors' sigma (p1 x 7, p2 x 7, supply);
+    ``flags`` (15): p1 clipped (7), p2 clipped (7), supply low. Returns the supply reading.
+    """
+    for i in range(N_CYL):
+        s = aux[i, A_STROKE]
+        if quantise:
+            stroke[i] = s_home_reading[i] + np.round((s - s_home[i]) / res) * res
+        else:
+            stroke[i] = s
+        a = x[IX_P1 + i] + noise[i]
+        b = x[IX_P2 + i] + noise[N_CYL + i]
+        flags[i] = a <= lo or a >= hi
+        flags[N_CYL + i] = b <= lo or b >= hi
+        p1[i] = min(max(a, lo), hi)
+        p2[i] = min(max(b, lo), hi)
+    ps = x[IX_PMAN] + noise[2 * N_CYL]
+    flags[2 * N_CYL] = ps < p_low
+    return min(max(ps, lo), hi)
