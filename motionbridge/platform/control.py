@@ -69,11 +69,11 @@ class ControlGains:
 
     mu1_per_s2: float = 625.0
     mu2_per_s: float = 50.0
-    lambda_per_s: float = 120.0
+    lambda_per_s: float = 80.0
     sigma_per_s: float = 8.0
     friction_estimate_max_n: float = 1500.0
-    force_kp_per_s: float = 80.0
-    force_ki_per_s2: float = 1500.0
+    force_kp_per_s: float = 40.0
+    force_ki_per_s2: float = 400.0
     observer_bandwidth_hz: float = 40.0
     observer_damping: float = 0.9
     gain_min_n_per_s: float = 1.0e3  # guard of the divisions by g (N/s per unit command)
@@ -207,11 +207,17 @@ class Controller:
     outer: CylinderModel  # n = 6
     middle: CylinderModel  # n = 1
     gains: ControlGains
+    inertia_kg: np.ndarray  # (6, 6) joint-space inertia of the moving platform, as the controller believes it
     dt_s: float = 1e-3
 
     def __post_init__(self) -> None:
         if self.outer.n != 6 or self.middle.n != 1:
             raise ValueError(f"Controller needs 6 outer and 1 middle cylinder models, got {self.outer.n}, {self.middle.n}")
+        M = np.array(self.inertia_kg, dtype=float)
+        if M.shape != (6, 6) or not np.allclose(M, M.T) or np.min(np.linalg.eigvalsh(M)) <= 0:
+            raise ValueError(f"inertia_kg must be a symmetric positive definite 6x6 matrix, got {M.tolist()}")
+        M.setflags(write=False)
+        object.__setattr__(self, "inertia_kg", M)
         check_range("dt_s", self.dt_s, 0.0, 0.02, lo_open=True)
 
     def step(self, state: ControllerState, stroke_m, p1_pa, p2_pa, ref, forces) -> ControlOutput:
@@ -238,28 +244,29 @@ class Controller:
         innov = s_meas - s_hat
         v_hat = v_hat + dt * (s_d2 + w * w * innov)
         s_hat = s_hat + dt * (v_hat + 2.0 * g.observer_damping * w * innov)
-        # ---- outer cylinders: I&I (eq 33-41, corrected)
+        # ---- outer cylinders: I&I (eq 33-41, corrected), M the joint-space inertia matrix
         m = self.outer
         o = slice(0, 6)
         F = np.empty(7)
         F[o] = m.force_n(p1[o], p2[o])
         F[6] = self.middle.force_n(p1[6:], p2[6:])[0]
-        M = m.mass_kg
+        M = self.inertia_kg
         s, v = s_meas[o], v_hat[o]
         mu1, mu2, lam, sig = g.mu1_per_s2, g.mu2_per_s, g.lambda_per_s, g.sigma_per_s
-        K = M * s_d2[o] - forces.force_n[o]
-        K_d1 = M * s_d3[o] - forces.force_d1_n_s[o]
-        F_R = state.theta_n - sig * M * v
+        K = M @ s_d2[o] - forces.force_n[o]
+        K_d1 = M @ s_d3[o] - forces.force_d1_n_s[o]
+        Mv = M @ v
+        F_R = state.theta_n - sig * Mv
         nu = s_d2[o] + mu2 * s_d1[o] + mu1 * s_d[o]
         nu_d1 = s_d3[o] + mu2 * s_d2[o] + mu1 * s_d1[o]
-        F_star = M * (nu - mu1 * s - mu2 * v) - K + F_R
+        F_star = M @ (nu - mu1 * s - mu2 * v) - K + F_R
         zeta = F[o] - F_star
-        acc_model = (F[o] + K - F_R) / M
-        f_d1_req = M * (nu_d1 - mu1 * v - mu2 * acc_model) - K_d1 - lam * zeta
+        # M s''_model = F + K - F_R
+        f_d1_req = M @ (nu_d1 - mu1 * v) - mu2 * (F[o] + K - F_R) - K_d1 - lam * zeta
         u = np.empty(7)
         sat = np.empty(7, dtype=bool)
         u[o], sat[o] = command_for_force_rate(force_rate_model(m, s, v, p1[o], p2[o]), f_d1_req, g.gain_min_n_per_s)
-        theta = state.theta_n + dt * sig * (F[o] + K - state.theta_n + sig * M * v)
+        theta = state.theta_n + dt * sig * (F[o] + K - state.theta_n + sig * Mv)
         theta = np.clip(theta, -g.friction_estimate_max_n, g.friction_estimate_max_n)
         # ---- middle cylinder: input-output linearisation with PI (eq 42-47)
         F_ref, F_ref_d1 = forces.force_n[6], forces.force_d1_n_s[6]
@@ -294,19 +301,24 @@ class ModelMismatch:
         check_range("dead_volume_error", self.dead_volume_error, -0.5, 1.0)
 
 
-def effective_masses_kg(geom) -> np.ndarray:
-    """Mass each outer cylinder moves: the diagonal of the joint-space inertia J^-T M J^-1 at neutral.
+def joint_space_inertia_kg(geom, pose=None) -> np.ndarray:
+    """The platform's inertia seen by the six outer cylinders: Lambda = J_x^-T M(x) J_x^-1 (6x6).
 
-    The decentralised loops see the platform through this diagonal; the coupling terms are left to
-    the load feed-forward (the force distribution) and to the F_R estimates.
+    Its diagonal (about 430 kg per cylinder for the ServoFlight layout) is what a decentralised loop
+    would use; its eigenvalues spread from about 120 to 980 kg, so a scalar mass per cylinder makes
+    the light modes' loops several times faster than designed (with the tube's transport delay, a
+    limit cycle). The controller therefore uses the whole matrix: the manifold's F* = Lambda (nu -
+    mu1 s - mu2 s') - K + F_R decouples the platform's error dynamics (computed-torque in joint
+    space), with K = Lambda s_d'' - tau carrying the distribution's load feed-forward.
     """
     from motionbridge.platform.dynamics import generalized_dynamics
     from motionbridge.platform.kinematics import jacobian
 
-    x = geom.neutral_pose
+    x = geom.neutral_pose if pose is None else np.asarray(pose, dtype=float)
     M = generalized_dynamics(geom, x, np.zeros(6)).M
     Jinv = np.linalg.inv(jacobian(geom, x))
-    return np.diag(Jinv.T @ M @ Jinv).copy()
+    L = Jinv.T @ M @ Jinv
+    return 0.5 * (L + L.T)
 
 
 def build_controller(geom, plant_params, gains: ControlGains | None = None,
@@ -328,7 +340,7 @@ def build_controller(geom, plant_params, gains: ControlGains | None = None,
     gas, sup = plant_params.gas, plant_params.supply
     a2 = math.pi / 4 * geom.bore_m**2
     a1 = math.pi / 4 * (geom.bore_m**2 - geom.rod_m**2)
-    m_eff = effective_masses_kg(geom)
+    inertia = joint_space_inertia_kg(geom) * k_mass + np.eye(6) * plant_params.outer.piston_mass_kg * k_mass
 
     def model(idx, cc, masses):
         return CylinderModel(
@@ -342,6 +354,6 @@ def build_controller(geom, plant_params, gains: ControlGains | None = None,
         )
 
     outer_idx = np.arange(6)
-    outer = model(outer_idx, plant_params.outer, m_eff + plant_params.outer.piston_mass_kg)
+    outer = model(outer_idx, plant_params.outer, np.diag(inertia) / k_mass)
     middle = model(np.array([6]), plant_params.middle, np.array([plant_params.middle.piston_mass_kg]))
-    return Controller(outer, middle, gains or ControlGains(), dt_s)
+    return Controller(outer, middle, gains or ControlGains(), inertia, dt_s)
