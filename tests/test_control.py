@@ -218,3 +218,28 @@ def test_force_tracking_meets_the_papers_figure(roll_runs):
 def test_the_non_ideal_effects_cost_tracking_accuracy(roll_runs):
     move, full, ideal = roll_runs
     assert roll_metrics(move, ideal)["max_roll_error_deg"] < roll_metrics(move, full)["max_roll_error_deg"]
+
+
+def test_compiled_control_tick_matches_the_reference():
+    params = PlantParams.from_config(CFG)
+    ctrl = build_controller(GEOM, params)
+    rng = np.random.default_rng(7)
+    state_a = state_b = initial_state()
+    for k in range(200):
+        s = 0.4 + 0.05 * rng.standard_normal(7)
+        ref = CylinderReferences(s + 1.0 + 0.01 * rng.standard_normal(7), 0.1 * rng.standard_normal(7),
+                                 rng.standard_normal(7), 10 * rng.standard_normal(7), s + 0.01 * rng.standard_normal(7),
+                                 np.ones(7, dtype=bool))
+        f = np.append(200 * rng.standard_normal(6), 5600 + 50 * rng.standard_normal())
+        forces = ForceReference(f, 1000 * rng.standard_normal(7), ForceDistribution(f, 1.0, True, "measured"))
+        p1 = 3e5 + 1e5 * rng.random(7)
+        p2 = 4e5 + 2e5 * rng.random(7)
+        a = ctrl.step(state_a, s, p1, p2, ref, forces)
+        b = ctrl.step_reference(state_b, s, p1, p2, ref, forces)
+        for name in ("u", "force_n", "force_target_n", "friction_estimate_n", "position_error_m"):
+            np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-9, atol=1e-9, err_msg=name)
+        np.testing.assert_array_equal(a.saturated, b.saturated)
+        for name in ("theta_n", "s_hat_m", "v_hat_mps"):
+            np.testing.assert_allclose(getattr(a.state, name), getattr(b.state, name), rtol=1e-12, atol=1e-12)
+        assert a.state.force_integral_n_s == pytest.approx(b.state.force_integral_n_s, rel=1e-12, abs=1e-12)
+        state_a, state_b = a.state, b.state

@@ -220,8 +220,51 @@ class Controller:
         object.__setattr__(self, "inertia_kg", M)
         check_range("dt_s", self.dt_s, 0.0, 0.02, lo_open=True)
 
+    def _packed(self):
+        if not hasattr(self, "_pk"):
+            from motionbridge.platform import _control_kernel as CK
+
+            P = np.zeros((7, CK.N_P))
+            for rows, m in ((slice(0, 6), self.outer), (slice(6, 7), self.middle)):
+                P[rows, CK.P_A1], P[rows, CK.P_A2] = m.area1_m2, m.area2_m2
+                P[rows, CK.P_L1], P[rows, CK.P_L2] = m.dead_length1_m, m.dead_length2_m
+                P[rows, CK.P_S], P[rows, CK.P_C], P[rows, CK.P_B] = m.stroke_m, m.c_valve_m3_per_spa, m.b_critical
+            g, m = self.gains, self.outer
+            if (m.p_supply_pa, m.p_ambient_pa, m.kappa, m.r_j_per_kgk * m.t_k) != (
+                    self.middle.p_supply_pa, self.middle.p_ambient_pa, self.middle.kappa,
+                    self.middle.r_j_per_kgk * self.middle.t_k):
+                raise ValueError("outer and middle cylinder models must share supply, ambient and gas constants")
+            G = np.zeros(CK.N_G)
+            G[CK.G_MU1], G[CK.G_MU2], G[CK.G_LAM], G[CK.G_SIG] = g.mu1_per_s2, g.mu2_per_s, g.lambda_per_s, g.sigma_per_s
+            G[CK.G_THMAX], G[CK.G_KP], G[CK.G_KI] = g.friction_estimate_max_n, g.force_kp_per_s, g.force_ki_per_s2
+            G[CK.G_OBSW], G[CK.G_OBSZ] = 2.0 * math.pi * g.observer_bandwidth_hz, g.observer_damping
+            G[CK.G_GMIN], G[CK.G_DT], G[CK.G_PS], G[CK.G_P0] = g.gain_min_n_per_s, self.dt_s, m.p_supply_pa, m.p_ambient_pa
+            G[CK.G_KAPPA], G[CK.G_RT] = m.kappa, m.r_j_per_kgk * m.t_k
+            object.__setattr__(self, "_pk", (CK, P, np.ascontiguousarray(self.inertia_kg), G))
+        return self._pk
+
     def step(self, state: ControllerState, stroke_m, p1_pa, p2_pa, ref, forces) -> ControlOutput:
-        """One control tick.
+        """One control tick on the compiled kernel (same result as :meth:`step_reference`)."""
+        CK, P, M, G = self._packed()
+        f64 = np.float64
+        s_meas = np.ascontiguousarray(stroke_m, dtype=f64)
+        p1 = np.ascontiguousarray(p1_pa, dtype=f64)
+        p2 = np.ascontiguousarray(p2_pa, dtype=f64)
+        theta, s_hat, v_hat = state.theta_n.copy(), state.s_hat_m.copy(), state.v_hat_mps.copy()
+        integ = np.array([state.force_integral_n_s])
+        u, sat = np.empty(7), np.empty(7, dtype=np.bool_)
+        F, target, FR = np.empty(7), np.empty(7), np.empty(6)
+        s_d = np.ascontiguousarray(ref.stroke_m, dtype=f64)
+        CK.control_tick(s_meas, p1, p2, s_d, np.ascontiguousarray(ref.length_d1, dtype=f64),
+                        np.ascontiguousarray(ref.length_d2, dtype=f64), np.ascontiguousarray(ref.length_d3, dtype=f64),
+                        np.ascontiguousarray(forces.force_n, dtype=f64),
+                        np.ascontiguousarray(forces.force_d1_n_s, dtype=f64),
+                        theta, s_hat, v_hat, integ, state.initialised, P, M, G, u, sat, F, target, FR)
+        new_state = ControllerState(theta, float(integ[0]), s_hat, v_hat, True)
+        return ControlOutput(u, new_state, F, target, FR, s_meas - s_d, sat)
+
+    def step_reference(self, state: ControllerState, stroke_m, p1_pa, p2_pa, ref, forces) -> ControlOutput:
+        """One control tick (readable numpy version of the compiled :meth:`step`).
 
         ``stroke_m``, ``p1_pa``, ``p2_pa``: the seven measured strokes and chamber pressures.
         ``ref``: :class:`~motionbridge.platform.kinematics.CylinderReferences` (length and three

@@ -58,3 +58,84 @@ class AxisMove:
             out.append(v)
         out[0] = out[0] + np.asarray(neutral, dtype=float)
         return tuple(out)
+
+
+@dataclass(frozen=True, eq=False)
+class Hermite7:
+    """A C3 move on every axis from a state (x, x', x'', x''') to rest at ``x1`` in ``duration_s``.
+
+    Each axis is the degree-7 polynomial with the given position, velocity, acceleration and jerk at
+    t = 0 and position x1 with zero velocity, acceleration and jerk at t = T (eight conditions, eight
+    coefficients), so a transition that starts from a moving reference does not step in any
+    derivative. After T it holds x1.
+    """
+
+    t0_s: float
+    duration_s: float
+    coeffs: np.ndarray  # (8, n): x(tau) = sum_k c_k tau^k with tau = t - t0 in seconds
+    x1: np.ndarray
+
+    @staticmethod
+    def plan(t0_s: float, x0, v0, a0, j0, x1, duration_s: float) -> "Hermite7":
+        check_range("duration_s", duration_s, 0.0, None, lo_open=True)
+        x0, v0, a0, j0, x1 = (np.asarray(a, dtype=float) for a in (x0, v0, a0, j0, x1))
+        T = float(duration_s)
+        c = np.zeros((8, x0.size))
+        c[0], c[1], c[2], c[3] = x0, v0, a0 / 2.0, j0 / 6.0
+        # remaining c4..c7 from the end conditions: A @ [c4..c7] = b
+        A = np.array([[T**4, T**5, T**6, T**7],
+                      [4 * T**3, 5 * T**4, 6 * T**5, 7 * T**6],
+                      [12 * T**2, 20 * T**3, 30 * T**4, 42 * T**5],
+                      [24 * T, 60 * T**2, 120 * T**3, 210 * T**4]])
+        b = np.vstack([x1 - (c[0] + c[1] * T + c[2] * T**2 + c[3] * T**3),
+                       -(c[1] + 2 * c[2] * T + 3 * c[3] * T**2),
+                       -(2 * c[2] + 6 * c[3] * T),
+                       -(6 * c[3]) * np.ones_like(x1)])
+        c[4:] = np.linalg.solve(A, b)
+        return Hermite7(float(t0_s), T, c, x1.copy())
+
+    @staticmethod
+    def plan_bounded(t0_s: float, x0, v0, a0, j0, x1, v_max, a_max, min_duration_s: float = 0.5,
+                     max_duration_s: float = 60.0) -> "Hermite7":
+        """The shortest duration of a geometric series (x1.15 from ``min_duration_s``) whose path
+        keeps |x'| <= v_max and |x''| <= a_max on every axis (sampled at 200 points); if none does
+        (an initial state already beyond the bounds), the duration with the smallest relative excess.
+        Long durations are not always gentler: a moving start's jerk grows into a large excursion."""
+        v_max, a_max = np.asarray(v_max, dtype=float), np.asarray(a_max, dtype=float)
+        best, best_excess = None, np.inf
+        T = float(min_duration_s)
+        while T <= max_duration_s * (1 + 1e-9):
+            h = Hermite7.plan(t0_s, x0, v0, a0, j0, x1, T)
+            excess = h.peak_excess(v_max, a_max)
+            if excess <= 1.0 + 1e-9:
+                return h
+            if excess < best_excess:
+                best, best_excess = h, excess
+            T *= 1.15
+        return best
+
+    def peak_excess(self, v_max, a_max, n: int = 200) -> float:
+        """max over the path and the axes of |x'|/v_max and |x''|/a_max (<= 1 means within bounds)."""
+        ts = self.t0_s + np.linspace(0.0, self.duration_s, n)
+        worst = 0.0
+        for t in ts:
+            _, v, a, _ = self.sample(t)
+            worst = max(worst, float(np.max(np.abs(v) / v_max)), float(np.max(np.abs(a) / a_max)))
+        return worst
+
+    def done(self, t_s: float) -> bool:
+        return t_s >= self.t0_s + self.duration_s
+
+    def sample(self, t_s: float):
+        """(x, x', x'', x''') at t_s."""
+        tau = min(max(t_s - self.t0_s, 0.0), self.duration_s)
+        if t_s - self.t0_s >= self.duration_s:
+            z = np.zeros_like(self.x1)
+            return self.x1.copy(), z, z.copy(), z.copy()
+        c = self.coeffs
+        p = np.array([tau**k for k in range(8)])
+        x = p @ c
+        v = np.array([k * tau ** (k - 1) if k >= 1 else 0.0 for k in range(8)]) @ c
+        a = np.array([k * (k - 1) * tau ** (k - 2) if k >= 2 else 0.0 for k in range(8)]) @ c
+        j = np.array([k * (k - 1) * (k - 2) * tau ** (k - 3) if k >= 3 else 0.0 for k in range(8)]) @ c
+        return x, v, a, j
