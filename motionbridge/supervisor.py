@@ -6,8 +6,9 @@ anywhere -> estop (a controlled descent, then held parked until ``reset``).
 
 Every transition is logged with its reason. The pose reference handed to the controllers is always
 C3 (position, velocity, acceleration and jerk continuous): transitions start from the reference's
-current state (x, x', x'', x''') with a :class:`~motionbridge.platform.trajectory.Hermite7` move whose
-duration is chosen so that velocity and acceleration stay within the descent bounds; engaging and
+current state (x, x', x'', x''') with a C3 stop and then a :class:`~motionbridge.platform.trajectory.Hermite7`
+move (:func:`~motionbridge.platform.trajectory.plan_stop_then_move`) whose velocity and acceleration stay
+within the bounds, or within the state the transition started from where that was beyond them; engaging and
 disengaging motion fade the cueing's offsets (the cueing owns the fade).
 
 The supervisor is pure logic over simulated time: no clocks, no I/O. The runtime feeds it operator
@@ -25,7 +26,7 @@ import numpy as np
 from motionbridge.config import check_range
 from motionbridge.platform.geometry import PlatformGeometry
 from motionbridge.platform.kinematics import cylinder_references
-from motionbridge.platform.trajectory import Hermite7
+from motionbridge.platform.trajectory import Hermite7, plan_stop_then_move
 
 
 class State(str, Enum):
@@ -60,19 +61,22 @@ class SupervisorParams:
 
     ``move_v_max_*`` / ``move_a_max_*``: bounds of raise and park moves (translation m/s, m/s^2;
     rotation rad/s, rad/s^2); ``descent_*``: of a fault descent or an e-stop (from any state and pose);
+    ``jerk_max_*``: jerk bound of every transition (m/s^3, rad/s^3);
     ``park_clearance_m``: the park pose keeps every cylinder this far from its retracted stop (the
     stroke margin of the references plus a centimetre); ``supply_ok_gauge_pa``: pressurising ends
     when the supply reaches it; ``fade_s``: engage/disengage fade of the motion cues.
     """
 
-    move_v_max_mps: float = 0.10
-    move_a_max_mps2: float = 0.20
+    move_v_max_mps: float = 0.15
+    move_a_max_mps2: float = 0.30
     move_v_max_radps: float = 0.10
     move_a_max_radps2: float = 0.20
     descent_v_max_mps: float = 0.15
     descent_a_max_mps2: float = 0.60
     descent_v_max_radps: float = 0.20
     descent_a_max_radps2: float = 0.80
+    jerk_max_mps3: float = 4.0
+    jerk_max_radps3: float = 4.0
     park_clearance_m: float = 0.03
     supply_ok_gauge_pa: float = 6.0e5
     pressurise_settle_s: float = 0.2
@@ -81,9 +85,13 @@ class SupervisorParams:
     def __post_init__(self) -> None:
         for name in ("move_v_max_mps", "move_a_max_mps2", "move_v_max_radps", "move_a_max_radps2",
                      "descent_v_max_mps", "descent_a_max_mps2", "descent_v_max_radps", "descent_a_max_radps2",
-                     "park_clearance_m", "supply_ok_gauge_pa", "fade_s"):
+                     "jerk_max_mps3", "jerk_max_radps3", "park_clearance_m", "supply_ok_gauge_pa", "fade_s"):
             check_range(name, getattr(self, name), 0.0, None, lo_open=True)
         check_range("pressurise_settle_s", self.pressurise_settle_s, 0.0, 10.0)
+
+    @property
+    def jerk_bounds(self) -> np.ndarray:
+        return np.array([self.jerk_max_mps3] * 3 + [self.jerk_max_radps3] * 3)
 
     def bounds(self, kind: str) -> tuple[np.ndarray, np.ndarray]:
         if kind == "descent":
@@ -163,7 +171,7 @@ class Supervisor:
     def _plan(self, t_s: float, target: np.ndarray, kind: str) -> None:
         v_max, a_max = self.params.bounds(kind)
         x, v, a, j = self._ref
-        self._move = Hermite7.plan_bounded(t_s, x, v, a, j, target, v_max, a_max)
+        self._move = plan_stop_then_move(t_s, x, v, a, j, target, v_max, a_max, self.params.jerk_bounds)
 
     def start(self, t_s: float, at_pose=None) -> None:
         """Power-up: off -> pressurising (the platform rests at ``at_pose``, default the park pose)."""
@@ -278,6 +286,12 @@ class Supervisor:
                                 use_cueing and cueing_ref is not None)
 
     # ------------------------------------------------------------------ views
+    @property
+    def at_rest(self) -> bool:
+        """Parked, or e-stopped with the e-stop descent finished (nothing moves)."""
+        return self.state is State.PARKED or (self.state is State.ESTOP and self._move is None) or \
+            self.state in (State.OFF, State.PRESSURISING)
+
     def events(self, n: int = 8) -> tuple[str, ...]:
         return tuple(str(tr) for tr in list(self.log)[-n:])
 

@@ -96,7 +96,7 @@ class Hermite7:
 
     @staticmethod
     def plan_bounded(t0_s: float, x0, v0, a0, j0, x1, v_max, a_max, min_duration_s: float = 0.5,
-                     max_duration_s: float = 60.0) -> "Hermite7":
+                     max_duration_s: float = 60.0, j_max=None) -> "Hermite7":
         """The shortest duration of a geometric series (x1.15 from ``min_duration_s``) whose path
         keeps |x'| <= v_max and |x''| <= a_max on every axis (sampled at 200 points); if none does
         (an initial state already beyond the bounds), the duration with the smallest relative excess.
@@ -106,7 +106,7 @@ class Hermite7:
         T = float(min_duration_s)
         while T <= max_duration_s * (1 + 1e-9):
             h = Hermite7.plan(t0_s, x0, v0, a0, j0, x1, T)
-            excess = h.peak_excess(v_max, a_max)
+            excess = h.peak_excess(v_max, a_max, j_max=j_max)
             if excess <= 1.0 + 1e-9:
                 return h
             if excess < best_excess:
@@ -114,13 +114,16 @@ class Hermite7:
             T *= 1.15
         return best
 
-    def peak_excess(self, v_max, a_max, n: int = 200) -> float:
-        """max over the path and the axes of |x'|/v_max and |x''|/a_max (<= 1 means within bounds)."""
+    def peak_excess(self, v_max, a_max, n: int = 200, j_max=None) -> float:
+        """max over the path and the axes of |x'|/v_max, |x''|/a_max (and |x'''|/j_max if given);
+        <= 1 means within the bounds."""
         ts = self.t0_s + np.linspace(0.0, self.duration_s, n)
         worst = 0.0
         for t in ts:
-            _, v, a, _ = self.sample(t)
+            _, v, a, j = self.sample(t)
             worst = max(worst, float(np.max(np.abs(v) / v_max)), float(np.max(np.abs(a) / a_max)))
+            if j_max is not None:
+                worst = max(worst, float(np.max(np.abs(j) / j_max)))
         return worst
 
     def done(self, t_s: float) -> bool:
@@ -139,3 +142,54 @@ class Hermite7:
         a = np.array([k * (k - 1) * tau ** (k - 2) if k >= 2 else 0.0 for k in range(8)]) @ c
         j = np.array([k * (k - 1) * (k - 2) * tau ** (k - 3) if k >= 3 else 0.0 for k in range(8)]) @ c
         return x, v, a, j
+
+
+@dataclass(frozen=True, eq=False)
+class MoveSequence:
+    """Moves played one after the other (each starts where and when the previous one ends)."""
+
+    moves: tuple
+
+    def done(self, t_s: float) -> bool:
+        return self.moves[-1].done(t_s)
+
+    def sample(self, t_s: float):
+        for m in self.moves[:-1]:
+            if not m.done(t_s):
+                return m.sample(t_s)
+        return self.moves[-1].sample(t_s)
+
+    @property
+    def duration_s(self) -> float:
+        return self.moves[-1].t0_s + self.moves[-1].duration_s - self.moves[0].t0_s
+
+
+def plan_stop_then_move(t0_s: float, x0, v0, a0, j0, x1, v_max, a_max, j_max) -> MoveSequence:
+    """From any C3 state to rest at ``x1``: first a C3 stop (the shortest duration, from 0.1 s up,
+    whose path keeps |x'| <= max(v_max, |v0|), |x''| <= max(a_max, |a0|) and |x'''| <= max(j_max,
+    |j0|) per axis, stopping where the motion naturally ends), then a bounded move from rest to ``x1``.
+
+    So a descent never moves faster or accelerates harder than the larger of its bounds and the
+    state it started from (which may exceed the bounds: no C3 path can drop an acceleration at once).
+    """
+    x0, v0, a0, j0 = (np.asarray(a, dtype=float) for a in (x0, v0, a0, j0))
+    v_max, a_max, j_max = (np.asarray(a, dtype=float) for a in (v_max, a_max, j_max))
+    if np.all(np.abs(v0) < 1e-9) and np.all(np.abs(a0) < 1e-9) and np.all(np.abs(j0) < 1e-9):
+        return MoveSequence((Hermite7.plan_bounded(t0_s, x0, v0, a0, j0, x1, v_max, a_max, j_max=j_max),))
+    vb, ab, jb = np.maximum(v_max, np.abs(v0)), np.maximum(a_max, np.abs(a0)), np.maximum(j_max, np.abs(j0))
+    best, best_excess = None, np.inf
+    T = 0.1
+    while T <= 10.0:
+        for f in (0.5, 0.4, 0.6, 0.3, 0.7):
+            stop = x0 + f * v0 * T + a0 * T * T / 12.0
+            h = Hermite7.plan(t0_s, x0, v0, a0, j0, stop, T)
+            e = h.peak_excess(vb, ab, n=120, j_max=jb)
+            if e < best_excess:
+                best, best_excess = h, e
+        if best_excess <= 1.0 + 1e-9:
+            break
+        T *= 1.2
+    t1 = best.t0_s + best.duration_s
+    z = np.zeros_like(x0)
+    second = Hermite7.plan_bounded(t1, best.x1, z, z, z, x1, v_max, a_max, j_max=j_max)
+    return MoveSequence((best, second))
