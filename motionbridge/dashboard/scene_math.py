@@ -101,11 +101,14 @@ def rotation_z_to(direction) -> np.ndarray:
     u = d / n
     z = np.array([0.0, 0.0, 1.0])
     c = float(u @ z)
-    if c < -1.0 + 1e-12:
-        return np.diag([1.0, -1.0, -1.0])
     v = np.cross(z, u)
-    vx = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-    return np.eye(3) + vx + vx @ vx / (1.0 + c)
+    s = float(np.linalg.norm(v))
+    if s < 1e-12:
+        return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+    # axis-angle form (well conditioned also near -z, where 1/(1 + c) of the short form is not)
+    k = v / s
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + s * kx + (1.0 - c) * (kx @ kx)
 
 
 @dataclass(frozen=True, eq=False)

@@ -16,8 +16,6 @@ import time
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-import numpy as np
-
 from motionbridge.config import check_range, from_table, section
 from motionbridge.io.messages import (
     BridgeHeartbeat,
@@ -29,7 +27,6 @@ from motionbridge.io.messages import (
     NodeHeartbeat,
     Sensors,
     SupervisorCode,
-    ValveCommand,
     ValveMode,
 )
 
@@ -145,9 +142,10 @@ class BridgeCanPort:
             self._send("EStop", EStop(True, self._estop))
             es = True
         mode = ValveMode.ENABLE if enable and self._estop is None else ValveMode.SAFE
-        cmd = ValveCommand(np.asarray(u, dtype=float), mode)
         c = self._counter["ValveCommand"]
-        fid, data = self.codec.encode(cmd, c)  # raises before anything is counted or stamped
+        # = codec.encode(ValveCommand(u, mode), c), compiled, as the bytearray python-can keeps without
+        # a copy; raises (ValueError) before anything is counted or stamped
+        fid, data = self.codec.encode_valve_command(u, mode, c)
         self._counter["ValveCommand"] = (c + 1) & 0xFF
         msg = self._can.Message(arbitration_id=fid, data=data, is_fd=True, bitrate_switch=True, is_extended_id=False)
         sent_ns = time.perf_counter_ns()
@@ -155,7 +153,14 @@ class BridgeCanPort:
         self.frames_sent += 1
         self._sent_ns[c] = sent_ns
         self._sent_valid[c] = True
-        return CommandSent(c, sent_ns, mode, hb, es)
+        out = object.__new__(CommandSent)  # = CommandSent(c, sent_ns, mode, hb, es), every tick
+        d = out.__dict__
+        d["counter"] = c
+        d["sent_ns"] = sent_ns
+        d["mode"] = mode
+        d["heartbeat_sent"] = hb
+        d["estop_sent"] = es
+        return out
 
     def assert_estop(self, reason: EStopReason = EStopReason.OPERATOR) -> None:
         """Assert the e-stop now; it is repeated with every ``send_commands`` until released."""
@@ -175,6 +180,7 @@ class BridgeCanPort:
     def receive(self, t_s: float) -> SensorSet:
         """Read every frame waiting on the bus (never blocks) and return what is now known."""
         recv = self.bus.recv
+        check = self.checker.check  # (frame_id, data, t_s, is_fd, is_extended, is_remote, is_error)
         clock = time.perf_counter_ns
         new = 0
         self._round_trip_ns = None
@@ -184,9 +190,8 @@ class BridgeCanPort:
                 break
             stamp = clock()
             self.frames_read += 1
-            acc = self.checker.check(msg.arbitration_id, msg.data, t_s, is_fd=msg.is_fd,
-                                     is_extended=msg.is_extended_id, is_remote=msg.is_remote_frame,
-                                     is_error=msg.is_error_frame)
+            acc = check(msg.arbitration_id, msg.data, t_s, msg.is_fd, msg.is_extended_id, msg.is_remote_frame,
+                        msg.is_error_frame)
             if acc is None:
                 continue
             m = acc.message
@@ -202,12 +207,23 @@ class BridgeCanPort:
                 self._node = m
         age = self.checker.age_s("Sensors", t_s)
         node_age = self.checker.age_s("NodeHeartbeat", t_s)
-        return SensorSet(
-            sensors=self._sensors, new=new > 0, frames_new=new, counter=self._sensors_counter, age_s=age,
-            stale=not (age <= self.params.sensor_timeout_s), received_ns=self._sensors_ns,
-            round_trip_ns=self._round_trip_ns, node=self._node, node_age_s=node_age,
-            node_stale=not (node_age <= self.params.node_timeout_s), drops=self.checker.drops,
-            lost_sensor_frames=self._lost_sensors)
+        # = SensorSet(sensors=..., new=..., ...), without the frozen dataclass' per-field setattr (every tick)
+        out = object.__new__(SensorSet)
+        d = out.__dict__
+        d["sensors"] = self._sensors
+        d["new"] = new > 0
+        d["frames_new"] = new
+        d["counter"] = self._sensors_counter
+        d["age_s"] = age
+        d["stale"] = not (age <= self.params.sensor_timeout_s)
+        d["received_ns"] = self._sensors_ns
+        d["round_trip_ns"] = self._round_trip_ns
+        d["node"] = self._node
+        d["node_age_s"] = node_age
+        d["node_stale"] = not (node_age <= self.params.node_timeout_s)
+        d["drops"] = self.checker.drops
+        d["lost_sensor_frames"] = self._lost_sensors
+        return out
 
     def close(self) -> None:
         """Shut the bus down."""

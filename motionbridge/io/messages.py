@@ -78,6 +78,161 @@ def frame_crc(frame_id: int, data: bytes | bytearray | memoryview) -> int:
     return crc ^ CRC8H2F_XOROUT
 
 
+# ====================================================================== compiled fast path (numba)
+# The codec's per-tick work (pack/unpack of every signal, the CRC, the SI conversion of the two
+# per-tick messages) on flat int64 layouts built from the DBC at load (``FrameLayout._np``). The
+# pure-Python packer and codec are the reference; tests/test_can_fastpath.py checks the two against
+# each other (and cantools) frame by frame. On any failure the fast path returns a status and the
+# caller runs the reference, which raises the reference's error.
+from numba import njit  # noqa: E402
+
+_CRC_TABLE_NP = np.array(_CRC_TABLE, dtype=np.int64)  # a compile-time constant of the kernels
+_FAST_OK, _FAST_BAD_CRC, _FAST_OUT_OF_RANGE, _FAST_REJECTED = 0, 1, 2, 3
+# rows of FrameLayout._np, the compiled layout (one column per signal, in signal order)
+_L_START, _L_WIDTH, _L_SIGNBIT, _L_LO, _L_HI = 0, 1, 2, 3, 4
+
+
+@njit(cache=True)
+def _k_frame_crc(frame_id, data):
+    """frame_crc: CRC8H2F over the id (2 bytes, little-endian) and data[1:]."""
+    table = _CRC_TABLE_NP
+    crc = table[CRC8H2F_INIT ^ (frame_id & 0xFF)]
+    crc = table[crc ^ ((frame_id >> 8) & 0xFF)]
+    for i in range(1, len(data)):
+        crc = table[crc ^ data[i]]
+    return crc ^ CRC8H2F_XOROUT
+
+
+@njit(cache=True)
+def _k_pack(raws, lay, frame_id, out):
+    """FrameLayout.pack plus the CRC into byte 0 (Codec._finish) into ``out``; returns -1, or the index
+    of the first raw value outside its range (``out`` is then not a frame)."""
+    n = raws.shape[0]
+    for i in range(n):
+        if raws[i] < lay[_L_LO, i] or raws[i] > lay[_L_HI, i]:
+            return i
+    for b in range(len(out)):
+        out[b] = 0
+    for i in range(n):
+        w = lay[_L_WIDTH, i]
+        r = raws[i] & ((np.int64(1) << w) - 1)  # two's complement of signed values, as (r & mask)
+        bit = lay[_L_START, i]
+        while w > 0:
+            off = bit & 7
+            take = min(8 - off, w)
+            out[bit >> 3] |= (r & ((np.int64(1) << take) - 1)) << off
+            r >>= take
+            bit += take
+            w -= take
+    out[0] = _k_frame_crc(frame_id, out)
+    return -1
+
+
+@njit(cache=True)
+def _k_decode(data, frame_id, lay, gidx, gscale, raws, num, flags):
+    """Check the CRC (_FAST_BAD_CRC: nothing unpacked), unpack every signal into ``raws`` (sign-extended,
+    FrameLayout.unpack) and check its range (_FAST_OUT_OF_RANGE); then the typed gather of
+    Codec.decode_raws: ``num[k] = raws[gidx[k]] * gscale[k]`` for the numeric signals, then
+    ``flags[k] = raws[gidx[len(num) + k]] != 0``."""
+    if _k_frame_crc(frame_id, data) != data[0]:
+        return _FAST_BAD_CRC
+    status = _FAST_OK
+    for i in range(raws.shape[0]):
+        w = lay[_L_WIDTH, i]
+        bit = lay[_L_START, i]
+        r = np.int64(0)
+        got = 0
+        while got < w:
+            off = bit & 7
+            take = min(8 - off, w - got)
+            r |= ((np.int64(data[bit >> 3]) >> off) & ((np.int64(1) << take) - 1)) << got
+            bit += take
+            got += take
+        sb = lay[_L_SIGNBIT, i]
+        if sb != 0 and (r & sb) != 0:
+            r -= sb << 1
+        raws[i] = r
+        if r < lay[_L_LO, i] or r > lay[_L_HI, i]:
+            status = _FAST_OUT_OF_RANGE
+    if status != _FAST_OK:
+        return status
+    nn = num.shape[0]
+    for k in range(nn):
+        num[k] = np.float64(raws[gidx[k]]) * gscale[k]
+    for k in range(flags.shape[0]):
+        flags[k] = raws[gidx[nn + k]] != 0
+    return _FAST_OK
+
+
+@njit(cache=True)
+def _k_encode(raws, vals, flags, gidx, gscale, divide, v_abs_max, lay, frame_id, out):
+    """The typed encoders' numeric part and the packer: ``raws`` holds the fixed signals (counter,
+    mode ...); ``raws[gidx[k]] = rint(vals[k] / gscale[k])`` (``divide``: Codec._encode_vc's operation)
+    or ``rint(vals[k] * gscale[k])`` (the inverse scale: _encode_sn's), then the flags as 0/1 at
+    ``gidx[len(vals) + k]``. A value non-finite, beyond ``v_abs_max`` or outside its raw range:
+    _FAST_REJECTED (the caller runs the reference, which raises)."""
+    nv = vals.shape[0]
+    for k in range(nv):
+        v = vals[k]
+        if not np.isfinite(v) or abs(v) > v_abs_max:
+            return _FAST_REJECTED
+        x = np.rint(v / gscale[k]) if divide else np.rint(v * gscale[k])
+        i = gidx[k]
+        if x < lay[_L_LO, i] or x > lay[_L_HI, i]:
+            return _FAST_REJECTED
+        raws[i] = np.int64(x)
+    for k in range(flags.shape[0]):
+        raws[gidx[nv + k]] = 1 if flags[k] else 0
+    if _k_pack(raws, lay, frame_id, out) >= 0:
+        return _FAST_REJECTED
+    return _FAST_OK
+
+
+@njit(cache=True)
+def _k_encode_vc(u, counter, mode, mode_idx, gidx, gscale, lay, frame_id, out):
+    """Codec._encode_vc (|u| <= 1, ``rint(u / scale)``) and the packer, for the bridge's per-tick frame."""
+    raws = np.zeros(lay.shape[1], dtype=np.int64)
+    raws[1] = counter
+    raws[mode_idx] = mode
+    return _k_encode(raws, u, np.zeros(0, dtype=np.bool_), gidx, gscale, True, 1.0, lay, frame_id, out)
+
+
+@njit(cache=True)
+def _k_encode_sensors(stroke, p1, p2, ps, p1c, p2c, sat, safe, bounds, counter, cmd_echo, state, supply_low,
+                      node_tick, ints_idx, gidx, inv_scale, lay, frame_id, out):
+    """Codec.encode(Codec.sensors_from_si(...)) in one pass: clip the strokes, pressures and supply into
+    the frame's ranges (``bounds`` = stroke lo, hi, pressure lo, hi, supply lo, hi, as np.clip: an
+    infinite value clips, NaN is _FAST_REJECTED as the reference rejects it), flag the clipped
+    pressures, put the integer signals (counter, cmd_echo, state, supply_low, node_tick) at ``ints_idx``,
+    then _encode_sn's numeric part
+    (``rint(value * 1/scale)``) and the packer."""
+    n = stroke.shape[0]
+    vals = np.empty(3 * n + 1)
+    fl = np.empty(4 * n, dtype=np.bool_)
+    s_lo, s_hi, p_lo, p_hi, ps_lo, ps_hi = bounds[0], bounds[1], bounds[2], bounds[3], bounds[4], bounds[5]
+    for i in range(n):
+        a, b, c = stroke[i], p1[i], p2[i]
+        if np.isnan(a) or np.isnan(b) or np.isnan(c):
+            return _FAST_REJECTED
+        vals[i] = min(max(a, s_lo), s_hi)
+        vals[n + i] = min(max(b, p_lo), p_hi)
+        vals[2 * n + i] = min(max(c, p_lo), p_hi)
+        fl[i] = p1c[i] or b < p_lo or b > p_hi
+        fl[n + i] = p2c[i] or c < p_lo or c > p_hi
+        fl[2 * n + i] = sat[i]
+        fl[3 * n + i] = safe[i]
+    if np.isnan(ps):
+        return _FAST_REJECTED
+    vals[3 * n] = min(max(ps, ps_lo), ps_hi)
+    raws = np.zeros(lay.shape[1], dtype=np.int64)
+    raws[ints_idx[0]] = counter
+    raws[ints_idx[1]] = cmd_echo
+    raws[ints_idx[2]] = state
+    raws[ints_idx[3]] = supply_low
+    raws[ints_idx[4]] = node_tick
+    return _k_encode(raws, vals, fl, gidx, inv_scale, False, np.inf, lay, frame_id, out)
+
+
 # ====================================================================== the DBC, compiled
 DBC_RESOURCE = "motionbridge.dbc"
 
@@ -167,6 +322,9 @@ class FrameLayout:
         object.__setattr__(self, "_hi", tuple(s.raw_max for s in self.signals))
         object.__setattr__(self, "_unpack_spec", tuple(zip(self._shift, self._mask, self._signbit, self._full,
                                                            self._lo, self._hi)))
+        # the compiled codec's layout: rows start bit, width, sign bit, raw min, raw max (_L_*)
+        object.__setattr__(self, "_np", np.array([self._shift, [s.length_bits for s in self.signals],
+                                                  self._signbit, self._lo, self._hi], dtype=np.int64))
         s0, s1 = self.signals[0], self.signals[1]
         if not (s0.name.endswith("_CRC") and s0.start_bit == 0 and s0.length_bits == 8):
             raise ValueError(f"message {self.name}: the first signal must be the 8-bit CRC at bit 0, got {s0.name}")
@@ -318,6 +476,9 @@ class NodeState(enum.IntEnum):
     ESTOP = 4  # emergency stop: valves safe, latched until released
 
 
+_NODE_STATES = {int(m): m for m in NodeState}
+
+
 class SupervisorCode(enum.IntEnum):
     """``BH_State``: the supervisor's state as the bridge heartbeat carries it (DESIGN.md section 5)."""
 
@@ -363,6 +524,16 @@ class ValveCommand:
         object.__setattr__(self, "u", u)
         object.__setattr__(self, "mode", ValveMode(self.mode))
 
+    @classmethod
+    def _from_checked(cls, u: np.ndarray, mode: ValveMode) -> "ValveCommand":
+        """``ValveCommand(u, mode)`` for a fresh float (7,) array of finite values that nobody else holds
+        (a decoded frame: raw integers times the scale) and a ValveMode: made read-only, not copied."""
+        u.setflags(write=False)
+        o = object.__new__(cls)
+        o.__dict__["u"] = u
+        o.__dict__["mode"] = mode
+        return o
+
 
 @dataclass(frozen=True, eq=False)
 class Sensors:
@@ -386,6 +557,27 @@ class Sensors:
     node_state: NodeState
     supply_low: bool
     node_tick: int
+
+    @classmethod
+    def _from_checked(cls, stroke_m, p1_pa, p2_pa, p_supply_pa, p1_clipped, p2_clipped, saturated, safe, cmd_echo,
+                      node_state, supply_low, node_tick) -> "Sensors":
+        """The same object as ``Sensors(...)`` (the class has no validation of its own), built without
+        the frozen dataclass' per-field ``object.__setattr__``: the receive path's decoder."""
+        o = object.__new__(cls)
+        d = o.__dict__
+        d["stroke_m"] = stroke_m
+        d["p1_pa"] = p1_pa
+        d["p2_pa"] = p2_pa
+        d["p_supply_pa"] = p_supply_pa
+        d["p1_clipped"] = p1_clipped
+        d["p2_clipped"] = p2_clipped
+        d["saturated"] = saturated
+        d["safe"] = safe
+        d["cmd_echo"] = cmd_echo
+        d["node_state"] = node_state
+        d["supply_low"] = supply_low
+        d["node_tick"] = node_tick
+        return o
 
 
 @dataclass(frozen=True)
@@ -507,9 +699,103 @@ class Codec:
         self._pos_lim = (sn.spec("SN_Pos0").raw_min, sn.spec("SN_Pos0").raw_max)
         self._p_lim = (sn.spec("SN_P1_0").raw_min, sn.spec("SN_P1_0").raw_max)
         self._ps_lim = (sn.spec("SN_PSupply").raw_min, sn.spec("SN_PSupply").raw_max)
+        self._fast_setup()
+
+    # ------------------------------------------------------------------ compiled fast path
+    def _fast_setup(self) -> None:
+        """Index arrays of the compiled codec (from the layouts, i.e. from the DBC) and a warm-up call
+        of every kernel signature the bus path uses (so the first frame of a run costs microseconds)."""
+        ms, vc, sn = self.message_set, self.vc, self.sn
+        e64, ef = np.zeros(0, dtype=np.int64), np.zeros(0)
+        self._fast = all(int(w) <= 62 for lay in ms.layouts for w in lay._np[_L_WIDTH])
+        self._vc_gidx = np.array(self._vc_u, dtype=np.int64)
+        self._vc_gscale = np.full(N_VALVES, self._vc_scale)
+        self._sn_gidx = np.array(self._sn_num_idx + self._sn_flag_idx, dtype=np.int64)
+        o = self._sn_one
+        self._sn_ints_idx = np.array([1, o["CmdEcho"], o["NodeState"], o["SupplyLow"], o["NodeTick"]], dtype=np.int64)
+        self._sn_bounds = np.array([self._pos_lim[0] * self._sn_pos_scale, self._pos_lim[1] * self._sn_pos_scale,
+                                    self._p_lim[0] * self._sn_p_scale, self._p_lim[1] * self._sn_p_scale,
+                                    self._ps_lim[0] * self._sn_ps_scale, self._ps_lim[1] * self._sn_ps_scale])
+        self._sn_int_pos = (o["CmdEcho"], o["NodeState"], o["SupplyLow"], o["NodeTick"])
+        # per id: (layout, gather indices, numeric scales, number of flags) of the typed decode
+        self._dec = {lay.frame_id: (lay, e64, ef, 0) for lay in ms.layouts}
+        self._dec[sn.frame_id] = (sn, self._sn_gidx, self._sn_num_scale, len(self._sn_flag_idx))
+        self._dec[vc.frame_id] = (vc, self._vc_gidx, self._vc_gscale, 0)
+        if not self._fast:
+            return
+        z7 = np.zeros(N_VALVES)
+        b7 = np.zeros(N_VALVES, dtype=np.bool_)
+        frames = [self.encode_valve_command(z7, ValveMode.ENABLE, 0), self.encode(ValveCommand(z7), 0),
+                  self.encode_sensors_si(z7, np.full(N_VALVES, 1e5), np.full(N_VALVES, 1e5), 1e5, b7, b7, b7, b7,
+                                         0, NodeState.INIT, False, 0, 0),
+                  self.encode(BridgeHeartbeat(SupervisorCode.OFF), 0)]
+        for fid, data in frames:
+            self.decode_fast(fid, bytearray(data))
+            self.decode_fast(fid, bytes(data))
+
+    def decode_fast(self, frame_id: int, data) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+        """Compiled CRC check, unpack, range check and typed gather of one payload of the right length:
+        (status, raws, numeric values, flags); status 0 ok, 1 bad CRC, 2 a raw value out of range."""
+        lay, gidx, gscale, n_flags = self._dec[frame_id]
+        raws = np.empty(len(lay.signals), dtype=np.int64)
+        num = np.empty(gscale.shape[0])
+        flags = np.empty(n_flags, dtype=np.bool_)
+        if not isinstance(data, (bytes, bytearray)):
+            data = bytes(data)
+        return _k_decode(data, frame_id, lay._np, gidx, gscale, raws, num, flags), raws, num, flags
+
+    def encode_valve_command(self, u, mode: ValveMode | int, counter: int) -> tuple[int, bytearray]:
+        """``encode(ValveCommand(u, mode), counter)`` as a bytearray (the bus's own type: python-can keeps
+        it without a copy), compiled; any bad input goes through the reference and raises its error."""
+        a = np.asarray(u, dtype=float)
+        vc = self.vc
+        if self._fast and a.shape == (N_VALVES,) and 0 <= counter <= 255:
+            out = bytearray(vc.length)
+            m = mode if type(mode) is ValveMode else ValveMode(mode)
+            if _k_encode_vc(a, counter, int(m), self._vc_mode, self._vc_gidx, self._vc_gscale, vc._np,
+                            vc.frame_id, out) == _FAST_OK:
+                return vc.frame_id, out
+        fid, data = self.encode(ValveCommand(a, mode), counter)
+        return fid, bytearray(data)
+
+    def encode_sensors_si(self, stroke_m, p1_pa, p2_pa, p_supply_pa, p1_clipped, p2_clipped, saturated, safe,
+                          cmd_echo: int, node_state: NodeState, supply_low: bool, node_tick: int,
+                          counter: int) -> tuple[int, bytearray]:
+        """``encode(sensors_from_si(...), counter)`` as a bytearray, compiled (the valve node's per-tick
+        frame); any bad input goes through the reference and raises its error."""
+        sn = self.sn
+        f64, b1 = np.float64, np.bool_
+        st = np.asarray(stroke_m, dtype=f64)
+        a1 = np.asarray(p1_pa, dtype=f64)
+        a2 = np.asarray(p2_pa, dtype=f64)
+        c1 = np.asarray(p1_clipped, dtype=b1)
+        c2 = np.asarray(p2_clipped, dtype=b1)
+        sa = np.asarray(saturated, dtype=b1)
+        sf = np.asarray(safe, dtype=b1)
+        shape = (N_VALVES,)
+        if (self._fast and 0 <= counter <= 255 and st.shape == shape and a1.shape == shape and a2.shape == shape
+                and c1.shape == shape and c2.shape == shape and sa.shape == shape and sf.shape == shape):
+            out = bytearray(sn.length)
+            if _k_encode_sensors(st, a1, a2, float(p_supply_pa), c1, c2, sa, sf, self._sn_bounds, counter,
+                                 int(cmd_echo) & 0xFF, int(NodeState(node_state)), int(bool(supply_low)),
+                                 int(node_tick) & 0xFFFFFFFF, self._sn_ints_idx, self._sn_gidx,
+                                 self._sn_num_inv_scale, sn._np, sn.frame_id, out) == _FAST_OK:
+                return sn.frame_id, out
+        msg = self.sensors_from_si(stroke_m, p1_pa, p2_pa, p_supply_pa, p1_clipped, p2_clipped, saturated, safe,
+                                   cmd_echo, node_state, supply_low, node_tick)
+        fid, data = self.encode(msg, counter)
+        return fid, bytearray(data)
 
     # ------------------------------------------------------------------ encode
     def _finish(self, layout: FrameLayout, raws: list[int]) -> tuple[int, bytes]:
+        if self._fast and len(raws) == len(layout.signals):
+            try:
+                arr = np.array(raws, dtype=np.int64)
+            except OverflowError:  # beyond int64: out of every range, the reference names it
+                arr = None
+            out = bytearray(layout.length)
+            if arr is not None and _k_pack(arr, layout._np, layout.frame_id, out) < 0:
+                return layout.frame_id, bytes(out)
         data = bytearray(layout.pack(raws))
         data[0] = frame_crc(layout.frame_id, data)
         return layout.frame_id, bytes(data)
@@ -520,6 +806,12 @@ class Codec:
         if not 0 <= counter <= 255:
             raise ValueError(f"counter must be in [0, 255], got {counter}")
         if isinstance(msg, ValveCommand):
+            if self._fast:
+                vc = self.vc
+                out = bytearray(vc.length)
+                if _k_encode_vc(msg.u, counter, int(msg.mode), self._vc_mode, self._vc_gidx, self._vc_gscale, vc._np,
+                                vc.frame_id, out) == _FAST_OK:
+                    return vc.frame_id, bytes(out)
             return self._encode_vc(msg, counter)
         if isinstance(msg, Sensors):
             return self._encode_sn(msg, counter)
@@ -590,6 +882,21 @@ class Codec:
                        NodeState(node_state), bool(supply_low), int(node_tick) & 0xFFFFFFFF)
 
     # ------------------------------------------------------------------ decode
+    def decode_checked(self, layout: FrameLayout, raws: np.ndarray, num: np.ndarray, flags: np.ndarray) -> Message:
+        """:meth:`decode_raws` of :meth:`decode_fast`'s output (raws as int64, the typed gather done)."""
+        if layout is self.sn:
+            n = N_VALVES
+            ce, ns, sl, nt = self._sn_int_pos
+            state = _NODE_STATES.get(raws.item(ns))
+            if state is None:  # a raw value the DBC allows but the enum does not: raise as the reference
+                state = NodeState(raws.item(ns))
+            return Sensors._from_checked(
+                num[:n], num[n:2 * n], num[2 * n:3 * n], float(num[3 * n]), flags[:n], flags[n:2 * n],
+                flags[2 * n:3 * n], flags[3 * n:], raws.item(ce), state, bool(raws.item(sl)), raws.item(nt))
+        if layout is self.vc:
+            return ValveCommand._from_checked(num, ValveMode(raws.item(self._vc_mode)))
+        return self.decode_raws(layout, raws.tolist())
+
     def decode_raws(self, layout: FrameLayout, raws: list[int]) -> Message:
         """The typed message of checked raw values of ``layout``."""
         if layout is self.sn:
@@ -671,6 +978,7 @@ class FrameChecker:
             if not (t > 0 and math.isfinite(t)):
                 raise ValueError(f"timeout of {n} must be positive, got {t!r}")
         self._counts = [0] * len(DropReason)
+        self._drops: DropCounts | None = None
         self._last_counter: dict[int, int | None] = {fid: None for fid in self._accept}
         self._last_t: dict[int, float | None] = {fid: None for fid in self._accept}
         self._timed_out: dict[int, bool] = {fid: False for fid in self._accept}
@@ -679,10 +987,13 @@ class FrameChecker:
     # -------------------------------------------------------------- counts
     def _drop(self, reason: DropReason, n: int = 1) -> None:
         self._counts[reason] += n
+        self._drops = None
 
     @property
     def drops(self) -> DropCounts:
-        return DropCounts.from_list(self._counts)
+        if self._drops is None:  # a snapshot, rebuilt only after a count changed (read every tick)
+            self._drops = DropCounts.from_list(self._counts)
+        return self._drops
 
     def last_time(self, name: str) -> float | None:
         """When the last valid frame of ``name`` was accepted (the caller's clock), or None."""
@@ -722,7 +1033,13 @@ class FrameChecker:
         if len(data) != layout.length or bool(is_fd) != layout.is_fd:
             self._drop(DropReason.BAD_FORMAT)
             return None
-        if frame_crc(frame_id, data) != data[0]:
+        fast = self.codec._fast
+        if fast:  # CRC, unpack, ranges and the typed gather in one compiled call; decisions in order below
+            status, raws_np, num, flags = self.codec.decode_fast(frame_id, data)
+            if status == _FAST_BAD_CRC:
+                self._drop(DropReason.BAD_CRC)
+                return None
+        elif frame_crc(frame_id, data) != data[0]:
             self._drop(DropReason.BAD_CRC)
             return None
         c = data[1]
@@ -737,18 +1054,32 @@ class FrameChecker:
                 self._drop(DropReason.STALE)
                 return None
             lost = d - 1
-        raws = layout.unpack_checked(data)
-        if raws is None:
-            self._drop(DropReason.OUT_OF_RANGE)
-            return None
-        msg = self.codec.decode_raws(layout, raws)
+        if fast:
+            if status != _FAST_OK:
+                self._drop(DropReason.OUT_OF_RANGE)
+                return None
+            msg = self.codec.decode_checked(layout, raws_np, num, flags)
+        else:
+            raws = layout.unpack_checked(data)
+            if raws is None:
+                self._drop(DropReason.OUT_OF_RANGE)
+                return None
+            msg = self.codec.decode_raws(layout, raws)
         if lost:
             self._drop(DropReason.LOST, lost)
         self._last_counter[frame_id] = c
         self._last_t[frame_id] = t_s
         self._timed_out[frame_id] = False
         self.accepted += 1
-        return Accepted(msg, c, lost, frame_id, layout.name)
+        # = Accepted(msg, c, lost, frame_id, layout.name), without the frozen dataclass' setattr per field
+        acc = object.__new__(Accepted)
+        d = acc.__dict__
+        d["message"] = msg
+        d["counter"] = c
+        d["lost"] = lost
+        d["frame_id"] = frame_id
+        d["name"] = layout.name
+        return acc
 
 
 __all__ = [

@@ -94,7 +94,7 @@ class SupplyParams:
 
     p_supply_gauge_pa: float = 8.0e5
     reservoir_volume_m3: float = 0.3
-    compressor_max_flow_kg_s: float = 0.012
+    compressor_max_flow_kg_s: float = 0.04
     compressor_band_pa: float = 2.0e4
     line_c_m3_per_spa: float = 6.0e-7
     line_b_critical: float = 0.30

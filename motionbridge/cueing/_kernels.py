@@ -1,0 +1,551 @@
+"""Compiled (numba) hot path of one cueing tick: :meth:`MotionCueing.step` at a few microseconds.
+
+The readable implementation is the reference: :mod:`motionbridge.cueing.mca` (inputs, stacked
+filters, fade, tilt limiter, workspace limiter and stroke guard), :mod:`motionbridge.cueing.limiter`
+(:class:`AxisLimiter`, the braking manoeuvre, viability, :class:`StrokeGuard`),
+:mod:`motionbridge.cueing.fade` and :mod:`motionbridge.cueing.scaling`. This module is a line-by-line
+port of that code to scalar loops over flat float64 arrays (same formulas, same order of the
+operations, same branches; its matrix-vector products are ``np.dot``, numpy's BLAS, as the reference's
+``@``), so that one tick costs no Python objects; ``tests/test_cueing_kernels.py``
+checks the two against each other on long random, aggressive, fading and stroke-braking input
+sequences (outputs equal to ~1e-12, counters equal). Nothing here is new mathematics: every
+docstring names the reference function it follows, whose docstring cites the paper.
+
+Flat layouts (built by ``mca._CompiledState`` from the pipeline's own objects):
+
+* ``lim_p`` (8, LP_N): per limiter (rows 0-5 the workspace axes x, y, z, phi, theta, psi, rows 6-7
+  the tilt limiters roll, pitch) its :class:`AxisLimits`, :class:`TrackingGains` and step constants;
+* ``lim_s`` (8, LS_N): per limiter the error state and the scratch values that
+  :meth:`AxisLimiter.propose` keeps for :meth:`AxisLimiter.commit`;
+* ``counts`` (C_N,) int64: the safeguards' counters (see the ``C_*`` offsets);
+* ``guard`` (7, 9): per cylinder base joint (B), top joint (C), |top joint|, usable length range.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from motionbridge.conventions import G0_MPS2
+
+# ---------------------------------------------------------------- layouts
+# lim_p columns
+LP_P_LO, LP_P_HI, LP_V_MAX, LP_A_MAX, LP_J_MAX, LP_J_BRAKE = 0, 1, 2, 3, 4, 5
+LP_K_P, LP_K_V, LP_K_A, LP_DT, LP_G1, LP_G2, LP_G3, LP_TOL_P, LP_TOL_V = 6, 7, 8, 9, 10, 11, 12, 13, 14
+LP_N = 15
+# lim_s columns: error (e, e', e''), desired acceleration now, and propose's scratch
+LS_E, LS_EV, LS_EA, LS_D_A, LS_D_A_NEXT, LS_ABSORBED, LS_STEP, LS_D_A0 = 0, 1, 2, 3, 4, 5, 6, 7
+LS_N = 8
+# counts
+C_WORKSPACE = 0  # 6: ticks each workspace axis acted
+C_TILT = 6  # 2: ticks each tilt limiter acted (roll, pitch)
+C_ANY = 8  # ticks any workspace axis acted
+C_STROKE_BRAKING = 9
+C_STROKE_INFEASIBLE = 10
+C_INFEASIBLE = 11  # 8: infeasible ticks per limiter (AxisLimiter.infeasible)
+C_ACTED = 19  # 8: AxisLimiter.acted per limiter
+C_N = 27
+# status codes of cueing_step
+OK, BAD_INPUT, SINGULAR_PITCH, BAD_OUTPUT = 0, 1, 2, 3
+
+_G0 = float(G0_MPS2)
+
+
+# ---------------------------------------------------------------- small pieces
+@njit(cache=True)
+def _sat(x, m):
+    """limiter._sat."""
+    return m if x > m else (-m if x < -m else x)
+
+
+@njit(cache=True)
+def _pmax(a, b):
+    """Python's max(a, b) for floats (the first of equals)."""
+    return b if b > a else a
+
+
+@njit(cache=True)
+def _pmin(a, b):
+    """Python's min(a, b) for floats (the first of equals)."""
+    return b if b < a else a
+
+
+@njit(cache=True)
+def scale(sc, k, x):
+    """ChannelScaling.__call__ of channel k; ``sc[k]`` = (input_max, output_max, c1, c2, c3)."""
+    a = abs(x)
+    if a >= sc[k, 0]:
+        y = sc[k, 1]
+    else:
+        y = ((sc[k, 4] * a + sc[k, 3]) * a + sc[k, 2]) * a
+    if x != 0.0:
+        return math.copysign(y, x)
+    return 0.0
+
+
+@njit(cache=True)
+def euler_R(phi, theta, psi, R):
+    """conventions.R_from_euler into R (3, 3)."""
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    R[0, 0] = ct * cp
+    R[0, 1] = sf * st * cp - cf * sp
+    R[0, 2] = cf * st * cp + sf * sp
+    R[1, 0] = ct * sp
+    R[1, 1] = sf * st * sp + cf * cp
+    R[1, 2] = cf * st * sp - sf * cp
+    R[2, 0] = -st
+    R[2, 1] = sf * ct
+    R[2, 2] = cf * ct
+
+
+@njit(cache=True)
+def braking_peak(p, v, a, jb, ab):
+    """limiter.braking_peak."""
+    sigma = v + a * abs(a) / (2.0 * jb)
+    if sigma <= 0.0:
+        if v <= 0.0:
+            return p
+        disc = _pmax(a * a - 2.0 * jb * v, 0.0)
+        t = (-a - math.sqrt(disc)) / jb
+        return p + t * (v + t * (0.5 * a + t * jb / 6.0))
+    am = -math.sqrt(0.5 * (a * a + 2.0 * jb * v))
+    if am >= -ab:
+        t1 = (a - am) / jb
+        tc = 0.0
+    else:
+        am = -ab
+        t1 = (a + ab) / jb
+        tc = -1.0
+    p1 = p + t1 * (v + t1 * (0.5 * a - t1 * jb / 6.0))
+    v1 = v + t1 * (a - 0.5 * jb * t1)
+    if tc < 0.0:
+        tc = _pmax((v1 - ab * ab / (2.0 * jb)) / ab, 0.0)
+    p2 = p1 + tc * (v1 + 0.5 * am * tc)
+    v2 = v1 + am * tc
+    t3 = -am / jb
+    p3 = p2 + t3 * (v2 + t3 * (0.5 * am + t3 * jb / 6.0))
+    return _pmax(p, p3)
+
+
+@njit(cache=True)
+def braking_trough(p, v, a, jb, ab):
+    """limiter.braking_trough."""
+    return -braking_peak(-p, -v, -a, jb, ab)
+
+
+@njit(cache=True)
+def viable_upper(p_hi, v_max, a_max, jb, p, v, a):
+    """limiter.viable_upper."""
+    if a > a_max:
+        return False
+    if v + (a * a / (2.0 * jb) if a > 0.0 else 0.0) > v_max:
+        return False
+    if p_hi == math.inf:
+        return True
+    return braking_peak(p, v, a, jb, a_max) <= p_hi
+
+
+@njit(cache=True)
+def viable_lower(p_lo, v_max, a_max, jb, p, v, a):
+    """limiter.viable_lower."""
+    if a < -a_max:
+        return False
+    if v - (a * a / (2.0 * jb) if a < 0.0 else 0.0) < -v_max:
+        return False
+    if p_lo == -math.inf:
+        return True
+    return braking_trough(p, v, a, jb, a_max) >= p_lo
+
+
+@njit(cache=True)
+def nominal_jerk(lp, e, ev, ea):
+    """AxisLimiter.nominal_jerk (``lp`` one row of ``lim_p``)."""
+    v_ref = -_sat(lp[LP_K_P] * e, 0.5 * lp[LP_V_MAX])
+    a_ref = _sat(lp[LP_K_V] * (v_ref - ev), 0.5 * lp[LP_A_MAX])
+    return _sat(lp[LP_K_A] * (a_ref - ea), lp[LP_J_BRAKE])
+
+
+@njit(cache=True)
+def propose(lp, ls, dn_p, dn_v, dn_a, d_jerk, narrow, p_lo, p_hi, d_now_a, nxt):
+    """AxisLimiter.propose with ``d_now_a`` given; ``narrow`` applies ``p_lo``/``p_hi`` (braking mode).
+
+    Writes the next state into ``nxt`` (3,) and the scratch into ``ls``; returns (j, acted, feasible).
+    """
+    dt = lp[LP_DT]
+    e, ev, ea = ls[LS_E], ls[LS_EV], ls[LS_EA]
+    d_a0 = d_now_a
+    step = d_a0 - ls[LS_D_A]
+    ls[LS_STEP] = step
+    ls[LS_D_A0] = d_a0
+    ea = ea - step
+    da = dn_a - d_a0
+    cap = lp[LP_J_MAX] * dt
+    absorbed = 0.0
+    if da > cap:
+        absorbed = da - cap
+    elif da < -cap:
+        absorbed = da + cap
+    jab = -absorbed / dt
+    ls[LS_ABSORBED] = jab
+    ls[LS_D_A_NEXT] = dn_a
+    g1, g2, g3 = lp[LP_G1], lp[LP_G2], lp[LP_G3]
+    bp = dn_p + e + dt * ev + 0.5 * dt * dt * ea + g1 * jab
+    bv = dn_v + ev + dt * ea + g2 * jab
+    ba = dn_a + ea + g3 * jab
+    ea = ea - absorbed
+    hi = lp[LP_P_HI]
+    lo = lp[LP_P_LO]
+    if narrow:
+        hi = _pmin(hi, p_hi)
+        lo = _pmax(lo, p_lo)
+    vm, am, jb = lp[LP_V_MAX], lp[LP_A_MAX], lp[LP_J_BRAKE]
+    j = nominal_jerk(lp, e, ev, ea)
+    if absorbed != 0.0:
+        j = _sat(j, lp[LP_J_MAX])
+    up = viable_upper(hi, vm, am, jb, bp + g1 * j, bv + g2 * j, ba + g3 * j)
+    low = viable_lower(lo, vm, am, jb, bp + g1 * j, bv + g2 * j, ba + g3 * j)
+    if up and low:
+        nxt[0] = bp + g1 * j
+        nxt[1] = bv + g2 * j
+        nxt[2] = ba + g3 * j
+        return j, absorbed != 0.0, True
+    js = 2.0 * lp[LP_J_MAX] + abs(d_jerk) + abs(j) + (abs(ba) + am) / dt
+    j_min = _pmax(-js, (-am - ba) / g3)
+    j_max = _pmin(js, (am - ba) / g3)
+    if j_min > j_max:
+        j = j_min if ba > 0.0 else j_max
+    elif not up:
+        a_j, b_j = j_min, _pmin(_pmax(j, j_min), j_max)
+        if viable_upper(hi, vm, am, jb, bp + g1 * b_j, bv + g2 * b_j, ba + g3 * b_j):
+            a_j = b_j
+        elif viable_upper(hi, vm, am, jb, bp + g1 * a_j, bv + g2 * a_j, ba + g3 * a_j):
+            for _ in range(40):
+                mid = 0.5 * (a_j + b_j)
+                if viable_upper(hi, vm, am, jb, bp + g1 * mid, bv + g2 * mid, ba + g3 * mid):
+                    a_j = mid
+                else:
+                    b_j = mid
+        j = a_j
+    else:
+        a_j, b_j = _pmin(_pmax(j, j_min), j_max), j_max
+        if viable_lower(lo, vm, am, jb, bp + g1 * a_j, bv + g2 * a_j, ba + g3 * a_j):
+            b_j = a_j
+        elif viable_lower(lo, vm, am, jb, bp + g1 * b_j, bv + g2 * b_j, ba + g3 * b_j):
+            for _ in range(40):
+                mid = 0.5 * (a_j + b_j)
+                if viable_lower(lo, vm, am, jb, bp + g1 * mid, bv + g2 * mid, ba + g3 * mid):
+                    b_j = mid
+                else:
+                    a_j = mid
+        j = b_j
+    n0 = bp + g1 * j
+    n1 = bv + g2 * j
+    n2 = ba + g3 * j
+    nxt[0] = n0
+    nxt[1] = n1
+    nxt[2] = n2
+    tol_p, tol_v = lp[LP_TOL_P], lp[LP_TOL_V]
+    ok = (viable_upper(hi + tol_p, vm + tol_v, am + 1e-9, jb, n0, n1, n2)
+          and viable_lower(lo - tol_p, vm + tol_v, am + 1e-9, jb, n0, n1, n2))
+    return j, True, ok
+
+
+@njit(cache=True)
+def tick_jerk(lp, ls, j, d_next_a):
+    """AxisLimiter.tick_jerk."""
+    return (d_next_a - ls[LS_D_A0]) / lp[LP_DT] + ls[LS_ABSORBED] + j
+
+
+@njit(cache=True)
+def commit(lp, ls, counts, k, j, acted, feasible):
+    """AxisLimiter.commit of limiter ``k``."""
+    dt = lp[LP_DT]
+    e, ev, ea = ls[LS_E], ls[LS_EV], ls[LS_EA] - ls[LS_STEP]
+    ls[LS_D_A] = ls[LS_D_A_NEXT]
+    g1, g2, g3 = lp[LP_G1], lp[LP_G2], lp[LP_G3]
+    j = j + ls[LS_ABSORBED]
+    ls[LS_E] = e + dt * ev + 0.5 * dt * dt * ea + g1 * j
+    ls[LS_EV] = ev + dt * ea + g2 * j
+    ls[LS_EA] = ea + g3 * j
+    if acted:
+        counts[C_ACTED + k] += 1
+    if not feasible:
+        counts[C_INFEASIBLE + k] += 1
+
+
+@njit(cache=True)
+def box_margin(guard, neutral, lo, hi):
+    """StrokeGuard.box_margin_m of the box [neutral + lo, neutral + hi]. ``guard`` (7, 9): base joint,
+    top joint, |top joint|, shortest and longest usable length per cylinder."""
+    c = np.empty(6)
+    w = np.empty(6)
+    for i in range(6):
+        a = neutral[i] + lo[i]
+        b = neutral[i] + hi[i]
+        c[i] = 0.5 * (a + b)
+        w[i] = 0.5 * (b - a)
+    R = np.empty((3, 3))
+    euler_R(c[3], c[4], c[5], R)
+    # StrokeGuard.lengths: l = x[:3] + top @ R.T - base (BLAS, as the reference), |l| per row
+    tr = np.dot(np.ascontiguousarray(guard[:, 3:6]), R.T)
+    wt = w[0] + w[1] + w[2]
+    wr = w[3] + w[4] + w[5]
+    m_lo = math.inf
+    m_hi = math.inf
+    for i in range(7):
+        l0 = (c[0] + tr[i, 0]) - guard[i, 0]
+        l1 = (c[1] + tr[i, 1]) - guard[i, 1]
+        l2 = (c[2] + tr[i, 2]) - guard[i, 2]
+        # the summation order of numpy's einsum("ij,ij->i") over three columns: (0 + 2) + 1
+        L = math.sqrt((l0 * l0 + l2 * l2) + l1 * l1)
+        bound = wt + guard[i, 6] * wr
+        m_lo = _pmin(m_lo, L - bound - guard[i, 7])
+        m_hi = _pmin(m_hi, guard[i, 8] - L - bound)
+    return _pmin(m_lo, m_hi)
+
+
+@njit(cache=True)
+def fade_state(coef, fact, t0, T, target, t, g):
+    """Fade.state at ``t`` into g (4,); ``fact[n]`` = n! (the reference's c[n] * n! / (n - k)!)."""
+    tau = t - t0
+    if tau >= T:
+        g[0] = target
+        g[1] = 0.0
+        g[2] = 0.0
+        g[3] = 0.0
+        return
+    tau = _pmax(tau, 0.0)
+    for k in range(4):
+        s = 0.0
+        for n in range(7, k - 1, -1):
+            s = s * tau + coef[n] * fact[n] / fact[n - k]
+        g[k] = s
+
+
+# ---------------------------------------------------------------- one tick
+@njit(cache=True)
+def filter_inputs(f, w, w1, beta_A, neutral, ref_s, sc, euler_transform, u):
+    """MotionCueing.inputs: the eight filter inputs (6 axes, 2 tilt) into ``u``; status OK or
+    SINGULAR_PITCH (the Euler-rate transform at the platform's attitude, as conventions._check_pitch).
+    The matrix-vector products are ``np.dot`` (BLAS), as the reference's ``@``."""
+    R = np.empty((3, 3))
+    euler_R(beta_A[0], beta_A[1], beta_A[2], R)
+    g = np.zeros(3)
+    g[2] = _G0
+    a_B = f + np.dot(R.T, g)
+    a_sc = np.empty(3)
+    for i in range(3):
+        a_sc[i] = scale(sc, i, a_B[i])
+    phi = neutral[3] + ref_s[0, 3]
+    theta = neutral[4] + ref_s[0, 4]
+    psi = neutral[5] + ref_s[0, 5]
+    RS = np.empty((3, 3))
+    euler_R(phi, theta, psi, RS)
+    a_I = np.dot(RS, a_sc)
+    if euler_transform:
+        if not math.isfinite(theta) or abs(math.cos(theta)) < 1e-6:
+            return SINGULAR_PITCH
+        dphi, dtheta = ref_s[1, 3], ref_s[1, 4]
+        cf, sf = math.cos(phi), math.sin(phi)
+        ct, st, tt = math.cos(theta), math.sin(theta), math.tan(theta)
+        sec2 = 1.0 + tt * tt
+        Td1 = np.zeros((3, 3))  # conventions.T_euler_d1
+        Td1[0, 1] = sf * sec2 * dtheta + cf * tt * dphi
+        Td1[0, 2] = cf * sec2 * dtheta - sf * tt * dphi
+        Td1[1, 1] = -sf * dphi
+        Td1[1, 2] = -cf * dphi
+        Td1[2, 1] = cf * dphi / ct + sf * st * dtheta / ct**2
+        Td1[2, 2] = cf * st * dtheta / ct**2 - sf * dphi / ct
+        T = np.zeros((3, 3))  # conventions.T_euler
+        T[0, 0] = 1.0
+        T[0, 1] = sf * tt
+        T[0, 2] = cf * tt
+        T[1, 1] = cf
+        T[1, 2] = -sf
+        T[2, 1] = sf / ct
+        T[2, 2] = cf / ct
+        beta_dd = np.dot(Td1, w) + np.dot(T, w1)
+        bd0, bd1, bd2 = beta_dd[0], beta_dd[1], beta_dd[2]
+    else:
+        bd0, bd1, bd2 = w1[0], w1[1], w1[2]
+    for i in range(3):
+        u[i] = a_I[i]
+    u[3] = scale(sc, 3, bd0)
+    u[4] = scale(sc, 4, bd1)
+    u[5] = scale(sc, 5, bd2)
+    u[6] = -scale(sc, 1, f[1])
+    u[7] = scale(sc, 0, f[0])
+    return OK
+
+
+@njit(cache=True)
+def _finite3(a):
+    return a.shape[0] == 3 and math.isfinite(a[0]) and math.isfinite(a[1]) and math.isfinite(a[2])
+
+
+@njit(cache=True)
+def cueing_step(inp, neutral, sc, euler_transform,
+                Ad, Bd, C, D, z,
+                coef, fact, fade_t0, fade_T, fade_target, t_now, t_next,
+                lim_p, lim_s, ref_s, tilt_s, box, guard, has_guard, counts, out):
+    """One MotionCueing.step (reference: ``MotionCueing._step_reference``).
+
+    Input ``inp`` (4, 3): rows f_pilot_B_mps2, omega_B_radps, omega_d1_B_radps2, euler_rad; parameters
+    neutral (6,), scaling ``sc`` (6, 5), the stacked filter
+    (Ad, Bd, C, D), fade polynomial ``coef`` (8,) and its timing, ``lim_p``, ``guard``; state (updated
+    in place) the filter state ``z``, ``lim_s``, the reference offsets ``ref_s`` (3, 6), the rate-limited
+    tilt ``tilt_s`` (3, 2), the stroke guard's box (2, 6) and ``counts``. ``out`` (4, 6) receives the
+    reference of this tick (absolute pose, x', x'', tick-mean jerk). Returns a status: OK, BAD_INPUT
+    (non-finite input; nothing changed), SINGULAR_PITCH (nothing changed), BAD_OUTPUT (a non-finite
+    reference; the filter and limiter state advanced, the reference state did not, as in the reference
+    path, whose PoseReference refuses it).
+    """
+    if inp.shape[0] != 4 or inp.shape[1] != 3:
+        return BAD_INPUT
+    f, w, w1, beta_A = inp[0], inp[1], inp[2], inp[3]
+    if not (_finite3(f) and _finite3(w) and _finite3(w1) and _finite3(beta_A)):
+        return BAD_INPUT
+    m = Bd.shape[1]
+    n = Ad.shape[0]
+    u = np.empty(m)
+    st = filter_inputs(f, w, w1, beta_A, neutral, ref_s, sc, euler_transform, u)
+    if st != OK:
+        return st
+    # ---- stacked filters (_Filters.step): now = C z + D u; z <- Ad z + Bd u; next = C z + D u
+    Du = np.dot(D, u)
+    now_flat = np.dot(C, z) + Du
+    z_new = np.dot(Ad, z) + np.dot(Bd, u)
+    for i in range(n):
+        z[i] = z_new[i]
+    nxt_flat = np.dot(C, z) + Du
+    now = np.empty((4, m))
+    nxt = np.empty((3, m))
+    for k in range(m):
+        for r in range(4):
+            now[r, k] = now_flat[4 * k + r]
+        for r in range(3):
+            nxt[r, k] = nxt_flat[4 * k + r]
+    # ---- fade (product rule, fade.faded), only while the gain is not exactly 1
+    gn = np.empty(4)
+    gx = np.empty(4)
+    fade_state(coef, fact, fade_t0, fade_T, fade_target, t_now, gn)
+    fade_state(coef, fact, fade_t0, fade_T, fade_target, t_next, gx)
+    if (gn[0] != 1.0 or gx[0] != 1.0 or gn[1] != 0.0 or gn[2] != 0.0 or gn[3] != 0.0
+            or gx[1] != 0.0 or gx[2] != 0.0 or gx[3] != 0.0):
+        for k in range(m):
+            d0, d1, d2, d3 = now[0, k], now[1, k], now[2, k], now[3, k]
+            now[0, k] = gn[0] * d0
+            now[1, k] = gn[1] * d0 + gn[0] * d1
+            now[2, k] = gn[2] * d0 + 2.0 * gn[1] * d1 + gn[0] * d2
+            now[3, k] = gn[3] * d0 + 3.0 * gn[2] * d1 + 3.0 * gn[1] * d2 + gn[0] * d3
+            d0, d1, d2 = nxt[0, k], nxt[1, k], nxt[2, k]
+            nxt[0, k] = gx[0] * d0
+            nxt[1, k] = gx[1] * d0 + gx[0] * d1
+            nxt[2, k] = gx[2] * d0 + 2.0 * gx[1] * d1 + gx[0] * d2
+    # ---- tilt rate limit (limiters 6, 7), then tilt joins roll (axis 3) and pitch (axis 4)
+    tilt_next = np.empty((3, 2))
+    tilt_jerk = np.empty(2)
+    tmp = np.empty(3)
+    for k in range(2):
+        c = 6 + k
+        lp = lim_p[c]
+        ls = lim_s[c]
+        j, acted, ok = propose(lp, ls, nxt[0, c], nxt[1, c], nxt[2, c], now[3, c], False, 0.0, 0.0,
+                               now[2, c], tmp)
+        tilt_jerk[k] = tick_jerk(lp, ls, j, nxt[2, c])
+        commit(lp, ls, counts, c, j, acted, ok)
+        if acted:
+            counts[C_TILT + k] += 1
+        tilt_next[0, k] = tmp[0]
+        tilt_next[1, k] = tmp[1]
+        tilt_next[2, k] = tmp[2]
+    d_next = np.empty((3, 6))
+    for r in range(3):
+        for k in range(6):
+            d_next[r, k] = nxt[r, k]
+    d_jerk = np.empty(6)
+    d_now_a = np.empty(6)
+    for k in range(6):
+        d_jerk[k] = now[3, k]
+        d_now_a[k] = now[2, k]
+    for k in range(2):
+        for r in range(3):
+            d_next[r, 3 + k] += tilt_next[r, k]
+        d_jerk[3 + k] += tilt_jerk[k]
+        d_now_a[3 + k] += tilt_s[2, k]
+    # ---- workspace limiter and stroke guard (ReferenceLimiter.step)
+    new = np.empty((3, 6))
+    js = np.empty(6)
+    acts = np.zeros(6, dtype=np.bool_)
+    oks = np.zeros(6, dtype=np.bool_)
+    for k in range(6):
+        js[k], acts[k], oks[k] = propose(lim_p[k], lim_s[k], d_next[0, k], d_next[1, k], d_next[2, k],
+                                         d_jerk[k], False, 0.0, 0.0, d_now_a[k], tmp)
+        new[0, k] = tmp[0]
+        new[1, k] = tmp[1]
+        new[2, k] = tmp[2]
+    if has_guard:
+        lo = np.empty(6)
+        hi = np.empty(6)
+        for k in range(6):
+            jb, am = lim_p[k, LP_J_BRAKE], lim_p[k, LP_A_MAX]
+            lo[k] = braking_trough(new[0, k], new[1, k], new[2, k], jb, am)
+            hi[k] = braking_peak(new[0, k], new[1, k], new[2, k], jb, am)
+        if box_margin(guard, neutral, lo, hi) < 0.0:
+            counts[C_STROKE_BRAKING] += 1
+            for k in range(6):
+                js[k], _, oks[k] = propose(lim_p[k], lim_s[k], d_next[0, k], d_next[1, k], d_next[2, k],
+                                           d_jerk[k], True, box[0, k], box[1, k], d_now_a[k], tmp)
+                acts[k] = True
+                new[0, k] = tmp[0]
+                new[1, k] = tmp[1]
+                new[2, k] = tmp[2]
+            for k in range(6):
+                jb, am = lim_p[k, LP_J_BRAKE], lim_p[k, LP_A_MAX]
+                lo[k] = braking_trough(new[0, k], new[1, k], new[2, k], jb, am)
+                hi[k] = braking_peak(new[0, k], new[1, k], new[2, k], jb, am)
+            if box_margin(guard, neutral, lo, hi) < -1e-5:
+                counts[C_STROKE_INFEASIBLE] += 1
+        for k in range(6):
+            box[0, k] = lo[k]
+            box[1, k] = hi[k]
+    jerk = np.empty(6)
+    any_acted = False
+    for k in range(6):
+        jerk[k] = tick_jerk(lim_p[k], lim_s[k], js[k], d_next[2, k])
+        commit(lim_p[k], lim_s[k], counts, k, js[k], acts[k], oks[k])
+        if acts[k]:
+            counts[C_WORKSPACE + k] += 1
+            any_acted = True
+    if any_acted:
+        counts[C_ANY] += 1
+    # ---- the reference of this tick (the current state and this tick's jerk), then advance
+    finite = True
+    for k in range(6):
+        out[0, k] = neutral[k] + ref_s[0, k]
+        out[1, k] = ref_s[1, k]
+        out[2, k] = ref_s[2, k]
+        out[3, k] = jerk[k]
+        for r in range(4):
+            if not math.isfinite(out[r, k]):
+                finite = False
+    if not finite:
+        return BAD_OUTPUT
+    for r in range(3):
+        for k in range(6):
+            ref_s[r, k] = new[r, k]
+        for k in range(2):
+            tilt_s[r, k] = tilt_next[r, k]
+    return OK
+
+
+def factorial_table() -> np.ndarray:
+    """n! for n = 0..7 as floats (the fade's derivative factors n! / (n - k)! are ratios of it)."""
+    return np.array([float(math.factorial(n)) for n in range(8)])
+
+
+__all__ = ["cueing_step", "factorial_table", "LP_N", "LS_N", "C_N"]
