@@ -4,6 +4,16 @@ States (DESIGN section 5): off -> pressurising -> parked -> raising -> neutral -
 parking -> parked; any fault -> fault_descent -> parked (latched until ``reset``); e-stop from
 anywhere -> estop (a controlled descent, then held parked until ``reset``).
 
+Open-loop descent (issue 8, docs/safety.md): a fault that leaves no trustworthy position feedback
+(``fault(..., open_loop=True)``: sensor stream lost, more than one encoder stuck, bus-off, the valve
+node timed out) sets :attr:`Supervisor.open_loop`; the bridge then sends no valve commands at all and
+the valve node runs its own descent on its own encoders (:meth:`motionbridge.monitors.Monitors.valve_override`,
+:class:`motionbridge.io.plant_node.LocalDescent`). It ends when the monitors see the platform landed
+(:meth:`Supervisor.open_loop_landed`) or after its time bound (``open_loop_max_s``, shortened by
+:meth:`Supervisor.bound_open_loop` to the node's own path duration); the pose reference is then
+unknown, so :attr:`Supervisor.rehome_pending` stays set (``raise`` refused) until
+:meth:`Supervisor.rehome` takes the measured pose.
+
 Every transition is logged with its reason. The pose reference handed to the controllers is always
 C3 (position, velocity, acceleration and jerk continuous): transitions start from the reference's
 current state (x, x', x'', x''') with a C3 stop and then a :class:`~motionbridge.platform.trajectory.Hermite7`
@@ -162,6 +172,10 @@ class Supervisor:
         self._pending: str | None = None  # "park" while the cueing fades out
         self._supply_ok_since: float | None = None
         self.refused: list[tuple[float, str, str]] = []
+        self.open_loop = False  # no position feedback: the valve node's own descent
+        self.open_loop_max_s = 12.0
+        self._open_loop_until: float | None = None
+        self.rehome_pending = False
 
     # ------------------------------------------------------------------ inputs
     def _go(self, t_s: float, new: State, reason: str) -> None:
@@ -181,6 +195,11 @@ class Supervisor:
         self._ref = (pose.copy(), np.zeros(6), np.zeros(6), np.zeros(6))
         self._go(t_s, State.PRESSURISING, "power-up")
 
+    def found_at(self, pose) -> None:
+        """While pressurising: the measured pose the platform rests at (the first move starts there)."""
+        if self.state in (State.OFF, State.PRESSURISING):
+            self._ref = (np.asarray(pose, dtype=float).copy(), np.zeros(6), np.zeros(6), np.zeros(6))
+
     def command(self, kind: str, t_s: float) -> str | None:
         """Apply an operator command; returns None if accepted, else the reason it was refused."""
         if kind not in ALLOWED[self.state]:
@@ -192,6 +211,8 @@ class Supervisor:
         elif kind == "raise":
             if self.faults:
                 return self._refuse(t_s, kind, f"faults latched: {', '.join(self.faults)}; reset first")
+            if self.rehome_pending:
+                return self._refuse(t_s, kind, "pose unknown after an open-loop descent: waiting for valid sensors")
             self._plan(t_s, self.geom.neutral_pose, "move")
             self._go(t_s, State.RAISING, "operator: raise")
         elif kind == "engage":
@@ -204,6 +225,8 @@ class Supervisor:
                 self._plan(t_s, self.park, "move")
                 self._go(t_s, State.PARKING, "operator: park")
         elif kind == "reset":
+            if self.open_loop:
+                return self._refuse(t_s, kind, "the open-loop descent is still under way")
             cleared = ", ".join(self.faults) or "nothing"
             self.faults.clear()
             self._go(t_s, State.PARKED, f"operator: reset (cleared {cleared})")
@@ -218,13 +241,27 @@ class Supervisor:
             self._go(t_s, State.ESTOP, reason)
             return
         self._pending = None
+        if self.open_loop:  # no position feedback: the node's descent continues
+            self._go(t_s, State.ESTOP, reason + " (open-loop descent continues)")
+            return
         self._plan(t_s, self.park, "descent")
         self._go(t_s, State.ESTOP, reason)
 
-    def fault(self, name: str, detail: str, t_s: float) -> None:
-        """A monitor reports a fault: latch it and descend (once) from wherever the platform is."""
+    def fault(self, name: str, detail: str, t_s: float, open_loop: bool = False) -> None:
+        """A monitor reports a fault: latch it and descend (once) from wherever the platform is.
+        ``open_loop``: position feedback is lost, the descent (or the one under way) goes open loop."""
         first = name not in self.faults
         self.faults[name] = detail
+        if open_loop and not self.open_loop and self.state not in (State.OFF, State.PRESSURISING) and \
+                not (self.state is State.PARKED and self.rehome_pending):
+            if self.state in (State.FAULT_DESCENT, State.ESTOP):
+                self.log.append(Transition(t_s, self.state.value, self.state.value,
+                                           f"fault {name}: {detail}; descent continues open loop (the node's own descent)"))
+            self._start_open_loop(t_s)
+            if self.state is State.PARKED:
+                self.log.append(Transition(t_s, "parked", "fault_descent", f"fault {name}: {detail}"))
+                self.state = State.FAULT_DESCENT
+                return
         if self.state in (State.FAULT_DESCENT, State.ESTOP):
             return
         if self.state in (State.OFF, State.PRESSURISING, State.PARKED):
@@ -232,8 +269,43 @@ class Supervisor:
                 self.log.append(Transition(t_s, self.state.value, self.state.value, f"fault {name}: {detail}"))
             return
         self._pending = None
+        if self.open_loop:
+            self._go(t_s, State.FAULT_DESCENT, f"fault {name}: {detail}; open-loop descent (the node's own descent)")
+            return
         self._plan(t_s, self.park, "descent")
         self._go(t_s, State.FAULT_DESCENT, f"fault {name}: {detail}")
+
+    def _start_open_loop(self, t_s: float) -> None:
+        self.open_loop = True
+        self.rehome_pending = True
+        self._move = None
+        self._open_loop_until = t_s + self.open_loop_max_s
+
+    def bound_open_loop(self, t_until_s: float) -> None:
+        """Shorten the open-loop descent's time bound to ``t_until_s`` (the monitors' estimate of how
+        long the valve node's own descent takes from where the platform was); never lengthens it."""
+        if self.open_loop and self._open_loop_until is not None:
+            self._open_loop_until = min(self._open_loop_until, float(t_until_s))
+
+    def open_loop_landed(self, t_s: float, reason: str) -> None:
+        """The monitors saw the platform come to rest on its stops: the open-loop descent is over."""
+        if self.open_loop:
+            self._end_open_loop(t_s, reason)
+
+    def _end_open_loop(self, t_s: float, reason: str) -> None:
+        self.open_loop = False
+        self._open_loop_until = None
+        if self.state is State.FAULT_DESCENT:
+            self._go(t_s, State.PARKED, f"open-loop descent complete: {reason}; faults latched: " + ", ".join(self.faults))
+        else:
+            self.log.append(Transition(t_s, self.state.value, self.state.value, f"open-loop descent complete: {reason}"))
+
+    def rehome(self, pose) -> None:
+        """Take the measured ``pose`` as the reference after an open-loop descent (valid sensors again)."""
+        if self.open_loop or self.state not in (State.PARKED, State.ESTOP):
+            return
+        self._ref = (np.asarray(pose, dtype=float).copy(), np.zeros(6), np.zeros(6), np.zeros(6))
+        self.rehome_pending = False
 
     def warn(self, name: str, detail: str | None) -> None:
         """Set (detail) or clear (None) a warning: shown, no state change (joystick lost, ...)."""
@@ -247,12 +319,22 @@ class Supervisor:
              supply_gauge_pa: float | None = None, sensors_ok: bool = True) -> SupervisorOutput:
         p = self.params
         st = self.state
+        if self.open_loop and self._open_loop_until is not None and t_s >= self._open_loop_until:
+            self._end_open_loop(t_s, f"time bound {self.open_loop_max_s:g} s elapsed")
+            st = self.state
         if st is State.PRESSURISING:
             if supply_gauge_pa is not None and supply_gauge_pa >= p.supply_ok_gauge_pa and sensors_ok:
                 if self._supply_ok_since is None:
                     self._supply_ok_since = t_s
                 if t_s - self._supply_ok_since >= p.pressurise_settle_s:
-                    self._go(t_s, State.PARKED, f"supply at {supply_gauge_pa / 1e5:.2f} bar gauge, sensors valid")
+                    x0 = self._ref[0]
+                    if np.max(np.abs(x0 - self.park)) > 5e-3:
+                        # the platform was not found parked at power-up: a bounded C3 move there first
+                        self._plan(t_s, self.park, "move")
+                        self._go(t_s, State.PARKING, f"supply at {supply_gauge_pa / 1e5:.2f} bar gauge; found "
+                                 f"at height {-x0[2]:.3f} m, not parked: moving to the park pose")
+                    else:
+                        self._go(t_s, State.PARKED, f"supply at {supply_gauge_pa / 1e5:.2f} bar gauge, sensors valid")
             else:
                 self._supply_ok_since = None
         elif st is State.RAISING and self._move is not None and self._move.done(t_s):
@@ -289,6 +371,8 @@ class Supervisor:
     @property
     def at_rest(self) -> bool:
         """Parked, or e-stopped with the e-stop descent finished (nothing moves)."""
+        if self.open_loop:
+            return False
         return self.state is State.PARKED or (self.state is State.ESTOP and self._move is None) or \
             self.state in (State.OFF, State.PRESSURISING)
 

@@ -59,7 +59,12 @@ def run(args) -> int:
     except (BusError, ValueError) as exc:
         raise UserError(str(exc)) from None
     try:
-        node = PlantNode(plant, bus, params)
+        from motionbridge.config import from_table, section
+        from motionbridge.supervisor import SupervisorParams, park_pose
+
+        sup = from_table(SupervisorParams, section(cfg, "supervisor"), "supervisor")
+        # a platform powers up resting in its park position
+        node = PlantNode(plant, bus, params, pose=park_pose(plant.geometry, sup.park_clearance_m))
         if not args.quiet:
             print(f"motionbridge plant: valve node on {bus_cfg.kind} {bus_cfg.channel!r}, tick {params.tick_s * 1e3:g} ms"
                   + (f", {args.duration:g} s" if args.duration else ", Ctrl-C to stop"), file=sys.stderr, flush=True)

@@ -26,6 +26,13 @@ States (:class:`~motionbridge.io.messages.NodeState`):
   cylinders hold roughly where they are (a slow sag through leakage). The controlled descent to
   the park position is the bridge supervisor's job, with a live stream; the node only makes sure
   nothing moves on stale commands. Each valve's ``Safe`` bit in the Sensors frame is set.
+* TIMEOUT is two-staged, like the substitute behaviour of a real I/O module's watchdog (issue 8,
+  docs/safety.md): valves centred for ``timeout_hold_s`` (20 ms: a short dropout rides through and
+  the bridge may resume), then the node's OWN descent on its own encoders and pressure sensors
+  (:class:`LocalDescent`: a C3 joint-space stop-then-move from the measured strokes and stroke rates
+  to the landed strokes, a force loop inside a PID per cylinder), so that an abandoned platform
+  comes down smoothly onto its stops instead of hanging in the air. The bridge hands over to it on
+  purpose whenever it has no feedback (it stops its command stream, :mod:`motionbridge.monitors`).
 """
 
 from __future__ import annotations
@@ -61,6 +68,21 @@ class NodeParams:
     heartbeat_period_s: float = 0.01
     resume_frames: int = 3
     seed: int = 0
+    timeout_hold_s: float = 0.02
+    descent_v_max_mps: float = 0.12
+    descent_a_max_mps2: float = 0.25
+    descent_j_max_mps3: float = 3.0
+    descent_stop_a_max_mps2: float = 1.0
+    descent_stop_j_max_mps3: float = 10.0
+    descent_kp_n_per_m: float = 2.0e4
+    descent_kd_n_s_per_m: float = 5.0e3
+    descent_ki_n_per_m_s: float = 2.0e4
+    descent_integral_max_n: float = 2000.0
+    descent_kf_outer_per_n: float = 4.0e-4
+    descent_kf_middle_per_n: float = 1.0e-4
+    descent_u_max: float = 0.5
+    descent_clearance_m: float = 0.0
+    descent_velocity_window_s: float = 0.01
 
     def __post_init__(self) -> None:
         check_range("tick_s", self.tick_s, 1e-4, 0.01)
@@ -68,11 +90,140 @@ class NodeParams:
         check_range("heartbeat_timeout_s", self.heartbeat_timeout_s, 2 * self.tick_s, 5.0)
         check_range("heartbeat_period_s", self.heartbeat_period_s, self.tick_s, 1.0)
         check_range("resume_frames", self.resume_frames, 1, 1000)
+        check_range("timeout_hold_s", self.timeout_hold_s, 0.0, 10.0)
+        check_range("descent_v_max_mps", self.descent_v_max_mps, 0.01, 0.5)
+        check_range("descent_a_max_mps2", self.descent_a_max_mps2, 0.01, 5.0)
+        check_range("descent_j_max_mps3", self.descent_j_max_mps3, 0.1, 100.0)
+        check_range("descent_stop_a_max_mps2", self.descent_stop_a_max_mps2, 0.01, 10.0)
+        check_range("descent_stop_j_max_mps3", self.descent_stop_j_max_mps3, 0.1, 1000.0)
+        check_range("descent_kp_n_per_m", self.descent_kp_n_per_m, 0.0, 1.0e7, lo_open=True)
+        check_range("descent_kd_n_s_per_m", self.descent_kd_n_s_per_m, 0.0, 1.0e6)
+        check_range("descent_ki_n_per_m_s", self.descent_ki_n_per_m_s, 0.0, 1.0e7)
+        check_range("descent_integral_max_n", self.descent_integral_max_n, 0.0, 1.0e5)
+        check_range("descent_kf_outer_per_n", self.descent_kf_outer_per_n, 0.0, 0.1, lo_open=True)
+        check_range("descent_kf_middle_per_n", self.descent_kf_middle_per_n, 0.0, 0.1, lo_open=True)
+        check_range("descent_u_max", self.descent_u_max, 0.01, 1.0)
+        check_range("descent_clearance_m", self.descent_clearance_m, 0.0, 0.2)
+        check_range("descent_velocity_window_s", self.descent_velocity_window_s, 2 * self.tick_s, 0.2)
         require(isinstance(self.seed, int) and self.seed >= 0, f"seed must be a non-negative integer, got {self.seed!r}")
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> "NodeParams":
         return from_table(cls, section(cfg, "can.node"), "can.node")
+
+
+def landed_strokes_m(geometry, clearance_m: float = 0.0) -> np.ndarray:
+    """The seven strokes of the neutral pose lowered until its shortest cylinder is ``clearance_m`` above
+    its retracted stop (0: touching it): where the node's local descent ends."""
+    from motionbridge.platform.kinematics import cylinder_references
+    from motionbridge.supervisor import park_pose
+
+    z = np.zeros(6)
+    return np.asarray(cylinder_references(geometry, park_pose(geometry, clearance_m), z, z, z).stroke_m, dtype=float)
+
+
+class LocalDescent:
+    """The valve node's own descent on its own sensors (issue 8, docs/safety.md), for when the bridge
+    has no feedback at all (its command stream is lost): pure logic, no I/O.
+
+    Reference: a C3 joint-space path (:func:`~motionbridge.platform.trajectory.plan_stop_then_move`
+    on the seven strokes): a stop from the measured strokes and stroke rates at the hand-over (the
+    reference neither jumps nor changes its velocity at once; bounds ``descent_stop_*``), then, from
+    rest, one septic move of all seven strokes together (a common duration: a straight line in joint
+    space) to ``target_m`` (the landed strokes) with every stroke rate <= ``descent_v_max_mps``,
+    acceleration <= ``descent_a_max_mps2`` and jerk <= ``descent_j_max_mps3``; then it holds the target.
+
+    Control, per cylinder (the node knows nothing of the platform's kinematics): a force loop inside a
+    joint-space PID. F_des,i = F_hold,i + Kp e_i + Kd e_i' + Ki int(e_i) (e = s_ref - s, the integral
+    clamped to ``descent_integral_max_n``), with F_hold the cylinder's force at the hand-over (its share
+    of the load); u_i = kf_i (F_des,i - F_i), F from the two chamber readings (eq 43), |u| <=
+    ``descent_u_max``. A proportional valve drives the force RATE (eq 42), so the force loop makes each
+    cylinder a force source; a PD law in joint space on a rigid body with its load compensated is stable
+    for any positive gains (the joint-space inertia is positive definite), so the seven decentralised
+    loops cannot excite the platform's coupled modes the way position-only loops on a flow valve do
+    (measured: a pitch-rate hand-over drove those into a growing 0.4 Hz oscillation). Kp = 4e4 N/m and
+    (defaults Kp = 2e4 N/m, Kd = 5e3 N s/m: the per-cylinder modes of 120 to 980 kg of joint-space
+    inertia at 0.7 to 2 Hz, well damped; tuned on the plant from rest and from a 0.2-0.3 rad/s pitch
+    rate or a 0.25 m/s heave rate at the hand-over: peak 10 Hz acceleration 0.4 to 2.1 m/s^2; half the
+    gain lets a pitch-rate hand-over diverge, twice the damping excites the valves' stick-slip)
+    and the integral (Ki = 2e4 N/(m s)) removes the offset of the load share.
+    """
+
+    def __init__(self, target_m, params: NodeParams, area1_m2, area2_m2, p_ambient_pa: float = 101325.0) -> None:
+        self.target_m = np.asarray(target_m, dtype=float).copy()
+        require(self.target_m.shape == (N_VALVES,) and np.all(np.isfinite(self.target_m)),
+                f"target strokes must be {N_VALVES} finite values, got {self.target_m.tolist()}")
+        self.area1_m2 = np.asarray(area1_m2, dtype=float).copy()
+        self.area2_m2 = np.asarray(area2_m2, dtype=float).copy()
+        require(self.area1_m2.shape == (N_VALVES,) and self.area2_m2.shape == (N_VALVES,),
+                "areas must have one value per cylinder")
+        self.p_ambient_pa = float(p_ambient_pa)
+        self.params = params
+        self.kf = np.array([params.descent_kf_outer_per_n] * 6 + [params.descent_kf_middle_per_n])
+        self.force_hold_n = np.zeros(N_VALVES)
+        self._integral = np.zeros(N_VALVES)
+        self._plan = None
+        self._t_last: float | None = None
+        self._zero = np.zeros(N_VALVES)
+
+    @property
+    def active(self) -> bool:
+        return self._plan is not None
+
+    def force_n(self, p1_pa, p2_pa) -> np.ndarray:
+        """The seven cylinder forces from the chamber readings (eq 43)."""
+        a1, a2 = self.area1_m2, self.area2_m2
+        return a2 * np.asarray(p2_pa, dtype=float) - a1 * np.asarray(p1_pa, dtype=float) - self.p_ambient_pa * (a2 - a1)
+
+    def start(self, t_s: float, stroke_m, stroke_d1_mps, p1_pa, p2_pa) -> None:
+        """Plan from the measured strokes and rates at ``t_s`` (the hand-over); take the forces now as
+        each cylinder's load share."""
+        from motionbridge.platform.trajectory import Hermite7, MoveSequence, plan_stop_then_move
+
+        p = self.params
+        s0 = np.asarray(stroke_m, dtype=float)
+        v0 = np.asarray(stroke_d1_mps, dtype=float)
+        f0 = self.force_n(p1_pa, p2_pa)
+        require(np.all(np.isfinite(s0)) and np.all(np.isfinite(v0)) and np.all(np.isfinite(f0)),
+                "local descent: non-finite strokes, rates or forces at the hand-over")
+        n = N_VALVES
+        v_max = np.full(n, p.descent_v_max_mps)
+        seq = plan_stop_then_move(t_s, s0, v0, self._zero, self._zero, self.target_m, v_max,
+                                  np.full(n, p.descent_stop_a_max_mps2), np.full(n, p.descent_stop_j_max_mps3))
+        stop = seq.moves[0] if len(seq.moves) == 2 else None
+        t1, x1 = (stop.t0_s + stop.duration_s, stop.x1) if stop is not None else (t_s, s0)
+        move = Hermite7.plan_bounded(t1, x1, self._zero, self._zero, self._zero, self.target_m, v_max,
+                                     np.full(n, p.descent_a_max_mps2), j_max=np.full(n, p.descent_j_max_mps3))
+        self._plan = MoveSequence((stop, move) if stop is not None else (move,))
+        self.force_hold_n = f0
+        self._integral = np.zeros(n)
+        self._t_last = t_s
+
+    def stop(self) -> None:
+        self._plan = None
+        self._t_last = None
+
+    def reference(self, t_s: float):
+        """(s_ref, s_ref') at ``t_s``."""
+        x, v, _, _ = self._plan.sample(t_s)
+        return x, v
+
+    def done(self, t_s: float) -> bool:
+        return self._plan is not None and self._plan.done(t_s)
+
+    def command(self, t_s: float, stroke_m, stroke_d1_mps, p1_pa, p2_pa) -> np.ndarray:
+        """The seven valve openings for the measured strokes, stroke rates and pressures at ``t_s``."""
+        p = self.params
+        s_ref, v_ref = self.reference(t_s)
+        e = s_ref - np.asarray(stroke_m, dtype=float)
+        e_d1 = v_ref - np.asarray(stroke_d1_mps, dtype=float)
+        dt = 0.0 if self._t_last is None else max(t_s - self._t_last, 0.0)
+        self._t_last = t_s
+        lim = p.descent_integral_max_n
+        self._integral = np.clip(self._integral + p.descent_ki_n_per_m_s * e * dt, -lim, lim)
+        f_des = self.force_hold_n + p.descent_kp_n_per_m * e + p.descent_kd_n_s_per_m * e_d1 + self._integral
+        u = self.kf * (f_des - self.force_n(p1_pa, p2_pa))
+        return np.clip(u, -p.descent_u_max, p.descent_u_max)
 
 
 @dataclass(frozen=True, eq=False)
@@ -145,7 +296,16 @@ class PlantNode:
         self._cmd_echo = 0
         self._enable_run = 0
         self._zero = np.zeros(N_VALVES)
+        self._safe_yes = np.ones(N_VALVES, dtype=bool)  # every valve's Safe bit (constants, never handed out)
+        self._safe_no = np.zeros(N_VALVES, dtype=bool)
         self._tx_counter = {"Sensors": 0, "NodeHeartbeat": 0}
+        self._timeout_since: float | None = None
+        cyl = plant.cylinders
+        self.descent = LocalDescent(landed_strokes_m(plant.geometry, p.descent_clearance_m), p,
+                                    [c.area_1_m2 for c in cyl], [c.area_2_m2 for c in cyl],
+                                    plant.params.gas.p_ambient_pa)
+        self._vel_n = max(2, int(round(p.descent_velocity_window_s / p.tick_s)))
+        self._stroke_hist: list[np.ndarray] = []
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -172,6 +332,17 @@ class PlantNode:
 
     def _hb_live(self, t: float) -> bool:
         return self.checker.age_s("BridgeHeartbeat", t) <= self.params.heartbeat_timeout_s
+
+    def _stroke_rate(self) -> np.ndarray:
+        """The stroke rates from the encoders: least-squares slope over ``descent_velocity_window_s``
+        (the 0.01 mm resolution makes a one-tick difference a 10 mm/s staircase)."""
+        h = self._stroke_hist
+        if len(h) < 2:
+            return np.zeros(N_VALVES)
+        y = np.array(h)
+        k = np.arange(len(h), dtype=float)
+        k -= k.mean()
+        return (k @ (y - y.mean(axis=0))) / (k @ k) / self.params.tick_s
 
     # ------------------------------------------------------------------ frames
     def _handle(self, acc, t: float) -> None:
@@ -201,14 +372,14 @@ class PlantNode:
     def _read_bus(self, t: float) -> tuple[int, int]:
         n = acc_n = 0
         recv = self.bus.recv
+        check = self.checker.check  # (frame_id, data, t_s, is_fd, is_extended, is_remote, is_error)
         while True:
             msg = recv(0.0)
             if msg is None:
                 break
             n += 1
-            acc = self.checker.check(msg.arbitration_id, msg.data, t, is_fd=msg.is_fd,
-                                     is_extended=msg.is_extended_id, is_remote=msg.is_remote_frame,
-                                     is_error=msg.is_error_frame)
+            acc = check(msg.arbitration_id, msg.data, t, msg.is_fd, msg.is_extended_id, msg.is_remote_frame,
+                        msg.is_error_frame)
             if acc is not None:
                 acc_n += 1
                 self._handle(acc, t)
@@ -230,14 +401,36 @@ class PlantNode:
                 self._enable_run = 0
         active = self.state == NodeState.ACTIVE
         u = self._u_cmd if active else self._zero
+        if self.state == NodeState.TIMEOUT:
+            if self._timeout_since is None:
+                self._timeout_since = t
+            if t - self._timeout_since >= p.timeout_hold_s - 1e-12:
+                # the watchdog's substitute behaviour: the node's own descent on its own encoders
+                s_now = np.asarray(self.readings.stroke_m, dtype=float)
+                rd = self.readings
+                v_now = self._stroke_rate()
+                if not self.descent.active:
+                    self.descent.start(t, s_now, v_now, rd.p1_pa, rd.p2_pa)
+                u = self.descent.command(t, s_now, v_now, rd.p1_pa, rd.p2_pa)
+        else:
+            self._timeout_since = None
+            if self.descent.active:
+                self.descent.stop()
         r = self.plant.step(u, p.tick_s)
         self.readings = r
+        self._stroke_hist.append(np.asarray(r.stroke_m, dtype=float))
+        if len(self._stroke_hist) > self._vel_n:
+            del self._stroke_hist[0]
         self.tick_count += 1
-        safe = np.full(N_VALVES, not active)
-        sensors = self.codec.sensors_from_si(
-            r.stroke_m, r.p1_pa, r.p2_pa, r.p_supply_pa, r.p1_clipped, r.p2_clipped, r.command_saturated, safe,
-            self._cmd_echo, self.state, r.supply_low, self.tick_count)
-        self._send("Sensors", sensors)
+        # = codec.encode(codec.sensors_from_si(...)), compiled, as the bytearray python-can keeps as is
+        c = self._tx_counter["Sensors"]
+        fid, data = self.codec.encode_sensors_si(
+            r.stroke_m, r.p1_pa, r.p2_pa, r.p_supply_pa, r.p1_clipped, r.p2_clipped, r.command_saturated,
+            self._safe_no if active else self._safe_yes, self._cmd_echo, self.state, r.supply_low, self.tick_count, c)
+        self._tx_counter["Sensors"] = (c + 1) & 0xFF
+        self.bus.send(self._can.Message(arbitration_id=fid, data=data, is_fd=True, bitrate_switch=True,
+                                        is_extended_id=False))
+        self.frames_sent += 1
         if self.tick_count % self._hb_every == 0:
             d = [min(c, 0xFFFF) for c in self.checker.drops.as_list()]
             self._send("NodeHeartbeat", NodeHeartbeat(self.state, bool(r.supply_low), self.tick_count & 0xFFFFFFFF,

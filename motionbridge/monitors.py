@@ -1,0 +1,580 @@
+"""Fault detection between the sensors and the supervisor (issue 8, docs/safety.md).
+
+:class:`Monitors` runs once per control tick, after the servo (the runtime calls
+:meth:`Monitors.check`), and returns the faults it found as :class:`MonitorEvent` objects; warnings
+(joystick lost, a single lost sensor frame) go to :meth:`Supervisor.warn` and never change the state.
+Each monitor has one documented threshold in the ``[monitors]`` table (``motionbridge/defaults/runtime.toml``);
+the runtime's own monitors (sensor frames stale ``sensor_fault_ticks``, forward kinematics failing
+``fk_fault_ticks``, overruns, the flight model failing) stay where they are (``motionbridge/runtime.py``).
+
+Monitors here (name: what, threshold, the descent it asks for):
+
+* ``sensor_frame_lost`` (warning): a gap in the Sensors counter; a single frame is tolerated (the
+  last one is held, the next one arrives 1 ms later). A *burst* makes the frames stale: the runtime's
+  ``sensors_stale`` fault after ``[runtime] sensor_fault_ticks`` ticks beyond ``[can.bridge]
+  sensor_timeout_s`` (5 ms + 3 ticks: about 8 ms); closed-loop descent on the frames when they return.
+* ``sensors_lost``: no valid Sensors frame for ``sensor_lost_s`` (0.1 s): the stream is gone for good;
+  the bridge goes silent and the valve node runs its own descent.
+* ``encoder_stuck``: a cylinder's encoder reading exactly unchanged (0.01 mm resolution) for
+  ``stuck_window_s`` (15 ms: 15 counts at the 10 mm/s threshold) while its stroke reference moved
+  faster than ``stuck_min_rate_mps`` during the whole window (a moving reference is tracked within
+  millimetres, so a constant reading is impossible), unless the reading is within ``landed_stroke_m``
+  of a stroke end (a cylinder held on its end stop cannot follow: the encoder is fine). ONE stuck
+  encoder: closed-loop descent, its stroke replaced by the one of the pose that the six other lengths
+  give (:func:`pose_from_lengths`, :meth:`Monitors.trusted_readings`); more than one: open loop.
+* ``pressure_sensor``: a chamber reading clipped at the top of the sensor's span (a clip at its
+  bottom, 0 bar gauge, is what a vented chamber reads), below ``pressure_min_pa``, or more than
+  ``pressure_over_supply_pa`` above the highest supply reading seen (a chamber keeps its air when the
+  supply falls), for ``pressure_bad_ticks`` ticks in a row; closed-loop descent, the bad reading
+  replaced from its first implausible frame on by a model estimate (:meth:`Monitors.trusted_readings`).
+* ``supply_low``: supply reading below ``supply_low_gauge_pa`` (gauge) for ``supply_low_ticks``
+  ticks in a row once the supply was up; closed-loop descent while air is left.
+* ``valve_residual``: a valve not following its command. Model-based: the controller's force-rate
+  model (eq 42-47: F' = f3 + g(sign u) u at the measured state and the MEASURED supply pressure,
+  :func:`_force_rate_at_supply`), integrated over ``valve_window_s`` with the commands actually sent
+  (delayed by ``valve_delay_ticks`` for the tube and the spool), predicts the change of the measured
+  force; the residual is the difference divided by the full-opening force rate over the window
+  (``g_max W``, a dimensionless "equivalent opening"). A fault when it exceeds ``valve_residual_max``
+  PLUS ``valve_model_rel_error`` times the model's own terms (|f3| + |g u|, integrated, in the same
+  unit) for ``valve_residual_ticks`` ticks in a row; closed-loop descent. Why the second term: the
+  model is known only to about 30 % (the controller's conductance error of 15 %, the tubes' pressure
+  drop at full flow, heat transfer against kappa = 1.4), and in aggressive legitimate motion the
+  terms are large: the latency test's full-aft pull at 150 KIAS saturates the valves at +1 while the
+  cylinders still retract at 0.6 m/s, and with the nominal supply (9.0 bar against the 8.2 bar
+  measured) and no allowance the residual reached -0.61 for 20 ms, a false fault that ended the
+  test. Now: largest residual 0.66 of the allowance in that pull, 0.21 to 0.45 in the shipped
+  scripts (``tests/test_no_false_alarm.py``), while a valve stuck fully open is still caught in
+  37 ms (residual +1.88 against an allowance of 0.82).
+* ``node_timeout``: the valve node reports TIMEOUT (or ESTOP) in ``node_timeout_frames`` Sensors
+  frames in a row while the bridge enables the valves (once per episode): its command stream is
+  lost, the node runs its own descent; the supervisor follows it as an open-loop descent.
+* ``can_bus_off`` / ``can_error_passive``: python-can's ``bus.state`` of the bridge's bus
+  (``BusState.ERROR`` / ``BusState.PASSIVE``); bus-off means nothing gets through (open loop: the
+  node times out and runs its own descent), error-passive a closed-loop descent while it still works.
+* ``joystick_lost`` (warning): the pilot input's ``connected`` went from true to false; the selector
+  falls back to the virtual stick (trim: controls centred); no fault. The dashboard being lost has
+  no effect at all (it only reads snapshots; e-stop does not depend on it).
+
+Without feedback (open loop): while the supervisor's ``open_loop`` flag is set, while the pose is
+unknown after an open-loop descent (``rehome_pending``), and on every tick whose sensor frames are
+stale, :meth:`Monitors.valve_override` makes the bridge SILENT (:attr:`Monitors.silent`: no
+ValveCommand at all): after ``[can.node] command_timeout_s`` the valve node's watchdog takes over and
+runs its own descent on its own encoders (:class:`~motionbridge.io.plant_node.LocalDescent`: a C3
+joint-space stop-then-move to the landed strokes, a force loop inside a PID per cylinder). The
+bridge never sends blind openings. The landing is detected on the encoders still trusted (``landed_*``)
+when the node's frames still arrive; otherwise the descent is declared over after the node's own
+path duration from the last strokes seen (:meth:`Monitors.node_descent_bound_s`), at most
+``open_loop_max_s``.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+from motionbridge.config import check_range, from_table, section
+from motionbridge.platform.control import ForceRateModel, mass_flow_per_opening
+
+
+#: a clipped reading above this (absolute) is at the top of the sensor's span: implausible; a clip at the
+#: bottom (ambient, 0 bar gauge) is what a chamber vented to atmosphere reads, and is not a fault
+CLIP_TOP_MIN_PA = 101325.0 + 2.0e5
+
+
+def pose_from_lengths(geom, lengths_m, exclude: int, x0, tol_m: float = 1e-9, max_iter: int = 12,
+                      cond_max: float = 1e4):
+    """Forward kinematics from SIX of the SEVEN measured lengths (the six outer cylinders and the middle
+    one, without cylinder ``exclude``): Newton-Raphson as eq 5 on the seven-leg model, the middle leg's
+    row (eq 3 for its joints) standing in for the excluded one. Returns (pose, the seven lengths at that
+    pose) or None (no convergence, near-singular, non-finite). The middle cylinder is nearly vertical
+    under the platform's centre, so it replaces an outer leg well for heave, roll and pitch."""
+    from motionbridge.conventions import R_from_euler, W_base
+
+    q_meas = np.asarray(lengths_m, dtype=float)
+    rows = [k for k in range(7) if k != exclude]
+    top = np.vstack([geom.top_joints_C_m, geom.mid_top_C_m])
+    base = np.vstack([geom.base_joints_B_m, geom.mid_base_B_m])
+    x = np.asarray(x0, dtype=float).copy()
+    if not (np.all(np.isfinite(q_meas)) and np.all(np.isfinite(x))):
+        return None
+    S = np.eye(6)
+    for _ in range(max_iter + 1):
+        R = R_from_euler(x[3:])
+        r = top @ R.T
+        leg = x[:3] + r - base
+        q = np.sqrt(np.einsum("ij,ij->i", leg, leg))
+        err = (q - q_meas)[rows]
+        n = leg / q[:, None]
+        S[3:, 3:] = W_base(x[3:])
+        J = (np.hstack([n, np.cross(r, n)]) @ S)[rows]
+        if float(np.max(np.abs(err))) < tol_m:
+            if np.linalg.cond(J) > cond_max:
+                return None
+            return x, q
+        try:
+            step = np.linalg.solve(J, err)
+        except np.linalg.LinAlgError:
+            return None
+        if not np.all(np.isfinite(step)):
+            return None
+        x = x - step
+    return None
+
+
+def _force_rate_at_supply(model, s_m, v_mps, p1_pa, p2_pa, p_supply_pa: float) -> ForceRateModel:
+    """The controller's force-rate model (eq 42-47, :func:`~motionbridge.platform.control.force_rate_model`)
+    with the MEASURED supply pressure instead of the nominal one: under a full opening of every valve the
+    supply line sags by about a bar (the latency test's pull: 8.2 bar absolute against the model's 9.0),
+    and the filling flow with it."""
+    s = np.clip(s_m, 0.0, model.stroke_m)
+    len2 = model.dead_length2_m + s
+    len1 = model.dead_length1_m + model.stroke_m - s
+    k = model.kappa
+    f3 = -k * v_mps * (model.area2_m2 * p2_pa / len2 + model.area1_m2 * p1_pa / len1)
+    krt = k * model.r_j_per_kgk * model.t_k
+    p0 = model.p_ambient_pa
+    ps = max(float(p_supply_pa), p0 + 1.0)
+    w_fill2 = mass_flow_per_opening(model, ps, np.minimum(p2_pa, ps))
+    w_fill1 = mass_flow_per_opening(model, ps, np.minimum(p1_pa, ps))
+    w_ex2 = mass_flow_per_opening(model, np.maximum(p2_pa, p0), p0)
+    w_ex1 = mass_flow_per_opening(model, np.maximum(p1_pa, p0), p0)
+    return ForceRateModel(f3, krt * (w_fill2 / len2 + w_ex1 / len1), krt * (w_ex2 / len2 + w_fill1 / len1))
+
+
+@dataclass(frozen=True)
+class MonitorParams:
+    """The ``[monitors]`` table: one threshold per monitor (see the module docstring)."""
+
+    sensor_lost_s: float = 0.1
+    stuck_window_s: float = 0.015
+    stuck_min_rate_mps: float = 0.01
+    pressure_min_pa: float = 5.0e4
+    pressure_over_supply_pa: float = 1.5e5
+    pressure_bad_ticks: int = 3
+    pressure_estimate_tau_s: float = 0.5
+    supply_low_gauge_pa: float = 5.0e5
+    supply_low_ticks: int = 20
+    valve_window_s: float = 0.02
+    valve_delay_ticks: int = 3
+    valve_residual_max: float = 0.5
+    valve_residual_ticks: int = 20
+    valve_model_rel_error: float = 0.3
+    node_timeout_frames: int = 3
+    open_loop_max_s: float = 30.0
+    landed_window_s: float = 0.5
+    landed_motion_m: float = 2.0e-4
+    landed_stroke_m: float = 0.002
+
+    def __post_init__(self) -> None:
+        check_range("sensor_lost_s", self.sensor_lost_s, 0.01, 5.0)
+        check_range("stuck_window_s", self.stuck_window_s, 0.005, 1.0)
+        check_range("stuck_min_rate_mps", self.stuck_min_rate_mps, 0.001, 1.0)
+        check_range("pressure_min_pa", self.pressure_min_pa, 0.0, 1.0e5)
+        check_range("pressure_over_supply_pa", self.pressure_over_supply_pa, 1.0e4, 1.0e6)
+        check_range("pressure_bad_ticks", self.pressure_bad_ticks, 1, 1000)
+        check_range("pressure_estimate_tau_s", self.pressure_estimate_tau_s, 0.001, 1.0)
+        check_range("supply_low_gauge_pa", self.supply_low_gauge_pa, 1.0e5, 1.0e6)
+        check_range("supply_low_ticks", self.supply_low_ticks, 1, 10000)
+        check_range("valve_window_s", self.valve_window_s, 0.005, 0.5)
+        check_range("valve_delay_ticks", self.valve_delay_ticks, 0, 50)
+        check_range("valve_residual_max", self.valve_residual_max, 0.05, 5.0)
+        check_range("valve_residual_ticks", self.valve_residual_ticks, 1, 10000)
+        check_range("valve_model_rel_error", self.valve_model_rel_error, 0.0, 2.0)
+        check_range("node_timeout_frames", self.node_timeout_frames, 1, 1000)
+        check_range("open_loop_max_s", self.open_loop_max_s, 1.0, 120.0)
+        check_range("landed_window_s", self.landed_window_s, 0.05, 10.0)
+        check_range("landed_motion_m", self.landed_motion_m, 1e-5, 0.01)
+        check_range("landed_stroke_m", self.landed_stroke_m, 1e-4, 0.05)
+
+    @classmethod
+    def from_config(cls, cfg: Mapping[str, Any]) -> "MonitorParams":
+        if "monitors" not in cfg:
+            return cls()
+        return from_table(cls, section(cfg, "monitors"), "monitors")
+
+
+@dataclass(frozen=True)
+class MonitorEvent:
+    """A fault found this tick: ``name``, ``detail`` (with the measured value), and whether position
+    feedback is lost so that the descent must be open loop (the valve node's own descent)."""
+
+    name: str
+    detail: str
+    open_loop: bool = False
+
+
+class Monitors:
+    """All of this module's monitors for one bridge (pure logic over the bridge's readings)."""
+
+    def __init__(self, params: MonitorParams | None = None, dt_s: float = 1e-3, node_params=None) -> None:
+        self.params = params or MonitorParams()
+        self.dt_s = float(dt_s)
+        p = self.params
+        self._stuck_n = max(2, int(round(p.stuck_window_s / dt_s)))
+        self._valve_n = max(2, int(round(p.valve_window_s / dt_s)))
+        self._landed_n = max(2, int(round(p.landed_window_s / dt_s)))
+        self._lost_frames = 0
+        self._lost_warn_until = -1.0
+        self._stroke_hist: deque = deque(maxlen=self._stuck_n)
+        self._ref_rate_hist: deque = deque(maxlen=self._stuck_n)
+        self._pressure_bad = 0
+        self._supply_seen_ok = False
+        self._supply_bad = 0
+        self._u_hist: deque = deque(maxlen=p.valve_delay_ticks + 1)
+        self._force_hist: deque = deque(maxlen=self._valve_n + 1)
+        self._pred_hist: deque = deque(maxlen=self._valve_n)
+        self._valve_bad = np.zeros(7, dtype=int)
+        self._node_bad = 0
+        self._enabled_ticks = 0
+        self._joystick_was = None
+        self.untrusted_encoders: set[int] = set()
+        self.untrusted_pressures: set[tuple[int, int]] = set()  # (cylinder, chamber 1|2), latched by the fault
+        self._p_good = None
+        self._p_est: dict = {}
+        self.silent = False
+        self._supply_max_seen = 0.0
+        self._bound_set = False
+        self._last_strokes = None
+        from motionbridge.io.plant_node import NodeParams
+
+        self.node_params = node_params or NodeParams()
+        self._landed_hist: deque = deque(maxlen=self._landed_n)
+        self.last_residual = np.zeros(7)
+        self.last_residual_allowed = np.full(7, self.params.valve_residual_max)
+
+    @classmethod
+    def from_config(cls, cfg: Mapping[str, Any], dt_s: float) -> "Monitors":
+        from motionbridge.io.plant_node import NodeParams
+
+        node = NodeParams.from_config(cfg) if "can" in cfg else None
+        return cls(MonitorParams.from_config(cfg), dt_s, node)
+
+    # ------------------------------------------------------------------ the tick
+    def check(self, bridge, t_s: float, ss) -> list[MonitorEvent]:
+        """Run every monitor on this tick's readings (``ss``: the port's SensorSet); returns the faults."""
+        ev: list[MonitorEvent] = []
+        sup = bridge.supervisor
+        p = self.params
+        self._sensor_stream(bridge, t_s, ss, ev)
+        self._bus_state(bridge, ev)
+        self._joystick(bridge)
+        s = ss.sensors
+        fresh = s is not None and not ss.stale
+        if not fresh:
+            self._force_hist.clear()
+            self._pred_hist.clear()
+            self._stroke_hist.clear()
+            self._ref_rate_hist.clear()
+        if fresh:
+            self._last_strokes = np.asarray(s.stroke_m, dtype=float)
+            self._node_state(bridge, s, ev)
+            self._pressures(s, ev)
+            self._supply(sup, s, ev)
+            out = bridge._last_out
+            if out is not None:
+                self._encoders(bridge, s, out, ev)
+                self._valves(bridge, s, out, ev)
+        if sup.open_loop:
+            self._landing(bridge, t_s, s if fresh else None)
+        elif sup.rehome_pending and fresh and bridge._last_out is not None and bridge._last_out.fk_ok \
+                and not self.untrusted_encoders:
+            sup.rehome(bridge.servo.pose_meas)
+        if bridge._last_sup is not None and bridge._last_sup.valves_enabled and not self.silent:
+            self._enabled_ticks += 1
+        else:
+            self._enabled_ticks = 0
+        return ev
+
+    def valve_override(self, bridge, ss, u: np.ndarray, enable: bool) -> tuple[np.ndarray, bool]:
+        """The commands to send: the servo's while its feedback is fresh. Without feedback (the descent
+        is open loop, the pose is unknown after one (``rehome_pending``), or this tick's sensor frames
+        are stale once the valves are enabled) the bridge sends NOTHING (:attr:`silent`): its command
+        stream stops on purpose, so the valve node's watchdog hands the valves to the node's own
+        descent on its own encoders (:class:`~motionbridge.io.plant_node.LocalDescent`); the bridge
+        never drives on stale feedback and never sends blind openings."""
+        sup = bridge.supervisor
+        if sup.open_loop and not self._bound_set:
+            self._bound_set = True
+            sup.bound_open_loop(bridge.t_s + self.node_descent_bound_s(bridge))
+        elif not sup.open_loop:
+            self._bound_set = False
+        self.silent = bool(sup.open_loop or (enable and (sup.rehome_pending or ss.stale)))
+        if self.silent:
+            u, enable = np.zeros(7), False
+        self._u_hist.append(np.asarray(u, dtype=float).copy() if enable else np.zeros(7))
+        return u, enable
+
+    def node_descent_bound_s(self, bridge) -> float:
+        """How long the valve node's own descent can take from the last strokes the bridge saw (the
+        node's path planned as the node plans it, :class:`~motionbridge.io.plant_node.LocalDescent`,
+        from rest, plus the command timeout, the hold and one second for the stop); at most
+        ``open_loop_max_s``. The supervisor ends an open-loop descent it cannot watch after this."""
+        from motionbridge.io.plant_node import LocalDescent, landed_strokes_m
+
+        np_ = self.node_params
+        p = self.params
+        if self._last_strokes is None:
+            return p.open_loop_max_s
+        d = LocalDescent(landed_strokes_m(bridge.geom, np_.descent_clearance_m), np_, np.ones(7), np.ones(7))
+        d.start(0.0, self._last_strokes, np.zeros(7), np.full(7, 1e5), np.full(7, 1e5))
+        t = np_.command_timeout_s + np_.timeout_hold_s + d._plan.duration_s + 1.0 + p.landed_window_s
+        return float(min(t, p.open_loop_max_s))
+
+    def trusted_readings(self, bridge, s):
+        """(stroke_m, p1_pa, p2_pa) for the servo: the Sensors frame's, with the readings of a sensor
+        found bad replaced by an estimate. A stuck encoder: its stroke from the pose of the six other
+        lengths (:func:`pose_from_lengths`: five outer cylinders and the middle one), so the servo keeps
+        closed-loop control on the trusted encoders. An implausible pressure reading (from its first
+        implausible frame on, latched once the ``pressure_sensor`` fault fired): the chamber pressure
+        that gives the cylinder its reference force (the force distribution's F, eq 70) with the other
+        chamber's reading, low-passed with ``pressure_estimate_tau_s`` from the last good reading (the
+        replacement must not jump)."""
+        stroke, p1, p2 = s.stroke_m, s.p1_pa, s.p2_pa
+        bad = self._bad_pressures_now(s)
+        chambers = self.untrusted_pressures | {(int(i), int(c) + 1) for i, c in zip(*np.nonzero(bad))}
+        if chambers:
+            p1, p2 = self._estimate_pressures(bridge, np.asarray(p1, dtype=float), np.asarray(p2, dtype=float),
+                                              s, chambers)
+        else:
+            self._p_good = (np.asarray(p1, dtype=float).copy(), np.asarray(p2, dtype=float).copy())
+            self._p_est.clear()
+        if self.untrusted_encoders:
+            stroke = self._estimate_strokes(bridge, np.asarray(stroke, dtype=float))
+        return stroke, p1, p2
+
+    def _supply_ref(self, s) -> float:
+        """The highest supply reading seen: a chamber keeps its air when the supply falls, so a chamber
+        above the PRESENT supply reading is not implausible (the supply-falls scenario)."""
+        self._supply_max_seen = max(self._supply_max_seen, float(s.p_supply_pa))
+        return self._supply_max_seen
+
+    def _bad_pressures_now(self, s) -> np.ndarray:
+        """(7, 2) bool: this frame's implausible chamber readings (the ``pressure_sensor`` criteria)."""
+        p = self.params
+        hi = self._supply_ref(s) + p.pressure_over_supply_pa
+        p1, p2 = np.asarray(s.p1_pa), np.asarray(s.p2_pa)
+        # clipped at the TOP of the span; at its bottom (0 bar gauge) a vented chamber reads the same
+        top = CLIP_TOP_MIN_PA
+        b1 = (np.asarray(s.p1_clipped) & (p1 > top)) | (p1 < p.pressure_min_pa) | (p1 > hi)
+        b2 = (np.asarray(s.p2_clipped) & (p2 > top)) | (p2 < p.pressure_min_pa) | (p2 > hi)
+        return np.stack([b1, b2], axis=1)
+
+    def _estimate_pressures(self, bridge, p1: np.ndarray, p2: np.ndarray, s, chambers):
+        """Replace the bad chamber readings: the cylinder's force is estimated by integrating the
+        controller's force-rate model (eq 42-47 at the measured supply, the command the valve now
+        follows) from the last good reading, pulled towards the force distribution's reference with the
+        time constant ``pressure_estimate_tau_s`` (the model's error would drift), and the bad chamber's
+        pressure follows from that force and the good chamber's reading (eq 43)."""
+        ctl = bridge.servo.controller
+        out = bridge._last_out
+        if out is None:
+            return p1, p2
+        a1 = np.concatenate([ctl.outer.area1_m2, ctl.middle.area1_m2])
+        a2 = np.concatenate([ctl.outer.area2_m2, ctl.middle.area2_m2])
+        p0 = ctl.outer.p_ambient_pa
+        f_ref = np.asarray(out.forces.force_n, dtype=float)
+        p1, p2 = p1.copy(), p2.copy()
+        cyl = sorted({i for i, _ in chambers if (i, 1) not in chambers or (i, 2) not in chambers})
+        if not cyl:
+            return p1, p2
+        # the last estimate stands in for the bad chamber in the model's state
+        for (i, ch), val in self._p_est.items():
+            if (i, ch) in chambers:
+                (p1 if ch == 1 else p2)[i] = val
+        for i, ch in chambers:
+            if (i, ch) not in self._p_est and self._p_good is not None:
+                (p1 if ch == 1 else p2)[i] = self._p_good[ch - 1][i]
+        stroke = np.asarray(s.stroke_m, dtype=float)
+        v = np.asarray(out.control.state.v_hat_mps, dtype=float)
+        frs = [_force_rate_at_supply(m, stroke[sl], v[sl], p1[sl], p2[sl], float(s.p_supply_pa)) for m, sl in
+               ((ctl.outer, slice(0, 6)), (ctl.middle, slice(6, 7)))]
+        f3 = np.concatenate([f.f3_n_s for f in frs])
+        gp = np.concatenate([f.g_pos for f in frs])
+        gn = np.concatenate([f.g_neg for f in frs])
+        u = self._u_hist[0] if self._u_hist else np.zeros(7)
+        rate = f3 + np.where(u >= 0.0, gp, gn) * u
+        force_now = a2 * p2 - a1 * p1 - p0 * (a2 - a1)
+        tau = self.params.pressure_estimate_tau_s
+        for i in cyl:
+            f = force_now[i] + self.dt_s * rate[i] + self.dt_s / tau * (f_ref[i] - force_now[i])
+            if (i, 2) in chambers:
+                est = (f + a1[i] * p1[i] + p0 * (a2[i] - a1[i])) / a2[i]
+                ch = 2
+            else:
+                est = (a2[i] * p2[i] - p0 * (a2[i] - a1[i]) - f) / a1[i]
+                ch = 1
+            est = float(np.clip(est, p0, max(float(s.p_supply_pa), p0)))
+            self._p_est[(i, ch)] = est
+            (p1 if ch == 1 else p2)[i] = est
+        return p1, p2
+
+    def _estimate_strokes(self, bridge, stroke: np.ndarray) -> np.ndarray:
+        geom = bridge.geom
+        bad = sorted(self.untrusted_encoders)
+        if len(bad) > 1:
+            return stroke  # more than one: the open-loop path (the node's descent) handles it
+        lengths = stroke + geom.retracted_length_m
+        fk = pose_from_lengths(geom, lengths, bad[0], bridge.servo.pose_meas)
+        if fk is None:
+            return stroke
+        out = stroke.copy()
+        out[bad[0]] = fk[1][bad[0]] - geom.retracted_length_m[bad[0]]
+        return out
+
+    # ------------------------------------------------------------------ monitors
+    def _sensor_stream(self, bridge, t_s, ss, ev) -> None:
+        p = self.params
+        if ss.lost_sensor_frames > self._lost_frames:
+            n = ss.lost_sensor_frames - self._lost_frames
+            self._lost_frames = ss.lost_sensor_frames
+            bridge.supervisor.warn("sensor_frame_lost", f"{n} sensor frame(s) lost at t = {t_s:.3f} s (held the last)")
+            self._lost_warn_until = t_s + 2.0
+        elif self._lost_warn_until >= 0 and t_s > self._lost_warn_until:
+            bridge.supervisor.warn("sensor_frame_lost", None)
+            self._lost_warn_until = -1.0
+        if bridge.k > 5 and ss.age_s > p.sensor_lost_s:
+            age = "never" if ss.sensors is None else f"{ss.age_s * 1e3:.0f} ms"
+            ev.append(MonitorEvent("sensors_lost", f"no valid sensor frame for {age} (> {p.sensor_lost_s * 1e3:.0f} ms)", True))
+
+    def _bus_state(self, bridge, ev) -> None:
+        state = getattr(bridge.port.bus, "state", None)
+        name = getattr(state, "name", None)
+        if name == "ERROR":
+            ev.append(MonitorEvent("can_bus_off", "the bridge's CAN controller is bus-off", True))
+        elif name == "PASSIVE":
+            ev.append(MonitorEvent("can_error_passive", "the bridge's CAN controller is error-passive"))
+
+    def _joystick(self, bridge) -> None:
+        connected = getattr(bridge.pilot, "connected", None)
+        if connected is None:
+            return
+        if self._joystick_was and not connected:
+            bridge.supervisor.warn("joystick_lost", "joystick disconnected: controls centred (virtual stick)")
+        elif connected and not self._joystick_was:
+            bridge.supervisor.warn("joystick_lost", None)
+        self._joystick_was = bool(connected)
+
+    def _node_state(self, bridge, s, ev) -> None:
+        from motionbridge.io.messages import NodeState
+
+        if self._enabled_ticks > 50 and s.node_state in (NodeState.TIMEOUT, NodeState.ESTOP):
+            self._node_bad += 1
+            if self._node_bad == self.params.node_timeout_frames:  # once per episode (the node stays in it)
+                ev.append(MonitorEvent("node_timeout", f"valve node reports {s.node_state.name} while enabled "
+                                       f"({self._node_bad} frames): command stream lost", True))
+        elif s.node_state not in (NodeState.TIMEOUT, NodeState.ESTOP):
+            self._node_bad = 0
+
+    def _pressures(self, s, ev) -> None:
+        p = self.params
+        p1, p2 = np.asarray(s.p1_pa), np.asarray(s.p2_pa)
+        b2 = self._bad_pressures_now(s)
+        bad = b2.any(axis=1)
+        if bad.any():
+            self._pressure_bad += 1
+            if self._pressure_bad >= p.pressure_bad_ticks:
+                i = int(np.flatnonzero(bad)[0])
+                self.untrusted_pressures.update((int(j), int(c) + 1) for j, c in zip(*np.nonzero(b2)))
+                ev.append(MonitorEvent("pressure_sensor", f"cylinder {i}: p1 {p1[i] / 1e5:.2f} bar, p2 {p2[i] / 1e5:.2f} bar "
+                                       f"(supply {s.p_supply_pa / 1e5:.2f} bar, absolute) out of range or clipped"))
+        else:
+            self._pressure_bad = 0
+
+    def _supply(self, sup, s, ev) -> None:
+        p = self.params
+        gauge = s.p_supply_pa - 101325.0
+        if gauge >= p.supply_low_gauge_pa:
+            self._supply_seen_ok = True
+            self._supply_bad = 0
+            return
+        if not self._supply_seen_ok:
+            return
+        self._supply_bad += 1
+        if self._supply_bad >= p.supply_low_ticks:
+            ev.append(MonitorEvent("supply_low", f"supply {gauge / 1e5:.2f} bar gauge below {p.supply_low_gauge_pa / 1e5:.2f} bar"))
+
+    @staticmethod
+    def _stroke_max(bridge) -> np.ndarray:
+        return np.asarray(bridge.geom.stroke_m, dtype=float)
+
+    def _encoders(self, bridge, s, out, ev) -> None:
+        p = self.params
+        self._stroke_hist.append(np.asarray(s.stroke_m, dtype=float).copy())
+        self._ref_rate_hist.append(np.abs(np.asarray(out.references.length_d1, dtype=float)))
+        if len(self._stroke_hist) < self._stuck_n:
+            return
+        strokes = np.array(self._stroke_hist)
+        frozen = np.all(strokes == strokes[-1], axis=0)
+        moving = np.all(np.array(self._ref_rate_hist) > p.stuck_min_rate_mps, axis=0)
+        # a reading at a stroke end is a cylinder held on its end stop (it cannot follow), not a stuck encoder
+        s_max = self._stroke_max(bridge)
+        at_end = (strokes[-1] <= p.landed_stroke_m) | (strokes[-1] >= s_max - p.landed_stroke_m)
+        stuck = frozen & moving & ~at_end
+        if stuck.any():
+            i = int(np.flatnonzero(stuck)[0])
+            self.untrusted_encoders.update(int(j) for j in np.flatnonzero(stuck))
+            # one bad encoder of seven: the other six still give the pose (closed loop); more: open loop
+            ev.append(MonitorEvent("encoder_stuck", f"cylinder {i}: encoder reads {strokes[-1, i] * 1e3:.2f} mm for "
+                                   f"{self._stuck_n} ms while its reference moves > {p.stuck_min_rate_mps * 1e3:.0f} mm/s",
+                                   len(self.untrusted_encoders) > 1))
+
+    def _valves(self, bridge, s, out, ev) -> None:
+        p = self.params
+        ctl = bridge.servo.controller
+        v = np.asarray(out.control.state.v_hat_mps, dtype=float)
+        stroke = np.asarray(s.stroke_m, dtype=float)
+        p1, p2 = np.asarray(s.p1_pa, dtype=float), np.asarray(s.p2_pa, dtype=float)
+        ps = float(s.p_supply_pa)
+        frs = [_force_rate_at_supply(m, stroke[sl], v[sl], p1[sl], p2[sl], ps) for m, sl in
+               ((ctl.outer, slice(0, 6)), (ctl.middle, slice(6, 7)))]
+        f3 = np.concatenate([f.f3_n_s for f in frs])
+        gp = np.concatenate([f.g_pos for f in frs])
+        gn = np.concatenate([f.g_neg for f in frs])
+        u = self._u_hist[0] if self._u_hist else np.zeros(7)  # the command the valve now follows (delayed)
+        gu = np.where(u >= 0.0, gp, gn) * u
+        pred = f3 + gu
+        self._force_hist.append(np.asarray(out.control.force_n, dtype=float).copy())
+        self._pred_hist.append((pred, np.maximum(gp, gn), np.abs(f3) + np.abs(gu)))
+        if len(self._force_hist) <= self._valve_n or not bridge._last_sup.valves_enabled:
+            self._valve_bad[:] = 0
+            return
+        dF = self._force_hist[-1] - self._force_hist[0]
+        pred_int = sum(x[0] for x in self._pred_hist) * self.dt_s
+        g_int = np.maximum(sum(x[1] for x in self._pred_hist) * self.dt_s, 1e-9)
+        scale_int = sum(x[2] for x in self._pred_hist) * self.dt_s
+        r = (dF - pred_int) / g_int
+        allowed = p.valve_residual_max + p.valve_model_rel_error * scale_int / g_int
+        self.last_residual = r
+        self.last_residual_allowed = allowed
+        bad = np.abs(r) > allowed
+        self._valve_bad = np.where(bad, self._valve_bad + 1, 0)
+        hit = self._valve_bad >= p.valve_residual_ticks
+        if hit.any():
+            i = int(np.flatnonzero(hit)[0])
+            ev.append(MonitorEvent("valve_residual", f"valve {i} not following its command: force-rate residual "
+                                   f"{r[i]:+.2f} of full opening (allowed {allowed[i]:.2f}) for {self._valve_bad[i]} ms"))
+
+    def _landing(self, bridge, t_s, s) -> None:
+        p = self.params
+        sup = bridge.supervisor
+        if s is None:
+            self._landed_hist.clear()
+            return
+        trusted = [i for i in range(7) if i not in self.untrusted_encoders]
+        st = np.asarray(s.stroke_m, dtype=float)[trusted]
+        self._landed_hist.append(st)
+        if len(self._landed_hist) < self._landed_n:
+            return
+        h = np.array(self._landed_hist)
+        still = float(np.max(h.max(axis=0) - h.min(axis=0))) <= p.landed_motion_m
+        on_stop = float(np.min(st)) <= p.landed_stroke_m
+        if still and on_stop:
+            sup.open_loop_landed(t_s, f"landed on the end stops (trusted encoders still for "
+                                      f"{p.landed_window_s:.1f} s, shortest stroke {np.min(st) * 1e3:.1f} mm)")
+            self._landed_hist.clear()
+
+
+__all__ = ["MonitorParams", "MonitorEvent", "Monitors"]

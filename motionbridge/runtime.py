@@ -1,0 +1,509 @@
+"""The bridge runtime: one tick of DESIGN section 1 at the control rate, offline or live.
+
+Tick k (t = k dt, dt = 1 ms by default), in this order, one direction only:
+
+1. operator commands (the dashboard's queue) -> supervisor;
+2. pilot input and the flight model at its own rate (120 Hz: a step whenever its clock falls
+   behind), its output held or linearly interpolated (first-order hold, one frame of delay);
+3. cueing (C3 MCA) -> pose reference; the supervisor decides what the controllers get;
+4. sensors (the latest frames from the valve node) -> the platform servo (forward kinematics,
+   references, force distribution, dual controller) -> valve commands -> CAN;
+5. the in-process valve node (if the plant runs here) reads the frames from the bus, steps the
+   plant one tick and sends sensor frames back: the bridge talks to the plant only through CAN;
+6. monitors (stale sensors, forward-kinematics failures, overruns, the flight model) -> faults;
+7. recording and a snapshot for the dashboard (every few ticks).
+
+Offline (as fast as possible, simulated time, deterministic) and live (paced on absolute
+``perf_counter_ns`` deadlines with a final busy-wait; overruns counted and their lateness recorded)
+run the same :meth:`Bridge.tick`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from motionbridge.config import check_range, from_table, section
+from motionbridge.conventions import G0_MPS2
+from motionbridge.cueing.mca import CueingInput, build_cueing
+from motionbridge.experiments._closed_loop import control_settings
+from motionbridge.flightmodel.errors import FlightModelError
+from motionbridge.flightmodel.model import FlightModel
+from motionbridge.flightmodel.params import flightmodel_params
+from motionbridge.flightmodel.pilot_input import PilotCommand, PilotInput, VirtualStick
+from motionbridge.io.bridge_port import BridgeCanPort, BridgePortParams
+from motionbridge.io.buses import BusConfig, open_bus
+from motionbridge.io.messages import SupervisorCode
+from motionbridge.platform.control import build_controller
+from motionbridge.platform.geometry import geometry_from_config
+from motionbridge.platform.limits import TABLE1
+from motionbridge.platform.servo import PlatformServo
+from motionbridge.snapshot import AircraftView, Command, CommandQueue, DelayStats, Snapshot, SnapshotBox
+from motionbridge.supervisor import State, Supervisor, SupervisorParams
+
+_CODES = {
+    State.OFF: SupervisorCode.OFF, State.PRESSURISING: SupervisorCode.PRESSURISING, State.PARKED: SupervisorCode.PARKED,
+    State.RAISING: SupervisorCode.RAISING, State.NEUTRAL: SupervisorCode.NEUTRAL, State.ENGAGED: SupervisorCode.ENGAGED,
+    State.PARKING: SupervisorCode.PARKING, State.FAULT_DESCENT: SupervisorCode.DESCENT, State.ESTOP: SupervisorCode.ESTOP,
+}
+OPERATOR_KINDS = {"raise", "engage", "park", "reset"}
+
+
+@dataclass(frozen=True)
+class RuntimeParams:
+    """The ``[runtime]`` table. ``fm_interpolation``: "linear" (first-order hold of the flight model's
+    output, one frame of delay, no staircase in the cueing's jerk) or "hold" (zero-order hold).
+    Overruns: a tick that starts later than ``overrun_late_us`` after its deadline; more than
+    ``overrun_fault_count`` of them within ``overrun_window_s`` is a fault. ``fk_fault_ticks``: forward
+    kinematics failing this many ticks in a row is a fault. ``snapshot_hz``: dashboard publishing rate.
+    """
+
+    control_rate_hz: float = 1000.0
+    fm_interpolation: Literal["linear", "hold"] = "linear"
+    snapshot_hz: float = 50.0
+    overrun_late_us: float = 1000.0
+    overrun_fault_count: int = 50
+    overrun_window_s: float = 1.0
+    fk_fault_ticks: int = 5
+    sensor_fault_ticks: int = 3
+    extra_reference_delay_ticks: int = 0  # an artificial lag in the chain (latency-test verification)
+
+    def __post_init__(self) -> None:
+        check_range("control_rate_hz", self.control_rate_hz, 100.0, 4000.0)
+        check_range("snapshot_hz", self.snapshot_hz, 1.0, 200.0)
+        check_range("overrun_late_us", self.overrun_late_us, 10.0, 1e6)
+        check_range("overrun_fault_count", self.overrun_fault_count, 1, 100000)
+        check_range("overrun_window_s", self.overrun_window_s, 0.01, 60.0)
+        check_range("fk_fault_ticks", self.fk_fault_ticks, 1, 10000)
+        check_range("sensor_fault_ticks", self.sensor_fault_ticks, 1, 10000)
+        check_range("extra_reference_delay_ticks", self.extra_reference_delay_ticks, 0, 1000)
+
+    @property
+    def dt_s(self) -> float:
+        return 1.0 / self.control_rate_hz
+
+
+@dataclass(frozen=True, eq=False)
+class TickTiming:
+    """Wall-clock stamps of one tick (perf_counter_ns) for the live transport-delay measurement."""
+
+    input_ns: int  # when the pilot input used by this tick was sampled
+    sent_ns: int  # when the valve command frame went out
+    received_ns: int | None  # when the sensor frames this tick used arrived
+    compute_ns: int  # duration of the bridge's part of the tick
+
+
+class Bridge:
+    """Everything of one run, wired together (see the module docstring)."""
+
+    def __init__(self, cfg, *, bus_kind: str | None = None, channel: str | None = None, start: str | None = None,
+                 pilot: PilotInput | None = None, plant_in_process: bool = True, seed: int = 1,
+                 recorder=None, operator_token: str | None = None, mismatch_scale: float = 1.0,
+                 ideal_plant: bool = False) -> None:
+        self.cfg = cfg
+        self.params = from_table(RuntimeParams, section(cfg, "runtime"), "runtime")
+        self.dt_s = self.params.dt_s
+        self.geom = geometry_from_config(cfg)
+        # flight model and pilot
+        self.fm = FlightModel(flightmodel_params(cfg))
+        self.motion = self.fm.start(start)
+        self._motion_prev = self.motion
+        self.fm_dt_s = self.fm.params.dt_s
+        self.virtual_stick = VirtualStick(self.fm.trim_command)
+        self.pilot = pilot or self.virtual_stick
+        self.fm_failed: str | None = None
+        # cueing, supervisor, servo
+        self.cueing = build_cueing(cfg, self.geom)
+        self.supervisor = Supervisor(self.geom, from_table(SupervisorParams, section(cfg, "supervisor"), "supervisor"))
+        from motionbridge.platform.plant import Plant, PlantParams
+
+        plant_params = PlantParams.from_config(cfg)
+        if ideal_plant:
+            plant_params = plant_params.ideal()
+        gains, mismatch = control_settings(cfg)
+        self.servo = PlatformServo(self.geom, build_controller(self.geom, plant_params, gains, mismatch,
+                                                               mismatch_scale, self.dt_s))
+        self.servo.reset(self.supervisor.park)
+        # CAN: the bridge's port, and the valve node when the plant runs in this process
+        bus_cfg = BusConfig.from_config(cfg)
+        self.bus_cfg = bus_cfg.with_bus(bus_kind, channel)
+        self.port = BridgeCanPort(open_bus(config=self.bus_cfg), BridgePortParams.from_config(cfg))
+        self.node = None
+        if plant_in_process:
+            from motionbridge.io.plant_node import NodeParams, PlantNode
+
+            plant = Plant(plant_params, self.geom, seed=seed)
+            self.node = PlantNode(plant, open_bus(config=self.bus_cfg), NodeParams.from_config(cfg),
+                                  pose=self.supervisor.park)
+        self.recorder = recorder
+        self.snapshots = SnapshotBox()
+        self.commands = CommandQueue()
+        self.operator_token = operator_token
+        self.intensity = 1.0
+        # state of the loop
+        self.k = 0
+        self.t_s = 0.0
+        self._fm_next_t = 0.0  # bridge time of the next flight-model step
+        self._frame_t = 0.0  # bridge time of the latest frame
+        self._sensors = None
+        self._stale_ticks = 0
+        self._fk_fail_ticks = 0
+        self.overruns = 0
+        self._overrun_times: list[float] = []
+        self.lateness_us: list[float] = []
+        self.tick_us: list[float] = []
+        self._snap_every = max(1, int(round(1.0 / (self.params.snapshot_hz * self.dt_s))))
+        self._last_u = np.zeros(7)
+        self._last_out = None
+        self._last_sup = None
+        self.last_cueing_ref = None
+        self._input_ns = time.perf_counter_ns()
+        self.last_timing: TickTiming | None = None
+        self.delay = DelayStats()
+        self.hooks: list = []  # callables(bridge) run at the end of every tick (latency tests)
+        self.cueing_injection = None  # callable(t) -> (df, dw, dwd) added to the cueing input (tests)
+        self.cueing_freeze = False  # True: the cueing sees steady level flight (plus any injection)
+        self.publishers: list = []  # callables(snapshot): e.g. the dashboard's process
+        self.command_sources: list = []  # callables() -> [Command]: e.g. the dashboard's process
+        from motionbridge.latency import LatencyProbe
+
+        self.latency_probe = LatencyProbe(runs=3)
+        self.hooks.append(self.latency_probe)
+        self._ref_delay: list = []
+        from motionbridge.monitors import Monitors  # issue 8: fault detection (docs/safety.md)
+
+        self.monitors = Monitors.from_config(cfg, self.dt_s)
+        self.supervisor.open_loop_max_s = self.monitors.params.open_loop_max_s
+        self.supervisor.start(0.0)
+
+    # ------------------------------------------------------------------ pieces of the tick
+    def _apply_commands(self, t: float) -> None:
+        for cmd in self.commands.drain():
+            self.apply_command(cmd, t)
+        for source in self.command_sources:
+            for cmd in source():
+                self.apply_command(cmd, t)
+
+    def apply_command(self, cmd: Command, t: float) -> str | None:
+        """Apply one operator command now (returns a refusal reason or None)."""
+        if cmd.kind in OPERATOR_KINDS and self.operator_token is not None and cmd.token != self.operator_token:
+            reason = f"'{cmd.kind}' refused: operator token missing or wrong"
+            self.supervisor.refused.append((t, cmd.kind, reason))
+            return reason
+        if cmd.kind in ("raise", "engage", "park", "estop", "reset"):
+            return self.supervisor.command(cmd.kind, t)
+        if cmd.kind == "intensity":
+            v = float(cmd.value)
+            if not (0.0 <= v <= 1.0):
+                return f"intensity must be in [0, 1], got {cmd.value!r}"
+            self.intensity = v
+            return None
+        if cmd.kind == "stick":
+            try:
+                self.virtual_stick.set(**dict(cmd.value))
+            except (TypeError, ValueError) as exc:
+                return f"stick: {exc}"
+            return None
+        if cmd.kind == "algorithm":
+            if self.supervisor.state not in (State.PARKED, State.NEUTRAL, State.PRESSURISING):
+                return "the cueing algorithm can only change while motion is not engaged"
+            if cmd.value not in ("c3", "classical"):
+                return f"algorithm must be 'c3' or 'classical', got {cmd.value!r}"
+            from dataclasses import replace
+
+            from motionbridge.cueing.mca import MotionCueing, StrokeGuard
+
+            params = replace(self.cueing.params, algorithm=cmd.value)
+            self.cueing = MotionCueing(params, self.geom.neutral_pose, StrokeGuard(self.geom, params.limits.stroke_margin_m))
+            return None
+        if cmd.kind == "latency_test":
+            if self.supervisor.state is not State.ENGAGED:
+                return "a latency test needs motion engaged"
+            runs = 3
+            if isinstance(cmd.value, dict) and "runs" in cmd.value:
+                runs = int(cmd.value["runs"])
+            if not 1 <= runs <= 20:
+                return f"latency test runs must be 1..20, got {runs}"
+            self.latency_probe.runs = runs
+            self.latency_probe.start_request(t)
+            return None
+        return f"unknown command {cmd.kind!r}"
+
+    def _flight_model(self, t: float) -> None:
+        if self.fm_failed is not None:
+            return
+        while self._fm_next_t <= t + 1e-12:
+            cmd = self.pilot.read(self._fm_next_t)
+            self._input_ns = cmd.stamp_ns or time.perf_counter_ns()
+            try:
+                motion = self.fm.step(cmd)
+            except FlightModelError as exc:
+                self.fm_failed = str(exc)
+                self.supervisor.fault("flight_model", str(exc), t)
+                return
+            self._motion_prev, self.motion = self.motion, motion
+            self._frame_t = self._fm_next_t
+            self._fm_next_t += self.fm_dt_s
+
+    def retrim(self) -> None:
+        """Start the flight model again from its trimmed initial condition (between delay tests)."""
+        self.fm = FlightModel(self.fm.params)
+        self.motion = self.fm.start(self.fm.start_name)
+        self._motion_prev = self.motion
+        self.virtual_stick.set(pitch=self.fm.trim_command.pitch, roll=self.fm.trim_command.roll,
+                               yaw=self.fm.trim_command.yaw, throttle=self.fm.trim_command.throttle)
+        self._fm_next_t = self.t_s
+        self._frame_t = self.t_s
+
+    def _cueing_input(self, t: float) -> CueingInput:
+        m1, m0 = self.motion, self._motion_prev
+        if self.params.fm_interpolation == "linear" and m1 is not m0:
+            # first-order hold, one frame late: at t, the value of time t - dt_fm, between the last
+            # two frames (m0 at frame_t - dt_fm, m1 at frame_t)
+            a = min(max((t - self._frame_t) / self.fm_dt_s, 0.0), 1.0)
+            lerp = lambda u, v: (1.0 - a) * u + a * v  # noqa: E731
+            f = lerp(m0.f_pilot_B_mps2, m1.f_pilot_B_mps2)
+            w = lerp(m0.omega_B_radps, m1.omega_B_radps)
+            wd = lerp(m0.omega_d1_B_radps2, m1.omega_d1_B_radps2)
+            e = lerp(m0.euler_rad, m1.euler_rad)
+        else:
+            f, w, wd, e = m1.f_pilot_B_mps2, m1.omega_B_radps, m1.omega_d1_B_radps2, m1.euler_rad
+        if self.cueing_freeze:  # the regulatory delay test: the aircraft's own motion excluded
+            f, w, wd, e = np.array([0.0, 0.0, -G0_MPS2]), np.zeros(3), np.zeros(3), np.zeros(3)
+        if self.cueing_injection is not None:
+            df, dw, dwd = self.cueing_injection(t)
+            f, w, wd = f + df, w + dw, wd + dwd
+        if self.intensity < 1.0:  # motion intensity scales the cues around level flight
+            g = np.array([0.0, 0.0, -G0_MPS2])
+            f = g + self.intensity * (f - g)
+            w, wd = self.intensity * w, self.intensity * wd
+        return CueingInput(f, w, wd, e)
+
+    def tick(self) -> None:
+        """One control tick (see the module docstring)."""
+        t0 = time.perf_counter_ns()
+        t = self.t_s
+        self._apply_commands(t)
+        self._flight_model(t)
+        sup_state = self.supervisor.state
+        # cueing: fade follows the supervisor's wish
+        target = 1.0 if sup_state is State.ENGAGED else 0.0
+        fade_s = self.supervisor.params.fade_s
+        if target > 0.5 and self.cueing.fade.target < 0.5:
+            self.cueing.engage(fade_s)
+        elif target < 0.5 and self.cueing.fade.target > 0.5:
+            self.cueing.disengage(fade_s)
+        try:
+            ref = self.cueing.step(self._cueing_input(t))
+        except ValueError as exc:
+            self.supervisor.fault("cueing_input", str(exc), t)
+            ref = self.cueing.last_reference
+        faded_out = self.cueing.fade.target < 0.5 and self.cueing.fade_gain == 0.0 and self.cueing.fade.done(t + 1e-9)
+        # sensors from the node
+        ss = self.port.receive(t)
+        if ss.sensors is not None:
+            self._sensors = ss.sensors
+        if ss.stale and self.k > 5:
+            self._stale_ticks += 1
+            if self._stale_ticks >= self.params.sensor_fault_ticks:
+                self.supervisor.fault("sensors_stale", f"no valid sensor frame for {ss.age_s * 1e3:.1f} ms", t)
+        else:
+            self._stale_ticks = 0
+        s = self._sensors
+        supply_gauge = None if s is None else s.p_supply_pa - 101325.0
+        sup = self.supervisor.step(t, (ref.x, ref.x_d1, ref.x_d2, ref.x_d3), faded_out, supply_gauge,
+                                   sensors_ok=s is not None and not ss.stale)
+        if self.params.extra_reference_delay_ticks:
+            self._ref_delay.append(sup)
+            if len(self._ref_delay) > self.params.extra_reference_delay_ticks:
+                sup = self._ref_delay.pop(0)
+            else:
+                sup = self._ref_delay[0]
+        self._last_sup = sup
+        self.last_cueing_ref = ref
+        u = np.zeros(7)
+        enable = False
+        if s is not None:
+            st, p1, p2 = self.monitors.trusted_readings(self, s)  # issue 8: failed sensors' readings replaced
+            out = self.servo.step(st, p1, p2, sup.x, sup.x_d1, sup.x_d2, sup.x_d3)
+            if sup.state is State.PRESSURISING and out.fk_ok:
+                self.supervisor.found_at(out.pose_meas)
+            self._last_out = out
+            if out.fk_ok:
+                self._fk_fail_ticks = 0
+            else:
+                self._fk_fail_ticks += 1
+                if self._fk_fail_ticks >= self.params.fk_fault_ticks:
+                    self.supervisor.fault("forward_kinematics", f"failed {self._fk_fail_ticks} ticks in a row", t)
+            if sup.valves_enabled:
+                u, enable = out.u, True
+        for ev in self.monitors.check(self, t, ss):  # issue 8: monitors -> faults; no feedback: silent
+            self.supervisor.fault(ev.name, ev.detail, t, open_loop=ev.open_loop)
+        u, enable = self.monitors.valve_override(self, ss, u, enable)
+        self._last_u = u
+        if self.monitors.silent:  # issue 8: no feedback: silent on purpose, the node's own descent takes over
+            sent_ns = time.perf_counter_ns()
+        else:
+            sent_ns = self.port.send_commands(u, enable, t, _CODES[sup.state], fault=bool(self.supervisor.faults),
+                                              overruns=self.overruns).sent_ns
+        compute_ns = time.perf_counter_ns() - t0
+        self.last_timing = TickTiming(self._input_ns, sent_ns, ss.received_ns, compute_ns)
+        if self.node is not None:
+            self.node.tick()
+        if self.recorder is not None:
+            self.recorder.drain_can()
+            self.recorder.row(self._telemetry_row(t, ref, sup))
+        for h in list(self.hooks):
+            h(self)
+        if self.k % self._snap_every == 0:
+            snap = self.snapshot()
+            self.snapshots.publish(snap)
+            for publish in self.publishers:
+                publish(snap)
+        self.k += 1
+        self.t_s = self.k * self.dt_s
+
+    # ------------------------------------------------------------------ running
+    def run_offline(self, duration_s: float, events=()) -> None:
+        """Run ``duration_s`` of simulated time as fast as possible. ``events``: (t_s, Command) pairs."""
+        pending = sorted(events, key=lambda e: e[0])
+        n = int(round(duration_s / self.dt_s))
+        i = 0
+        for _ in range(n):
+            while i < len(pending) and pending[i][0] <= self.t_s + 1e-12:
+                self.commands.post(pending[i][1])
+                i += 1
+            self.tick()
+
+    def run_live(self, duration_s: float | None, stop=None, status=None, status_period_s: float = 1.0) -> None:
+        """Paced to the wall clock on absolute deadlines until ``duration_s`` or ``stop.is_set()``."""
+        period_ns = int(round(self.dt_s * 1e9))
+        start = time.perf_counter_ns()
+        next_status = start
+        n_max = None if duration_s is None else int(round(duration_s / self.dt_s))
+        k = 0
+        while (n_max is None or k < n_max) and not (stop is not None and stop.is_set()):
+            deadline = start + k * period_ns
+            now = time.perf_counter_ns()
+            if deadline - now > 200_000:
+                time.sleep((deadline - now - 150_000) * 1e-9)
+            while time.perf_counter_ns() < deadline:
+                pass
+            began = time.perf_counter_ns()
+            late_us = (began - deadline) * 1e-3
+            self.lateness_us.append(late_us)
+            if late_us > self.params.overrun_late_us:
+                self._overrun(late_us)
+            self.tick()
+            self.tick_us.append((time.perf_counter_ns() - began) * 1e-3)
+            if len(self.lateness_us) > 200_000:
+                del self.lateness_us[:100_000]
+                del self.tick_us[:100_000]
+            if status is not None and began >= next_status:
+                status(self)
+                next_status = began + int(status_period_s * 1e9)
+            k += 1
+            # a tick that ran past several deadlines skips them (counted as overruns), never bunches up
+            behind = (time.perf_counter_ns() - start) // period_ns - k
+            if behind > 0:
+                k += int(behind)
+                self.k += int(behind)
+                self.t_s = self.k * self.dt_s
+                for _ in range(int(behind)):
+                    self._overrun(float(period_ns) * 1e-3)
+
+    def _overrun(self, late_us: float) -> None:
+        self.overruns += 1
+        t = self.t_s
+        self._overrun_times.append(t)
+        w = self.params.overrun_window_s
+        self._overrun_times = [x for x in self._overrun_times if x > t - w]
+        if len(self._overrun_times) > self.params.overrun_fault_count:
+            self.supervisor.fault("overruns", f"{len(self._overrun_times)} overruns within {w:g} s", t)
+
+    def close(self) -> None:
+        try:
+            if self.recorder is not None:
+                self.recorder.close()
+        finally:
+            self.port.close()
+            if self.node is not None:
+                self.node.bus.shutdown()
+
+    # ------------------------------------------------------------------ views
+    def lateness_p99_us(self) -> float:
+        return float(np.percentile(self.lateness_us, 99)) if self.lateness_us else 0.0
+
+    def snapshot(self) -> Snapshot:
+        s, out, sup, m = self._sensors, self._last_out, self._last_sup, self.motion
+        z7 = np.zeros(7)
+        cmd = self.pilot.read(self.t_s) if self.pilot is not None else PilotCommand()
+        aircraft = AircraftView(m.ias_mps, m.altitude_m, np.asarray(m.euler_rad), m.load_factor,
+                                np.array([cmd.pitch, cmd.roll, cmd.yaw]), cmd.throttle,
+                                np.asarray(m.f_pilot_B_mps2), np.asarray(m.omega_B_radps))
+        return Snapshot(
+            t_s=self.t_s, wall_ns=time.perf_counter_ns(), state=self.supervisor.state.value,
+            faults=self.supervisor.fault_lines(), events=self.supervisor.events(),
+            motion_fade=self.cueing.fade_gain, intensity=self.intensity,
+            cueing_algorithm=self.cueing.params.algorithm, aircraft=aircraft,
+            pose_ref=sup.x if sup is not None else self.supervisor.park,
+            pose_meas=self.servo.pose_meas.copy(),
+            pose_limits_lo=TABLE1.lo, pose_limits_hi=TABLE1.hi,
+            stroke_m=s.stroke_m if s is not None else z7,
+            stroke_ref_m=out.references.stroke_m if out is not None else z7,
+            stroke_max_m=self.geom.stroke_m,
+            p1_pa=s.p1_pa if s is not None else z7, p2_pa=s.p2_pa if s is not None else z7,
+            force_n=out.control.force_n if out is not None else z7,
+            force_ref_n=out.forces.force_n if out is not None else z7,
+            valve_u=self._last_u.copy(), p_supply_pa=s.p_supply_pa if s is not None else float("nan"),
+            overruns=self.overruns, lateness_p99_us=self.lateness_p99_us(),
+            bus_load_percent=self.bus_load_percent(), bad_frames=self.port.checker.drops.dropped,
+            delay=self.delay, joystick_connected=getattr(self.pilot, "connected", False),
+        )
+
+    def bus_load_percent(self) -> float:
+        if not hasattr(self, "_bus_load"):
+            from motionbridge.io.budget import bus_budget
+
+            b = bus_budget(cfg=self.bus_cfg, tick_s=self.dt_s)
+            self._bus_load = float(max(x.load_percent for x in b.buses))
+        return self._bus_load
+
+    def _telemetry_row(self, t: float, ref, sup) -> dict:
+        s, out, m = self._sensors, self._last_out, self.motion
+        z7 = np.zeros(7)
+        row = {
+            "t_s": t, "state": sup.state.value, "fade": self.cueing.fade_gain,
+            "f_pilot_B_mps2": m.f_pilot_B_mps2, "omega_B_radps": m.omega_B_radps, "euler_rad": m.euler_rad,
+            "ias_mps": m.ias_mps, "altitude_m": m.altitude_m, "cueing_x": ref.x, "x_ref": sup.x,
+            "x_ref_d1": sup.x_d1, "pose_meas": self.servo.pose_meas,
+            "stroke_m": s.stroke_m if s is not None else z7,
+            "p1_pa": s.p1_pa if s is not None else z7, "p2_pa": s.p2_pa if s is not None else z7,
+            "p_supply_pa": s.p_supply_pa if s is not None else float("nan"),
+            "stroke_ref_m": out.references.stroke_m if out is not None else z7,
+            "force_n": out.control.force_n if out is not None else z7,
+            "force_ref_n": out.forces.force_n if out is not None else z7,
+            "u": self._last_u, "overruns": self.overruns,
+            "compute_us": (self.last_timing.compute_ns * 1e-3) if self.last_timing else 0.0,
+            "stick_pitch": self.pilot.read(t).pitch if self.pilot is not None else 0.0,
+        }
+        if self.node is not None:
+            tr = self.node.plant.truth()
+            row["pose_true"] = tr.pose
+        return row
+
+
+def status_line(b: Bridge) -> str:
+    """One line a second for the console: state, pose, overruns, delay."""
+    x = b.servo.pose_meas
+    h = -x[2]
+    d = b.delay
+    delay = f"{d.median_ms:.0f} ms median" if d.delays_ms else "-"
+    faults = f"  faults: {', '.join(b.supervisor.faults)}" if b.supervisor.faults else ""
+    return (f"t {b.t_s:7.1f} s  {b.supervisor.state.value:<13} height {h:5.3f} m  roll {math.degrees(x[3]):6.2f}  "
+            f"pitch {math.degrees(x[4]):6.2f}  yaw {math.degrees(x[5]):6.2f} deg  overruns {b.overruns}  "
+            f"late p99 {b.lateness_p99_us():.0f} us  delay {delay}{faults}")

@@ -1,0 +1,164 @@
+"""The bridge runtime end to end: offline ticks through the CAN bus, recording, replay, report, `run`."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from motionbridge.commands.report import write_report
+from motionbridge.commands.run import DelayedScript, resolve_script
+from motionbridge.config import load_config
+from motionbridge.flightmodel.pilot_input import ScriptedInput
+from motionbridge.io.recording import Recorder, read_can_log, read_telemetry
+from motionbridge.runtime import Bridge
+from motionbridge.snapshot import Command
+from motionbridge.supervisor import State
+
+CFG = load_config()
+
+
+def _bridge(channel, **kw):
+    return Bridge(CFG, channel=channel, **kw)
+
+
+def _run_until(b, pred, limit_s):
+    n = int(limit_s / b.dt_s)
+    for _ in range(n):
+        b.tick()
+        if pred(b):
+            return True
+    return False
+
+
+def test_offline_raise_engage_park_through_the_bus(tmp_path):
+    b = _bridge("rt-offline", recorder=None)
+    try:
+        script = DelayedScript(ScriptedInput.from_csv(resolve_script("pull_aft"), b.fm.trim_command),
+                               b.fm.trim_command)
+        b.pilot = script
+        assert _run_until(b, lambda b: b.supervisor.state is State.PARKED, 1.0)
+        b.commands.post(Command("raise"))
+        assert _run_until(b, lambda b: b.supervisor.state is State.NEUTRAL, 15.0)
+        np.testing.assert_allclose(b.servo.pose_meas, b.geom.neutral_pose, atol=2e-3)
+        b.commands.post(Command("engage"))
+        b.tick()
+        script.start(b.t_s)
+        pitch = []
+        for _ in range(4000):
+            b.tick()
+            pitch.append(b.servo.pose_meas[4])
+        assert max(pitch) > np.radians(0.2)  # the pull aft pitches the cab up
+        b.commands.post(Command("park"))
+        assert _run_until(b, lambda b: b.supervisor.state is State.PARKED, 20.0)
+        np.testing.assert_allclose(b.servo.pose_meas, b.supervisor.park, atol=3e-3)
+        assert not b.supervisor.faults
+        # the bridge talked to the plant only through frames
+        assert b.port.frames_sent >= b.k and b.node.frames_read >= b.k and b.port.frames_read >= b.k
+        assert b.port.checker.drops.dropped == 0
+    finally:
+        b.close()
+
+
+def test_offline_runs_are_deterministic():
+    def run():
+        b = _bridge("rt-det")
+        try:
+            b.run_offline(3.0, [(0.5, Command("raise"))])
+            return b.servo.pose_meas.copy(), b._last_u.copy()
+        finally:
+            b.close()
+
+    (p1, u1), (p2, u2) = run(), run()
+    np.testing.assert_array_equal(p1, p2)
+    np.testing.assert_array_equal(u1, u2)
+
+
+def test_lost_sensor_stream_is_a_fault():
+    b = _bridge("rt-stale")
+    try:
+        b.run_offline(2.0, [(0.3, Command("raise"))])
+        assert b.supervisor.state is State.RAISING
+        b.node = None  # the valve node goes silent
+        b.run_offline(0.05)
+        assert "sensors_stale" in b.supervisor.faults
+        assert b.supervisor.state is State.FAULT_DESCENT
+    finally:
+        b.close()
+
+
+def test_operator_token_is_required_when_configured():
+    b = _bridge("rt-token", operator_token="s3cret")
+    try:
+        b.run_offline(0.5)
+        assert b.supervisor.state is State.PARKED
+        assert "token" in b.apply_command(Command("raise", token="wrong"), b.t_s)
+        assert b.supervisor.state is State.PARKED
+        assert b.apply_command(Command("raise", token="s3cret"), b.t_s) is None
+        assert b.supervisor.state is State.RAISING
+        assert b.apply_command(Command("estop"), b.t_s) is None  # e-stop is open to every client
+        assert b.supervisor.state is State.ESTOP
+    finally:
+        b.close()
+
+
+def test_recording_round_trip_and_a_cut_off_recording_still_opens(tmp_path):
+    from motionbridge.io.buses import open_bus
+
+    b = _bridge("rt-rec")
+    rec = Recorder(tmp_path / "run", {"test": True}, can_bus=open_bus("virtual", "rt-rec"), part_ticks=500)
+    b.recorder = rec
+    try:
+        b.run_offline(2.2, [(0.3, Command("raise"))])
+    finally:
+        b.close()
+    tel = read_telemetry(tmp_path / "run")
+    assert tel.n == 2200 and tel.unreadable_parts == ()
+    assert tel.vector("pose_meas").shape == (2200, 6)
+    frames = read_can_log(tmp_path / "run")
+    assert len(frames) > 2 * 2200  # commands one way, sensors the other, heartbeats
+    # cut the CAN log in the middle and truncate the last telemetry part as a crash mid-write would
+    blf = tmp_path / "run" / "can.blf"
+    data = blf.read_bytes()
+    blf.write_bytes(data[: len(data) // 2])
+    parts = sorted((tmp_path / "run" / "telemetry").glob("part-*.parquet"))
+    last = parts[-1]
+    last.write_bytes(last.read_bytes()[:100])
+    tel2 = read_telemetry(tmp_path / "run")
+    assert tel2.n == 2000 and len(tel2.unreadable_parts) == 1
+    cut = read_can_log(tmp_path / "run")
+    assert 0 < len(cut) < len(frames)
+    summary = write_report(tmp_path / "run")
+    assert all(os.path.getsize(f) > 10_000 for f in summary["files"])
+
+
+def test_run_command_raises_engages_parks_and_leaves_a_recording(tmp_path):
+    """The issue's end-to-end check: `motionbridge run --duration 20 --no-dashboard`, here in simulated
+    time (--offline: the same tick, unpaced, so a loaded test machine cannot make it overrun)."""
+    rec = tmp_path / "rec"
+    r = subprocess.run([sys.executable, "-m", "motionbridge", "run", "--duration", "20", "--no-dashboard",
+                        "--engage", "--script", "pull_aft", "--record", str(rec), "--channel", "rt-cli",
+                        "--offline"],
+                       capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    lines = r.stdout.splitlines()
+    assert any("engaged" in line for line in lines) and "exit in state parked" in lines[-1]
+    check = subprocess.run([sys.executable, "-m", "motionbridge", "replay", str(rec), "--check", "--json"],
+                           capture_output=True, text=True, timeout=120)
+    assert check.returncode == 0, check.stderr
+    data = json.loads(check.stdout)
+    assert data["final_state"] == "parked" and data["ticks"] > 20000
+    rep = subprocess.run([sys.executable, "-m", "motionbridge", "report", str(rec), "--json"],
+                         capture_output=True, text=True, timeout=180)
+    assert rep.returncode == 0, rep.stderr
+    states = [s for _, s in json.loads(rep.stdout)["states"]]
+    assert {"raising", "neutral", "engaged", "parking", "parked"} <= set(states)
+
+
+@pytest.mark.parametrize("bad", ["--duration", "-1"])
+def test_run_rejects_a_bad_host_without_token(bad):
+    r = subprocess.run([sys.executable, "-m", "motionbridge", "run", "--host", "0.0.0.0", "--no-dashboard"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "operator-token" in r.stderr and "Traceback" not in r.stderr
