@@ -328,7 +328,10 @@ class Supervisor:
                     self._supply_ok_since = t_s
                 if t_s - self._supply_ok_since >= p.pressurise_settle_s:
                     x0 = self._ref[0]
-                    if np.max(np.abs(x0 - self.park)) > 5e-3:
+                    if np.max(np.abs(x0 - self.geom.neutral_pose)) <= 5e-3:
+                        # found held at neutral (e.g. the bridge restarted while the node held it)
+                        self._go(t_s, State.NEUTRAL, f"supply at {supply_gauge_pa / 1e5:.2f} bar gauge; found at neutral")
+                    elif np.max(np.abs(x0 - self.park)) > 5e-3:
                         # the platform was not found parked at power-up: a bounded C3 move there first
                         self._plan(t_s, self.park, "move")
                         self._go(t_s, State.PARKING, f"supply at {supply_gauge_pa / 1e5:.2f} bar gauge; found "
