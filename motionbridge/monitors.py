@@ -16,9 +16,9 @@ Monitors here (name: what, threshold, the descent it asks for):
 * ``sensors_lost``: no valid Sensors frame for ``sensor_lost_s`` (0.1 s): the stream is gone for good;
   the bridge goes silent and the valve node runs its own descent.
 * ``encoder_stuck``: a cylinder's encoder reading exactly unchanged (0.01 mm resolution) for
-  ``stuck_window_s`` (15 ms: 15 counts at the 10 mm/s threshold; known false alarm: the abrupt onset
-  of a repeated full-aft pull can hold a cylinder by stiction and the tube delay that long, and 20-35 ms
-  let the stuck-encoder scenario exceed the Table 1 heave velocity: open) while its stroke reference moved
+  ``stuck_window_s`` (18 ms: 18 counts at the 10 mm/s threshold; 15 ms tripped at the abrupt onset of
+  a full-aft pull, where stiction and the tube delay hold a cylinder; 20 ms and more let the
+  stuck-encoder scenario exceed Table 1's heave velocity before detection) while its stroke reference moved
   faster than ``stuck_min_rate_mps`` during the whole window (a moving reference is tracked within
   millimetres, so a constant reading is impossible), unless the reading is within ``landed_stroke_m``
   of a stroke end (a cylinder held on its end stop cannot follow: the encoder is fine). ONE stuck
@@ -151,7 +151,7 @@ class MonitorParams:
     """The ``[monitors]`` table: one threshold per monitor (see the module docstring)."""
 
     sensor_lost_s: float = 0.1
-    stuck_window_s: float = 0.015
+    stuck_window_s: float = 0.018
     stuck_min_rate_mps: float = 0.01
     pressure_min_pa: float = 5.0e4
     pressure_over_supply_pa: float = 1.5e5
