@@ -157,8 +157,7 @@ def test_run_command_raises_engages_parks_and_leaves_a_recording(tmp_path):
     assert {"raising", "neutral", "engaged", "parking", "parked"} <= set(states)
 
 
-@pytest.mark.parametrize("bad", ["--duration", "-1"])
-def test_run_rejects_a_bad_host_without_token(bad):
+def test_run_rejects_a_bad_host_without_token():
     r = subprocess.run([sys.executable, "-m", "motionbridge", "run", "--host", "0.0.0.0", "--no-dashboard"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "operator-token" in r.stderr and "Traceback" not in r.stderr
