@@ -6,7 +6,6 @@ import subprocess
 import sys
 
 import numpy as np
-import pytest
 
 from motionbridge.commands.report import write_report
 from motionbridge.commands.run import DelayedScript, resolve_script
