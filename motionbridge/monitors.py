@@ -77,6 +77,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from motionbridge import _monitor_kernels as MK
 from motionbridge.config import check_range, from_table, section
 from motionbridge.platform.control import ForceRateModel, mass_flow_per_opening
 
@@ -84,6 +85,32 @@ from motionbridge.platform.control import ForceRateModel, mass_flow_per_opening
 #: a clipped reading above this (absolute) is at the top of the sensor's span: implausible; a clip at the
 #: bottom (ambient, 0 bar gauge) is what a chamber vented to atmosphere reads, and is not a fault
 CLIP_TOP_MIN_PA = 101325.0 + 2.0e5
+
+
+_NODE_STATE = None
+
+
+def _node_state_enum():
+    """``io.messages.NodeState``, imported once on first use (monitors stay importable without python-can)."""
+    global _NODE_STATE
+    if _NODE_STATE is None:
+        from motionbridge.io.messages import NodeState
+
+        _NODE_STATE = NodeState
+    return _NODE_STATE
+
+
+def _f64(a) -> np.ndarray:
+    """``a`` as a contiguous float64 array for the compiled kernels (no copy when it already is one)."""
+    if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous:
+        return a
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _b(a) -> np.ndarray:
+    if type(a) is np.ndarray and a.dtype == np.bool_:
+        return a
+    return np.ascontiguousarray(a, dtype=np.bool_)
 
 
 def pose_from_lengths(geom, lengths_m, exclude: int, x0, tol_m: float = 1e-9, max_iter: int = 12,
@@ -220,15 +247,28 @@ class Monitors:
         self._landed_n = max(2, int(round(p.landed_window_s / dt_s)))
         self._lost_frames = 0
         self._lost_warn_until = -1.0
-        self._stroke_hist: deque = deque(maxlen=self._stuck_n)
-        self._ref_rate_hist: deque = deque(maxlen=self._stuck_n)
+        # stuck-encoder window as run lengths (the compiled MK.stuck_encoder_step)
+        self._enc_last = np.zeros(7)
+        self._enc_eq_run = np.zeros(7, dtype=np.int64)
+        self._enc_mov_run = np.zeros(7, dtype=np.int64)
+        self._enc_stuck = np.zeros(7, dtype=np.bool_)
         self._pressure_bad = 0
         self._supply_seen_ok = False
         self._supply_bad = 0
         self._u_hist: deque = deque(maxlen=p.valve_delay_ticks + 1)
-        self._force_hist: deque = deque(maxlen=self._valve_n + 1)
-        self._pred_hist: deque = deque(maxlen=self._valve_n)
+        # the valve-residual window (the compiled MK.valve_residual_step): ring buffers and their fill count
+        self._valve_ring = np.zeros((self._valve_n, 3, 7))
+        self._force_ring = np.zeros((self._valve_n + 1, 7))
+        self._valve_k = 0
+        self._terms = np.zeros((3, 7))
+        self._consts = None  # packed controller models, from the first bridge seen
         self._valve_bad = np.zeros(7, dtype=int)
+        self._last_node_tick = None
+        #: valves the ``valve_residual`` monitor found not following their command (filled when it fires)
+        self.faulty_valves: set[int] = set()
+        self._bad_p = np.zeros((7, 2), dtype=np.bool_)
+        self._bad_p_for = None  # the Sensors object _bad_p was computed for
+        self._bad_p_any = False
         self._node_bad = 0
         self._enabled_ticks = 0
         self._joystick_was = None
@@ -246,6 +286,9 @@ class Monitors:
         self._landed_hist: deque = deque(maxlen=self._landed_n)
         self.last_residual = np.zeros(7)
         self.last_residual_allowed = np.full(7, self.params.valve_residual_max)
+        self._zeros7 = np.zeros(7)
+        self._r_scratch = np.zeros(7)
+        self._allowed_scratch = np.zeros(7)
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any], dt_s: float) -> "Monitors":
@@ -266,11 +309,13 @@ class Monitors:
         s = ss.sensors
         fresh = s is not None and not ss.stale
         if not fresh:
-            self._force_hist.clear()
-            self._pred_hist.clear()
-            self._stroke_hist.clear()
-            self._ref_rate_hist.clear()
-        if fresh:
+            self._valve_k = 0
+            self._enc_eq_run[:] = 0
+            self._enc_mov_run[:] = 0
+            self._last_node_tick = None
+        # the frame-based monitors count FRAMES: a tick without a new one (a lost frame held, or frames
+        # bunched by a process bus) is not a second reading of the same frame
+        if fresh and ss.new:
             self._last_strokes = np.asarray(s.stroke_m, dtype=float)
             self._node_state(bridge, s, ev)
             self._pressures(s, ev)
@@ -280,7 +325,8 @@ class Monitors:
                 self._encoders(bridge, s, out, ev)
                 self._valves(bridge, s, out, ev)
         if sup.open_loop:
-            self._landing(bridge, t_s, s if fresh else None)
+            if not fresh or ss.new:
+                self._landing(bridge, t_s, s if fresh else None)
         elif sup.rehome_pending and fresh and bridge._last_out is not None and bridge._last_out.fk_ok \
                 and not self.untrusted_encoders:
             sup.rehome(bridge.servo.pose_meas)
@@ -336,13 +382,16 @@ class Monitors:
         replacement must not jump)."""
         stroke, p1, p2 = s.stroke_m, s.p1_pa, s.p2_pa
         bad = self._bad_pressures_now(s)
-        chambers = self.untrusted_pressures | {(int(i), int(c) + 1) for i, c in zip(*np.nonzero(bad))}
+        chambers = self.untrusted_pressures
+        if self._bad_p_any:
+            chambers = chambers | {(int(i), int(c) + 1) for i, c in zip(*np.nonzero(bad))}
         if chambers:
             p1, p2 = self._estimate_pressures(bridge, np.asarray(p1, dtype=float), np.asarray(p2, dtype=float),
                                               s, chambers)
         else:
-            self._p_good = (np.asarray(p1, dtype=float).copy(), np.asarray(p2, dtype=float).copy())
-            self._p_est.clear()
+            self._p_good = (p1, p2)  # the frame's own arrays: a new frame brings new arrays
+            if self._p_est:
+                self._p_est.clear()
         if self.untrusted_encoders:
             stroke = self._estimate_strokes(bridge, np.asarray(stroke, dtype=float))
         return stroke, p1, p2
@@ -354,15 +403,18 @@ class Monitors:
         return self._supply_max_seen
 
     def _bad_pressures_now(self, s) -> np.ndarray:
-        """(7, 2) bool: this frame's implausible chamber readings (the ``pressure_sensor`` criteria)."""
+        """(7, 2) bool: this frame's implausible chamber readings (the ``pressure_sensor`` criteria): a
+        reading clipped at the TOP of the span (``CLIP_TOP_MIN_PA``; at its bottom, 0 bar gauge, a vented
+        chamber reads the same), below ``pressure_min_pa``, or above the highest supply seen plus
+        ``pressure_over_supply_pa``. Compiled (:func:`MK.bad_pressures`), once per Sensors frame."""
+        if s is self._bad_p_for:
+            return self._bad_p
         p = self.params
         hi = self._supply_ref(s) + p.pressure_over_supply_pa
-        p1, p2 = np.asarray(s.p1_pa), np.asarray(s.p2_pa)
-        # clipped at the TOP of the span; at its bottom (0 bar gauge) a vented chamber reads the same
-        top = CLIP_TOP_MIN_PA
-        b1 = (np.asarray(s.p1_clipped) & (p1 > top)) | (p1 < p.pressure_min_pa) | (p1 > hi)
-        b2 = (np.asarray(s.p2_clipped) & (p2 > top)) | (p2 < p.pressure_min_pa) | (p2 > hi)
-        return np.stack([b1, b2], axis=1)
+        self._bad_p_any = bool(MK.bad_pressures(_f64(s.p1_pa), _f64(s.p2_pa), _b(s.p1_clipped), _b(s.p2_clipped),
+                                                CLIP_TOP_MIN_PA, p.pressure_min_pa, hi, self._bad_p))
+        self._bad_p_for = s
+        return self._bad_p
 
     def _estimate_pressures(self, bridge, p1: np.ndarray, p2: np.ndarray, s, chambers):
         """Replace the bad chamber readings: the cylinder's force is estimated by integrating the
@@ -460,8 +512,7 @@ class Monitors:
         self._joystick_was = bool(connected)
 
     def _node_state(self, bridge, s, ev) -> None:
-        from motionbridge.io.messages import NodeState
-
+        NodeState = _node_state_enum()
         if self._enabled_ticks > 50 and s.node_state in (NodeState.TIMEOUT, NodeState.ESTOP):
             self._node_bad += 1
             if self._node_bad == self.params.node_timeout_frames:  # once per episode (the node stays in it)
@@ -472,10 +523,10 @@ class Monitors:
 
     def _pressures(self, s, ev) -> None:
         p = self.params
-        p1, p2 = np.asarray(s.p1_pa), np.asarray(s.p2_pa)
         b2 = self._bad_pressures_now(s)
-        bad = b2.any(axis=1)
-        if bad.any():
+        if self._bad_p_any:
+            p1, p2 = np.asarray(s.p1_pa), np.asarray(s.p2_pa)
+            bad = b2.any(axis=1)
             self._pressure_bad += 1
             if self._pressure_bad >= p.pressure_bad_ticks:
                 i = int(np.flatnonzero(bad)[0])
@@ -498,57 +549,48 @@ class Monitors:
         if self._supply_bad >= p.supply_low_ticks:
             ev.append(MonitorEvent("supply_low", f"supply {gauge / 1e5:.2f} bar gauge below {p.supply_low_gauge_pa / 1e5:.2f} bar"))
 
-    @staticmethod
-    def _stroke_max(bridge) -> np.ndarray:
-        return np.asarray(bridge.geom.stroke_m, dtype=float)
+    def _stroke_max(self, bridge) -> np.ndarray:
+        if getattr(self, "_stroke_max_m", None) is None:
+            self._stroke_max_m = np.ascontiguousarray(bridge.geom.stroke_m, dtype=np.float64)
+        return self._stroke_max_m
 
     def _encoders(self, bridge, s, out, ev) -> None:
         p = self.params
-        self._stroke_hist.append(np.asarray(s.stroke_m, dtype=float).copy())
-        self._ref_rate_hist.append(np.abs(np.asarray(out.references.length_d1, dtype=float)))
-        if len(self._stroke_hist) < self._stuck_n:
-            return
-        strokes = np.array(self._stroke_hist)
-        frozen = np.all(strokes == strokes[-1], axis=0)
-        moving = np.all(np.array(self._ref_rate_hist) > p.stuck_min_rate_mps, axis=0)
-        # a reading at a stroke end is a cylinder held on its end stop (it cannot follow), not a stuck encoder
-        s_max = self._stroke_max(bridge)
-        at_end = (strokes[-1] <= p.landed_stroke_m) | (strokes[-1] >= s_max - p.landed_stroke_m)
-        stuck = frozen & moving & ~at_end
-        if stuck.any():
+        stuck = self._enc_stuck
+        any_stuck = MK.stuck_encoder_step(_f64(s.stroke_m), _f64(out.references.length_d1), self._enc_last,
+                                          self._enc_eq_run, self._enc_mov_run, self._stuck_n, p.stuck_min_rate_mps,
+                                          self._stroke_max(bridge), p.landed_stroke_m, stuck)
+        if any_stuck:
             i = int(np.flatnonzero(stuck)[0])
             self.untrusted_encoders.update(int(j) for j in np.flatnonzero(stuck))
             # one bad encoder of seven: the other six still give the pose (closed loop); more: open loop
-            ev.append(MonitorEvent("encoder_stuck", f"cylinder {i}: encoder reads {strokes[-1, i] * 1e3:.2f} mm for "
+            ev.append(MonitorEvent("encoder_stuck", f"cylinder {i}: encoder reads {self._enc_last[i] * 1e3:.2f} mm for "
                                    f"{self._stuck_n} ms while its reference moves > {p.stuck_min_rate_mps * 1e3:.0f} mm/s",
                                    len(self.untrusted_encoders) > 1))
 
     def _valves(self, bridge, s, out, ev) -> None:
+        """The force-rate residual (see the module docstring), compiled: :func:`MK.valve_residual_step`
+        evaluates ``_force_rate_at_supply`` for the seven cylinders and keeps the window's sums."""
         p = self.params
-        ctl = bridge.servo.controller
-        v = np.asarray(out.control.state.v_hat_mps, dtype=float)
-        stroke = np.asarray(s.stroke_m, dtype=float)
-        p1, p2 = np.asarray(s.p1_pa, dtype=float), np.asarray(s.p2_pa, dtype=float)
-        ps = float(s.p_supply_pa)
-        frs = [_force_rate_at_supply(m, stroke[sl], v[sl], p1[sl], p2[sl], ps) for m, sl in
-               ((ctl.outer, slice(0, 6)), (ctl.middle, slice(6, 7)))]
-        f3 = np.concatenate([f.f3_n_s for f in frs])
-        gp = np.concatenate([f.g_pos for f in frs])
-        gn = np.concatenate([f.g_neg for f in frs])
-        u = self._u_hist[0] if self._u_hist else np.zeros(7)  # the command the valve now follows (delayed)
-        gu = np.where(u >= 0.0, gp, gn) * u
-        pred = f3 + gu
-        self._force_hist.append(np.asarray(out.control.force_n, dtype=float).copy())
-        self._pred_hist.append((pred, np.maximum(gp, gn), np.abs(f3) + np.abs(gu)))
-        if len(self._force_hist) <= self._valve_n or not bridge._last_sup.valves_enabled:
+        if self._consts is None:
+            ctl = bridge.servo.controller
+            self._consts = MK.pack_models(ctl.outer, ctl.middle)
+        u = self._u_hist[0] if self._u_hist else self._zeros7  # the command the valve now follows (delayed)
+        # the time this frame covers, on the node's clock (one tick unless frames were lost or bunched)
+        dt = self.dt_s
+        last, self._last_node_tick = self._last_node_tick, int(s.node_tick)
+        if last is not None:
+            dt = min(max((int(s.node_tick) - last) & 0xFFFFFFFF, 1), self._valve_n) * self.node_params.tick_s
+        full = MK.valve_residual_step(self._consts, _f64(s.stroke_m), _f64(out.control.state.v_hat_mps),
+                                      _f64(s.p1_pa), _f64(s.p2_pa), float(s.p_supply_pa), _f64(u),
+                                      _f64(out.control.force_n), self._valve_ring, self._force_ring, self._valve_k,
+                                      dt, p.valve_residual_max, p.valve_model_rel_error, self._terms,
+                                      self._r_scratch, self._allowed_scratch)
+        self._valve_k += 1
+        if not full or not bridge._last_sup.valves_enabled:
             self._valve_bad[:] = 0
             return
-        dF = self._force_hist[-1] - self._force_hist[0]
-        pred_int = sum(x[0] for x in self._pred_hist) * self.dt_s
-        g_int = np.maximum(sum(x[1] for x in self._pred_hist) * self.dt_s, 1e-9)
-        scale_int = sum(x[2] for x in self._pred_hist) * self.dt_s
-        r = (dF - pred_int) / g_int
-        allowed = p.valve_residual_max + p.valve_model_rel_error * scale_int / g_int
+        r, allowed = self._r_scratch.copy(), self._allowed_scratch.copy()
         self.last_residual = r
         self.last_residual_allowed = allowed
         bad = np.abs(r) > allowed
@@ -556,6 +598,7 @@ class Monitors:
         hit = self._valve_bad >= p.valve_residual_ticks
         if hit.any():
             i = int(np.flatnonzero(hit)[0])
+            self.faulty_valves.update(int(j) for j in np.flatnonzero(hit))
             ev.append(MonitorEvent("valve_residual", f"valve {i} not following its command: force-rate residual "
                                    f"{r[i]:+.2f} of full opening (allowed {allowed[i]:.2f}) for {self._valve_bad[i]} ms"))
 
@@ -566,6 +609,9 @@ class Monitors:
             self._landed_hist.clear()
             return
         trusted = [i for i in range(7) if i not in self.untrusted_encoders]
+        if not trusted:  # no encoder left to see the landing: the time bound ends the descent
+            self._landed_hist.clear()
+            return
         st = np.asarray(s.stroke_m, dtype=float)[trusted]
         self._landed_hist.append(st)
         if len(self._landed_hist) < self._landed_n:

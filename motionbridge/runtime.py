@@ -20,6 +20,7 @@ run the same :meth:`Bridge.tick`.
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 from dataclasses import dataclass
@@ -95,6 +96,7 @@ class TickTiming:
     sent_ns: int  # when the valve command frame went out
     received_ns: int | None  # when the sensor frames this tick used arrived
     compute_ns: int  # duration of the bridge's part of the tick
+    flight_model_ns: int = 0  # of which the flight-model frame(s) stepped in this tick (JSBSim, 120 Hz)
 
 
 class Bridge:
@@ -110,6 +112,7 @@ class Bridge:
         self.geom = geometry_from_config(cfg)
         # flight model and pilot
         self.fm = FlightModel(flightmodel_params(cfg))
+        self._blk_motion = self._blk_motion_prev = (None, None)
         self.motion = self.fm.start(start)
         self._motion_prev = self.motion
         self.fm_dt_s = self.fm.params.dt_s
@@ -259,36 +262,50 @@ class Bridge:
         self._fm_next_t = self.t_s
         self._frame_t = self.t_s
 
+    def _motion_block(self, m) -> np.ndarray:
+        """The (4, 3) block (f, omega, omega_d1, euler) of a flight-model frame, built once per frame."""
+        if m is self._blk_motion[0]:
+            return self._blk_motion[1]
+        if m is self._blk_motion_prev[0]:
+            return self._blk_motion_prev[1]
+        blk = np.array([m.f_pilot_B_mps2, m.omega_B_radps, m.omega_d1_B_radps2, m.euler_rad], dtype=float)
+        self._blk_motion_prev, self._blk_motion = self._blk_motion, (m, blk)
+        return blk
+
     def _cueing_input(self, t: float) -> CueingInput:
         m1, m0 = self.motion, self._motion_prev
+        b1 = self._motion_block(m1)
         if self.params.fm_interpolation == "linear" and m1 is not m0:
             # first-order hold, one frame late: at t, the value of time t - dt_fm, between the last
             # two frames (m0 at frame_t - dt_fm, m1 at frame_t)
             a = min(max((t - self._frame_t) / self.fm_dt_s, 0.0), 1.0)
-            lerp = lambda u, v: (1.0 - a) * u + a * v  # noqa: E731
-            f = lerp(m0.f_pilot_B_mps2, m1.f_pilot_B_mps2)
-            w = lerp(m0.omega_B_radps, m1.omega_B_radps)
-            wd = lerp(m0.omega_d1_B_radps2, m1.omega_d1_B_radps2)
-            e = lerp(m0.euler_rad, m1.euler_rad)
+            blk = (1.0 - a) * self._motion_block(m0) + a * b1
         else:
-            f, w, wd, e = m1.f_pilot_B_mps2, m1.omega_B_radps, m1.omega_d1_B_radps2, m1.euler_rad
+            blk = b1
         if self.cueing_freeze:  # the regulatory delay test: the aircraft's own motion excluded
-            f, w, wd, e = np.array([0.0, 0.0, -G0_MPS2]), np.zeros(3), np.zeros(3), np.zeros(3)
+            blk = np.zeros((4, 3))
+            blk[0, 2] = -G0_MPS2
         if self.cueing_injection is not None:
             df, dw, dwd = self.cueing_injection(t)
-            f, w, wd = f + df, w + dw, wd + dwd
+            blk = blk.copy()
+            blk[0] += df
+            blk[1] += dw
+            blk[2] += dwd
         if self.intensity < 1.0:  # motion intensity scales the cues around level flight
+            blk = blk.copy()
             g = np.array([0.0, 0.0, -G0_MPS2])
-            f = g + self.intensity * (f - g)
-            w, wd = self.intensity * w, self.intensity * wd
-        return CueingInput(f, w, wd, e)
+            blk[0] = g + self.intensity * (blk[0] - g)
+            blk[1:3] *= self.intensity
+        return CueingInput.from_block(blk)
 
     def tick(self) -> None:
         """One control tick (see the module docstring)."""
         t0 = time.perf_counter_ns()
         t = self.t_s
         self._apply_commands(t)
+        t_fm = time.perf_counter_ns()
         self._flight_model(t)
+        fm_ns = time.perf_counter_ns() - t_fm
         sup_state = self.supervisor.state
         # cueing: fade follows the supervisor's wish
         target = 1.0 if sup_state is State.ENGAGED else 0.0
@@ -351,7 +368,7 @@ class Bridge:
             sent_ns = self.port.send_commands(u, enable, t, _CODES[sup.state], fault=bool(self.supervisor.faults),
                                               overruns=self.overruns).sent_ns
         compute_ns = time.perf_counter_ns() - t0
-        self.last_timing = TickTiming(self._input_ns, sent_ns, ss.received_ns, compute_ns)
+        self.last_timing = TickTiming(self._input_ns, sent_ns, ss.received_ns, compute_ns, fm_ns)
         if self.node is not None:
             self.node.tick()
         if self.recorder is not None:
@@ -382,6 +399,10 @@ class Bridge:
     def run_live(self, duration_s: float | None, stop=None, status=None, status_period_s: float = 1.0) -> None:
         """Paced to the wall clock on absolute deadlines until ``duration_s`` or ``stop.is_set()``."""
         period_ns = int(round(self.dt_s * 1e9))
+        # everything built so far (JSBSim, the compiled kernels, the dashboard's link) is long-lived:
+        # out of the collector's generations, so that a full collection in the loop stays short
+        gc.collect()
+        gc.freeze()
         start = time.perf_counter_ns()
         next_status = start
         n_max = None if duration_s is None else int(round(duration_s / self.dt_s))

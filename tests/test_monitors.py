@@ -88,8 +88,8 @@ def _fake_bridge(bus=None, pilot=None):
                            _last_sup=None, servo=None, t_s=0.0)
 
 
-def _ss(stale=False, age=0.001, lost=0, sensors=None):
-    return SimpleNamespace(stale=stale, age_s=age, lost_sensor_frames=lost, sensors=sensors)
+def _ss(stale=False, age=0.001, lost=0, sensors=None, new=True):
+    return SimpleNamespace(stale=stale, age_s=age, lost_sensor_frames=lost, sensors=sensors, new=new)
 
 
 def test_bus_state_monitor():
@@ -398,3 +398,24 @@ def test_the_node_descent_path_starts_from_the_measured_motion_and_ends_landed()
     np.testing.assert_allclose(u0, 0.0, atol=1e-12)
     with pytest.raises(ValueError, match="non-finite"):
         d.start(0.0, s0 * np.nan, v0, np.full(7, 4e5), np.full(7, 6e5))
+
+
+def test_a_held_frame_is_not_a_new_reading():
+    """Ticks without a new Sensors frame (one lost and held, or frames bunched by a process bus) do not
+    advance the frame-based monitors: a held reading would look frozen to the stuck-encoder window."""
+    m = Monitors(MonitorParams())
+    b = _fake_bridge()
+    b._last_out = SimpleNamespace()
+    calls = []
+    for name in ("_encoders", "_valves"):
+        setattr(m, name, lambda *a, _n=name: calls.append(_n))
+    pressures = []
+    m._pressures = lambda s, ev: pressures.append(s)
+    s = _sensors()
+    m.check(b, 0.0, _ss(sensors=s, new=True))
+    assert calls == ["_encoders", "_valves"] and len(pressures) == 1
+    for k in range(1, 30):
+        m.check(b, k * 1e-3, _ss(sensors=s, new=False))
+    assert calls == ["_encoders", "_valves"] and len(pressures) == 1
+    m.check(b, 0.031, _ss(sensors=_sensors(), new=True))
+    assert calls == ["_encoders", "_valves"] * 2 and len(pressures) == 2

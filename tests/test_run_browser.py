@@ -86,7 +86,10 @@ def test_operator_drives_the_real_loop_from_the_page(running):
         time.sleep(0.5)
         _press(page, "Run latency test")
         card = page.locator('[data-mb-delay="pass"]')
-        card.wait_for(timeout=120000)
+        try:
+            card.wait_for(timeout=120000)
+        except Exception as exc:  # the loop's own status lines say why
+            raise AssertionError(f"no passing latency test on the page: {exc}\n" + "".join(lines[-25:])) from None
         max_ms = float(card.first.get_attribute("data-mb-max-ms"))
         assert 0.0 < max_ms < 150.0
         _press(page, "Park")

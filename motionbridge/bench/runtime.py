@@ -1,4 +1,19 @@
-"""Bench rows of the runtime: one bridge tick, the whole closed loop offline, and a live run."""
+"""Bench rows of the runtime: one bridge tick, the whole closed loop offline, and a live run.
+
+Measured in flight, with motion ENGAGED: the platform is raised to neutral and engaged (offline,
+not timed), then the pilot flies pitch and roll doublets on the virtual stick around the trim while
+the ticks are timed: JSBSim, the C3 cueing, the servo, the monitors, the supervisor, both CAN sides
+over the virtual bus and the simulated plant (the valve node, in-process).
+
+* ``tick_us_p50``/``tick_us_p99``: the bridge's own tick as the issue defines it (cueing, receive
+  and decode, supervisor, servo (references, force distribution, control), monitors, encode and
+  send: ``TickTiming.compute_ns - flight_model_ns``); the valve node and the plant excluded, and the
+  JSBSim frame (every 8 or 9 ticks at 120 Hz) too: it is ``flightmodel_step_us_*`` and counts in
+  ``closed_loop_rtf``. ``tick_with_fm_us_p99``: the same with the flight-model frames left in.
+* ``closed_loop_rtf``: simulated seconds per wall second of all of it (bridge, node, plant, JSBSim).
+* ``--live SECONDS``: the same bridge paced to the wall clock (``Bridge.run_live``): overruns and the
+  p99 lateness of a tick's start against its deadline.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +25,31 @@ from motionbridge.config import load_config
 from motionbridge.snapshot import Command
 
 
+def _fly_engaged(b, max_raise_s: float = 15.0) -> None:
+    """Raise to neutral, engage, wait out the fade (offline)."""
+    from motionbridge.supervisor import State
+
+    b.run_offline(0.3, [(0.25, Command("raise"))])
+    t_end = b.t_s + max_raise_s
+    while b.supervisor.state is not State.NEUTRAL and b.t_s < t_end:
+        b.run_offline(0.1)
+    if b.supervisor.state is not State.NEUTRAL:
+        raise RuntimeError(f"bench: the platform did not reach neutral (state {b.supervisor.state.value})")
+    b.run_offline(b.supervisor.params.fade_s + 0.5, [(b.t_s, Command("engage"))])
+    if b.supervisor.state is not State.ENGAGED:
+        raise RuntimeError(f"bench: motion did not engage (state {b.supervisor.state.value})")
+
+
+def _doublets(b, trim, t_rel: float) -> None:
+    """Pitch and roll doublets of +-0.15 around the trim, 1 s per half, alternating axes every 4 s."""
+    phase = int(t_rel) % 4
+    sign = 1.0 if int(t_rel * 2.0) % 2 == 0 else -1.0
+    if phase < 2:
+        b.virtual_stick.set(pitch=min(1.0, max(-1.0, trim.pitch + 0.15 * sign)), roll=trim.roll)
+    else:
+        b.virtual_stick.set(pitch=trim.pitch, roll=min(1.0, max(-1.0, trim.roll + 0.15 * sign)))
+
+
 def run(args) -> dict:
     from motionbridge.runtime import Bridge
 
@@ -17,29 +57,38 @@ def run(args) -> dict:
     seconds = 2.0 if args.quick else 8.0
     b = Bridge(cfg, channel="bench-runtime")
     try:
-        b.run_offline(1.0, [(0.3, Command("raise"))])  # compiles the kernels, starts moving
+        _fly_engaged(b)
+        trim = b.fm.trim_command
         b.last_timing = None
-        compute = []
-        t0 = time.perf_counter()
+        compute, with_fm = [], []
         n = int(round(seconds / b.dt_s))
-        for _ in range(n):
+        t0 = time.perf_counter()
+        for i in range(n):
+            if i % 100 == 0:
+                _doublets(b, trim, i * b.dt_s)
             b.tick()
-            compute.append(b.last_timing.compute_ns * 1e-3)
+            lt = b.last_timing
+            compute.append((lt.compute_ns - lt.flight_model_ns) * 1e-3)
+            with_fm.append(lt.compute_ns * 1e-3)
         wall = time.perf_counter() - t0
         out = {
             "tick_us_p50": float(np.percentile(compute, 50)),
             "tick_us_p99": float(np.percentile(compute, 99)),
+            "tick_with_fm_us_p99": float(np.percentile(with_fm, 99)),
             "closed_loop_rtf": seconds / wall,
+            "closed_loop_state": b.supervisor.state.value,
         }
         live = getattr(args, "live", None)
         if live:
             b.overruns = 0
             b.lateness_us.clear()
+            b.tick_us.clear()
             b.run_live(float(live))
             out["live_seconds"] = float(live)
             out["live_overruns"] = int(b.overruns)
             out["live_lateness_us_p99"] = b.lateness_p99_us()
             out["live_tick_us_p99"] = float(np.percentile(b.tick_us, 99)) if b.tick_us else 0.0
+            out["live_state"] = b.supervisor.state.value
         return out
     finally:
         b.close()

@@ -93,6 +93,25 @@ class CueingInput:
             object.__setattr__(self, name, block[i])
 
     @classmethod
+    def from_block(cls, block) -> "CueingInput":
+        """The input whose rows are a (4, 3) float block (f, omega, omega_d1, euler: the fields' order),
+        checked finite as a whole (the message names the first bad field). The 1 kHz runtime's path: it
+        interpolates the flight model's frames as blocks (one copy, no per-field conversion)."""
+        b = np.array(block, dtype=float)
+        if b.shape != (4, 3):
+            raise ValueError(f"a cueing input block must have shape (4, 3), got {b.shape}")
+        if not np.isfinite(b).all():
+            row = int(np.flatnonzero(~np.isfinite(b).all(axis=1))[0])
+            raise ValueError(f"{_INPUT_FIELDS[row]} must be finite, got {b[row].tolist()}")
+        b.setflags(write=False)
+        o = object.__new__(cls)
+        d = o.__dict__
+        d["_block"] = b
+        for i, name in enumerate(_INPUT_FIELDS):
+            d[name] = b[i]
+        return o
+
+    @classmethod
     def level(cls) -> "CueingInput":
         """Straight and level, unaccelerated: f = (0, 0, -g), no rotation."""
         return cls(np.array([0.0, 0.0, -G0_MPS2]), np.zeros(3), np.zeros(3), np.zeros(3))

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import ipaddress
 import json
+import queue
 import shutil
 import socket
 import subprocess
@@ -250,6 +251,50 @@ def _check_socketcan(cfg: BusConfig) -> None:
                        f"sudo sh -c '{socketcan_setup_command(cfg)}'")
 
 
+# ====================================================================== the in-process bus
+def _fast_virtual_bus_class():
+    """:class:`FastVirtualBus`, defined on first use (python-can is imported lazily)."""
+    global _FAST_VIRTUAL
+    if _FAST_VIRTUAL is not None:
+        return _FAST_VIRTUAL
+    import can
+    from can.interfaces.virtual import VirtualBus
+
+    class FastVirtualBus(VirtualBus):
+        """python-can's ``virtual`` bus (same channels, same queues, interoperable with any
+        ``can.Bus(interface="virtual")`` on the channel), with a cheaper per-receiver copy in ``send``:
+        python-can's ``copy.deepcopy`` of each frame costs about 10 us a receiver, a direct
+        ``can.Message`` with a copied payload about 2 us. Every receiver still gets its own frame
+        (own ``bytearray``), stamped, with ``channel`` and ``is_rx`` set as python-can sets them."""
+
+        def send(self, msg, timeout=None) -> None:
+            self._check_if_open()
+            timestamp = msg.timestamp if self.preserve_timestamps else time.time()
+            all_sent = True
+            Message = can.Message
+            for bus_queue in self.channel:
+                if bus_queue is self.queue and not self.receive_own_messages:
+                    continue
+                copy = Message(timestamp=timestamp, arbitration_id=msg.arbitration_id,
+                               is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                               is_error_frame=msg.is_error_frame, channel=self.channel_id, dlc=msg.dlc,
+                               data=bytearray(msg.data), is_fd=msg.is_fd, is_rx=bus_queue is not self.queue,
+                               bitrate_switch=msg.bitrate_switch, error_state_indicator=msg.error_state_indicator,
+                               check=False)
+                try:
+                    bus_queue.put(copy, block=True, timeout=timeout)
+                except queue.Full:
+                    all_sent = False
+            if not all_sent:
+                raise can.CanOperationError("Could not send message to one or more recipients")
+
+    _FAST_VIRTUAL = FastVirtualBus
+    return FastVirtualBus
+
+
+_FAST_VIRTUAL = None
+
+
 # ====================================================================== the factory
 def open_bus(kind: str | None = None, channel: str | None = None, config: BusConfig | None = None,
              check_timing: bool = True):
@@ -265,7 +310,7 @@ def open_bus(kind: str | None = None, channel: str | None = None, config: BusCon
     cfg = (config or BusConfig()).with_bus(kind, channel)
     try:
         if cfg.kind == "virtual":
-            return can.Bus(interface="virtual", channel=cfg.channel, protocol=can.CanProtocol.CAN_FD)
+            return _fast_virtual_bus_class()(channel=cfg.channel, protocol=can.CanProtocol.CAN_FD)
         if cfg.kind == "socketcan":
             if check_timing:
                 _check_socketcan(cfg)
