@@ -248,7 +248,7 @@ def _estop(b, t):
     b.apply_command(Command("estop", client="scenario"), t)
 
 
-CLOSED = "closed-loop descent"
+CLOSED = "closed-loop descent"  # (valve_stuck_open: isolated, then the node's descent without it: NODE)
 NODE = "bridge without feedback: the valve node's own descent on its encoders"
 SCENARIOS: tuple[Scenario, ...] = (
     Scenario("sensor_frame_lost", _drop_sensors(1), "tolerated (last frame held); operator park", 5.0, tolerated=True),
@@ -256,14 +256,23 @@ SCENARIOS: tuple[Scenario, ...] = (
     Scenario("sensor_stream_lost", _drop_sensors(math.inf), NODE, 12.0),
     Scenario("encoder_stuck", _plant("stuck_encoder", 0), CLOSED, 40.0),
     Scenario("pressure_full_scale", _plant("pressure_full_scale", (1, 2)), CLOSED, 5.0),
-    Scenario("valve_stuck_open", _plant("valve_stuck", (2, 1.0)), CLOSED, 100.0),
+    Scenario("valve_stuck_open", _plant("valve_stuck", (2, 1.0)), NODE, 100.0),
     Scenario("supply_falls_to_4bar", _plant("supply_target_pa", 101325.0 + 4.0e5), CLOSED, 400.0),
     Scenario("flight_model_nan", _fm(flight_model_nan), CLOSED, 10.0),
     Scenario("jsbsim_raises", _fm(flight_model_raises), CLOSED, 10.0),
     Scenario("can_bus_off", _bus_state("ERROR"), NODE, 2.0),
-    Scenario("overrun_storm", _overrun_storm, CLOSED, 60.0),
+    Scenario("overrun_storm", _overrun_storm, CLOSED, 160.0),  # one 0.3 s episode: at overrun_episode_max_s
     Scenario("estop_fast_manoeuvre", _estop, "e-stop descent (closed loop); operator reset", 1.0, estop=True),
     Scenario("node_command_stream_lost", _node_deaf, NODE, 40.0),
+)
+
+#: Beyond the issue's list, run with ``motionbridge faults --extra`` (or ``--only NAME``) and reported
+#: separately: the weight-carrying MIDDLE cylinder's valve jammed fully open. NOT YET SAFE (docs/safety.md,
+#: "Known limitation"): detected in 60 ms (its large chamber fills slowly, so the residual crosses its
+#: allowance late), isolated and landed on the six outer cylinders with no impact, but the heave velocity
+#: reaches 0.347 m/s against Table 1's 0.300 while the isolated chamber vents.
+EXTRA_SCENARIOS: tuple[Scenario, ...] = (
+    Scenario("valve_stuck_open_middle", _plant("valve_stuck", (6, 1.0)), NODE, 100.0),
 )
 
 
@@ -458,7 +467,7 @@ def run_scenario(sc: Scenario, seed: int = 1, engaged_s: float = 1.5, limit_s: f
 
 def _run_named(args):
     name, seed = args
-    sc = next(s for s in SCENARIOS if s.name == name)
+    sc = next(s for s in SCENARIOS + EXTRA_SCENARIOS if s.name == name)
     return run_scenario(sc, seed=seed)
 
 
@@ -512,9 +521,11 @@ def fly_engaged(script: str, seed: int = 1, channel: str | None = None, cfg=None
         b.close()
 
 
-def run_all(names=None, seed: int = 1, processes: int = 2) -> list[ScenarioResult]:
-    """Every scenario (or those named), ``processes`` at a time (each its own process and bus)."""
-    chosen = [s.name for s in SCENARIOS if names is None or s.name in names]
+def run_all(names=None, seed: int = 1, processes: int = 2, extra: bool = False) -> list[ScenarioResult]:
+    """Every scenario (or those named; ``extra``: and :data:`EXTRA_SCENARIOS`), ``processes`` at a time
+    (each its own process and bus)."""
+    pool_of = SCENARIOS + EXTRA_SCENARIOS
+    chosen = [s.name for s in pool_of if (names is None and (extra or s in SCENARIOS)) or (names and s.name in names)]
     jobs = [(n, seed) for n in chosen]
     if processes <= 1 or len(jobs) <= 1:
         return [_run_named(j) for j in jobs]

@@ -45,8 +45,13 @@ Monitors here (name: what, threshold, the descent it asks for):
   cylinders still retract at 0.6 m/s, and with the nominal supply (9.0 bar against the 8.2 bar
   measured) and no allowance the residual reached -0.61 for 20 ms, a false fault that ended the
   test. Now: largest residual 0.66 of the allowance in that pull, 0.21 to 0.45 in the shipped
-  scripts (``tests/test_no_false_alarm.py``), while a valve stuck fully open is still caught in
-  37 ms (residual +1.88 against an allowance of 0.82).
+  scripts (``tests/test_no_false_alarm.py``). Far beyond the allowance (more than
+  ``valve_residual_fast_ratio`` = 1.5 times it) ``valve_residual_fast_ticks`` = 5 ticks in a row are
+  enough: a valve stuck fully open is caught in 26 ms (+1.34 against 0.69 after 9 ms beyond it;
+  20 ticks: 37 ms). The valves found go to :attr:`Monitors.faulty_valves`: the runtime has their
+  supply isolated (docs/safety.md). The residual counts FRAMES and integrates each over the time it
+  covers on the node's clock (a lost or bunched frame is not a frozen force); its window restarts
+  when the bridge commands again after a silence.
 * ``node_timeout``: the valve node reports TIMEOUT (or ESTOP) in ``node_timeout_frames`` Sensors
   frames in a row while the bridge enables the valves (once per episode): its command stream is
   lost, the node runs its own descent; the supervisor follows it as an open-loop descent.
@@ -190,6 +195,8 @@ class MonitorParams:
     valve_delay_ticks: int = 3
     valve_residual_max: float = 0.5
     valve_residual_ticks: int = 20
+    valve_residual_fast_ratio: float = 1.5
+    valve_residual_fast_ticks: int = 5
     valve_model_rel_error: float = 0.3
     node_timeout_frames: int = 3
     open_loop_max_s: float = 30.0
@@ -211,6 +218,8 @@ class MonitorParams:
         check_range("valve_delay_ticks", self.valve_delay_ticks, 0, 50)
         check_range("valve_residual_max", self.valve_residual_max, 0.05, 5.0)
         check_range("valve_residual_ticks", self.valve_residual_ticks, 1, 10000)
+        check_range("valve_residual_fast_ratio", self.valve_residual_fast_ratio, 1.0, 10.0)
+        check_range("valve_residual_fast_ticks", self.valve_residual_fast_ticks, 1, 10000)
         check_range("valve_model_rel_error", self.valve_model_rel_error, 0.0, 2.0)
         check_range("node_timeout_frames", self.node_timeout_frames, 1, 1000)
         check_range("open_loop_max_s", self.open_loop_max_s, 1.0, 120.0)
@@ -263,6 +272,8 @@ class Monitors:
         self._terms = np.zeros((3, 7))
         self._consts = None  # packed controller models, from the first bridge seen
         self._valve_bad = np.zeros(7, dtype=int)
+        self._valve_bad_fast = np.zeros(7, dtype=int)
+        self._was_silent = False
         self._last_node_tick = None
         #: valves the ``valve_residual`` monitor found not following their command (filled when it fires)
         self.faulty_valves: set[int] = set()
@@ -288,6 +299,10 @@ class Monitors:
         self.last_residual_allowed = np.full(7, self.params.valve_residual_max)
         self._zeros7 = np.zeros(7)
         self._r_scratch = np.zeros(7)
+        # the commands sent, by their rolling counter: the residual predicts with the one the node
+        # reports it applied (SN_CmdEcho), whatever the bus delay (a process bus adds milliseconds)
+        self._u_by_counter = np.zeros((256, 7))
+        self._u_known = np.zeros(256, dtype=bool)
         self._allowed_scratch = np.zeros(7)
 
     @classmethod
@@ -350,10 +365,38 @@ class Monitors:
         elif not sup.open_loop:
             self._bound_set = False
         self.silent = bool(sup.open_loop or (enable and (sup.rehome_pending or ss.stale)))
+        if self._was_silent and not self.silent:
+            # the bridge commands again: the residual's window starts afresh (it held the silent ticks)
+            self._valve_k = 0
+            self._valve_bad[:] = 0
+            self._valve_bad_fast[:] = 0
+        self._was_silent = self.silent
         if self.silent:
             u, enable = np.zeros(7), False
         self._u_hist.append(np.asarray(u, dtype=float).copy() if enable else np.zeros(7))
         return u, enable
+
+    def command_sent(self, counter: int, u, enable: bool) -> None:
+        """The runtime's report of the ValveCommand just sent (its counter, the openings, mode)."""
+        c = int(counter) & 0xFF
+        self._u_by_counter[c] = u if enable else 0.0
+        self._u_known[c] = True
+        self._u_known[(c + 128) & 0xFF] = False  # half a counter cycle old: no longer identifiable
+
+    def _applied_command(self, s) -> np.ndarray:
+        """The openings the valves now follow: the command the node applied ``valve_delay_ticks`` frames
+        before the one it echoes in this Sensors frame (the tube and the spool), zeros if not known."""
+        j = (int(s.cmd_echo) - self.params.valve_delay_ticks) & 0xFF
+        return self._u_by_counter[j] if self._u_known[j] else self._zeros7
+
+    def prepare(self, bridge) -> None:
+        """Work done once, before the loop runs, that a fault must not pay for inside a tick: the landed
+        strokes of the node's descent (a root search over the inverse kinematics, ~16 ms)."""
+        from motionbridge.io.plant_node import landed_strokes_m
+
+        np_ = self.node_params
+        self._landed_key = (id(bridge.geom), np_.descent_clearance_m)
+        self._landed_m = landed_strokes_m(bridge.geom, np_.descent_clearance_m)
 
     def node_descent_bound_s(self, bridge) -> float:
         """How long the valve node's own descent can take from the last strokes the bridge saw (the
@@ -366,7 +409,10 @@ class Monitors:
         p = self.params
         if self._last_strokes is None:
             return p.open_loop_max_s
-        d = LocalDescent(landed_strokes_m(bridge.geom, np_.descent_clearance_m), np_, np.ones(7), np.ones(7))
+        key = (id(bridge.geom), np_.descent_clearance_m)
+        if getattr(self, "_landed_key", None) != key:  # a root search over the IK: once per geometry
+            self._landed_key, self._landed_m = key, landed_strokes_m(bridge.geom, np_.descent_clearance_m)
+        d = LocalDescent(self._landed_m, np_, np.ones(7), np.ones(7))
         d.start(0.0, self._last_strokes, np.zeros(7), np.full(7, 1e5), np.full(7, 1e5))
         t = np_.command_timeout_s + np_.timeout_hold_s + d._plan.duration_s + 1.0 + p.landed_window_s
         return float(min(t, p.open_loop_max_s))
@@ -575,7 +621,7 @@ class Monitors:
         if self._consts is None:
             ctl = bridge.servo.controller
             self._consts = MK.pack_models(ctl.outer, ctl.middle)
-        u = self._u_hist[0] if self._u_hist else self._zeros7  # the command the valve now follows (delayed)
+        u = self._applied_command(s)  # the command the valve now follows (echoed by the node, delayed)
         # the time this frame covers, on the node's clock (one tick unless frames were lost or bunched)
         dt = self.dt_s
         last, self._last_node_tick = self._last_node_tick, int(s.node_tick)
@@ -589,13 +635,16 @@ class Monitors:
         self._valve_k += 1
         if not full or not bridge._last_sup.valves_enabled:
             self._valve_bad[:] = 0
+            self._valve_bad_fast[:] = 0
             return
         r, allowed = self._r_scratch.copy(), self._allowed_scratch.copy()
         self.last_residual = r
         self.last_residual_allowed = allowed
         bad = np.abs(r) > allowed
         self._valve_bad = np.where(bad, self._valve_bad + 1, 0)
-        hit = self._valve_bad >= p.valve_residual_ticks
+        # far beyond the allowance (a valve jammed open: residual ~1.9 against ~0.8): a shorter persistence
+        self._valve_bad_fast = np.where(np.abs(r) > p.valve_residual_fast_ratio * allowed, self._valve_bad_fast + 1, 0)
+        hit = (self._valve_bad >= p.valve_residual_ticks) | (self._valve_bad_fast >= p.valve_residual_fast_ticks)
         if hit.any():
             i = int(np.flatnonzero(hit)[0])
             self.faulty_valves.update(int(j) for j in np.flatnonzero(hit))

@@ -38,13 +38,14 @@ from motionbridge.flightmodel.params import flightmodel_params
 from motionbridge.flightmodel.pilot_input import PilotCommand, PilotInput, VirtualStick
 from motionbridge.io.bridge_port import BridgeCanPort, BridgePortParams
 from motionbridge.io.buses import BusConfig, open_bus
-from motionbridge.io.messages import SupervisorCode
+from motionbridge.io.messages import SupervisorCode, ValveMode
+from motionbridge.pacing import wait_until
 from motionbridge.platform.control import build_controller
 from motionbridge.platform.geometry import geometry_from_config
 from motionbridge.platform.limits import TABLE1
 from motionbridge.platform.servo import PlatformServo
 from motionbridge.snapshot import AircraftView, Command, CommandQueue, DelayStats, Snapshot, SnapshotBox
-from motionbridge.supervisor import State, Supervisor, SupervisorParams
+from motionbridge.supervisor import State, Supervisor, SupervisorParams, valves_to_isolate
 
 _CODES = {
     State.OFF: SupervisorCode.OFF, State.PRESSURISING: SupervisorCode.PRESSURISING, State.PARKED: SupervisorCode.PARKED,
@@ -58,8 +59,9 @@ OPERATOR_KINDS = {"raise", "engage", "park", "reset"}
 class RuntimeParams:
     """The ``[runtime]`` table. ``fm_interpolation``: "linear" (first-order hold of the flight model's
     output, one frame of delay, no staircase in the cueing's jerk) or "hold" (zero-order hold).
-    Overruns: a tick that starts later than ``overrun_late_us`` after its deadline; more than
-    ``overrun_fault_count`` of them within ``overrun_window_s`` is a fault. ``fk_fault_ticks``: forward
+    Overruns: a tick that starts later than ``overrun_late_us`` after its deadline; late ticks in a row
+    are one episode; more than ``overrun_fault_count`` episodes within ``overrun_window_s``, or one
+    lasting ``overrun_episode_max_s``, is a fault. ``fk_fault_ticks``: forward
     kinematics failing this many ticks in a row is a fault. ``snapshot_hz``: dashboard publishing rate.
     """
 
@@ -69,6 +71,7 @@ class RuntimeParams:
     overrun_late_us: float = 1000.0
     overrun_fault_count: int = 50
     overrun_window_s: float = 1.0
+    overrun_episode_max_s: float = 0.15
     fk_fault_ticks: int = 5
     sensor_fault_ticks: int = 3
     extra_reference_delay_ticks: int = 0  # an artificial lag in the chain (latency-test verification)
@@ -79,6 +82,7 @@ class RuntimeParams:
         check_range("overrun_late_us", self.overrun_late_us, 10.0, 1e6)
         check_range("overrun_fault_count", self.overrun_fault_count, 1, 100000)
         check_range("overrun_window_s", self.overrun_window_s, 0.01, 60.0)
+        check_range("overrun_episode_max_s", self.overrun_episode_max_s, 0.005, 60.0)
         check_range("fk_fault_ticks", self.fk_fault_ticks, 1, 10000)
         check_range("sensor_fault_ticks", self.sensor_fault_ticks, 1, 10000)
         check_range("extra_reference_delay_ticks", self.extra_reference_delay_ticks, 0, 1000)
@@ -156,7 +160,9 @@ class Bridge:
         self._stale_ticks = 0
         self._fk_fail_ticks = 0
         self.overruns = 0
-        self._overrun_times: list[float] = []
+        self._overrun_times: list[float] = []  # starts of the overrun episodes in the window
+        self._late_k: int | None = None  # the last tick that started late
+        self._episode_t0 = 0.0
         self.lateness_us: list[float] = []
         self.tick_us: list[float] = []
         self._snap_every = max(1, int(round(1.0 / (self.params.snapshot_hz * self.dt_s))))
@@ -180,6 +186,7 @@ class Bridge:
         from motionbridge.monitors import Monitors  # issue 8: fault detection (docs/safety.md)
 
         self.monitors = Monitors.from_config(cfg, self.dt_s)
+        self.monitors.prepare(self)
         self.supervisor.open_loop_max_s = self.monitors.params.open_loop_max_s
         self.supervisor.start(0.0)
 
@@ -360,13 +367,21 @@ class Bridge:
                 u, enable = out.u, True
         for ev in self.monitors.check(self, t, ss):  # issue 8: monitors -> faults; no feedback: silent
             self.supervisor.fault(ev.name, ev.detail, t, open_loop=ev.open_loop)
+            if ev.name == "valve_residual" and not self.monitors.silent:
+                # a valve not following: shut off and vent its supply (sent with this tick's command)
+                self.supervisor.isolate(valves_to_isolate(self.monitors), t)
+        if ss.new and ss.sensors is not None:
+            self.supervisor.node_isolation(ss.sensors.isolated, t)
         u, enable = self.monitors.valve_override(self, ss, u, enable)
         self._last_u = u
         if self.monitors.silent:  # issue 8: no feedback: silent on purpose, the node's own descent takes over
             sent_ns = time.perf_counter_ns()
         else:
-            sent_ns = self.port.send_commands(u, enable, t, _CODES[sup.state], fault=bool(self.supervisor.faults),
-                                              overruns=self.overruns).sent_ns
+            sent = self.port.send_commands(u, enable, t, _CODES[sup.state], fault=bool(self.supervisor.faults),
+                                           overruns=self.overruns, isolate=self.supervisor.isolation_mask,
+                                           iso_reset=self.supervisor.isolation_reset_request)
+            sent_ns = sent.sent_ns
+            self.monitors.command_sent(sent.counter, u, enable and sent.mode == ValveMode.ENABLE)
         compute_ns = time.perf_counter_ns() - t0
         self.last_timing = TickTiming(self._input_ns, sent_ns, ss.received_ns, compute_ns, fm_ns)
         if self.node is not None:
@@ -409,11 +424,7 @@ class Bridge:
         k = 0
         while (n_max is None or k < n_max) and not (stop is not None and stop.is_set()):
             deadline = start + k * period_ns
-            now = time.perf_counter_ns()
-            if deadline - now > 200_000:
-                time.sleep((deadline - now - 150_000) * 1e-9)
-            while time.perf_counter_ns() < deadline:
-                pass
+            wait_until(deadline)  # motionbridge.pacing: spins at 1 kHz (sleep overshoots here)
             began = time.perf_counter_ns()
             late_us = (began - deadline) * 1e-3
             self.lateness_us.append(late_us)
@@ -428,23 +439,41 @@ class Bridge:
                 status(self)
                 next_status = began + int(status_period_s * 1e9)
             k += 1
-            # a tick that ran past several deadlines skips them (counted as overruns), never bunches up
+            if self.node is not None:
+                # the plant simulated in this process runs on the bridge's ticks: the simulated world
+                # (plant, JSBSim) cannot run while the process is held up, so late ticks run back to
+                # back until the loop is on the wall clock again (each counted late); nothing skipped
+                continue
+            # a bridge in front of an external plant (hardware, another process) skips the deadlines
+            # it missed (counted as overruns, one episode), never bunching commands up
             behind = (time.perf_counter_ns() - start) // period_ns - k
             if behind > 0:
                 k += int(behind)
                 self.k += int(behind)
                 self.t_s = self.k * self.dt_s
-                for _ in range(int(behind)):
-                    self._overrun(float(period_ns) * 1e-3)
+                self.overruns += int(behind)
+                self._late_k = self.k - 1  # the skipped periods belong to the episode under way
 
     def _overrun(self, late_us: float) -> None:
+        """A tick that started late (``late_us`` after its deadline). Late ticks in a row are ONE
+        episode; the fault ("sustained overrun") is more than ``overrun_fault_count`` episodes within
+        ``overrun_window_s``, or one episode lasting more than ``overrun_episode_max_s`` (the loop did
+        not get back on time). An isolated stall of the host (measured on this 2-core VM: 10-40 ms a
+        few times in 5 s, even for a bare spin loop, docs/performance.md) is one short episode."""
         self.overruns += 1
         t = self.t_s
-        self._overrun_times.append(t)
-        w = self.params.overrun_window_s
+        p = self.params
+        if self._late_k is None or self.k > self._late_k + 1:  # a new episode
+            self._episode_t0 = t
+            self._overrun_times.append(t)
+        self._late_k = self.k
+        w = p.overrun_window_s
         self._overrun_times = [x for x in self._overrun_times if x > t - w]
-        if len(self._overrun_times) > self.params.overrun_fault_count:
-            self.supervisor.fault("overruns", f"{len(self._overrun_times)} overruns within {w:g} s", t)
+        if len(self._overrun_times) > p.overrun_fault_count:
+            self.supervisor.fault("overruns", f"{len(self._overrun_times)} overrun episodes within {w:g} s", t)
+        elif t - self._episode_t0 >= p.overrun_episode_max_s - 1e-9:
+            self.supervisor.fault("overruns", f"ticks late for {(t - self._episode_t0) * 1e3:.0f} ms in a row "
+                                  f"(> {p.overrun_episode_max_s * 1e3:.0f} ms)", t)
 
     def close(self) -> None:
         try:

@@ -14,6 +14,17 @@ the valve node runs its own descent on its own encoders (:meth:`motionbridge.mon
 unknown, so :attr:`Supervisor.rehome_pending` stays set (``raise`` refused) until
 :meth:`Supervisor.rehome` takes the measured pose.
 
+Supply isolation (issue 8, docs/safety.md): a valve found not following its command (the monitors'
+``valve_residual``) is isolated: :meth:`Supervisor.isolate` latches it in :attr:`Supervisor.isolated_valves`,
+the bridge sends the 7-bit :attr:`Supervisor.isolation_mask` with every ValveCommand (``VC_Isolate``)
+while the closed-loop descent starts, and once the valve node reports the isolation latched (its
+Sensors frame, :meth:`Supervisor.node_isolation`) the descent goes open loop: the bridge falls silent
+and the node's own descent brings the platform down without the isolated cylinder (passive, its supply
+branch vented). The isolation is requested only while the bridge itself commands the valves (not
+during an open-loop descent, when the residual compares the node's commands with none). ``reset``
+clears the request; :attr:`Supervisor.isolation_reset_request` then asks the node (``VC_IsoReset``)
+to clear its latch, which it does only at rest.
+
 Every transition is logged with its reason. The pose reference handed to the controllers is always
 C3 (position, velocity, acceleration and jerk continuous): transitions start from the reference's
 current state (x, x', x'', x''') with a C3 stop and then a :class:`~motionbridge.platform.trajectory.Hermite7`
@@ -113,6 +124,12 @@ class SupervisorParams:
         return np.array(v), np.array(a)
 
 
+def valves_to_isolate(monitors) -> set[int]:
+    """The valves a ``valve_residual`` fault asks to isolate: the monitors' ``faulty_valves`` (the
+    valves the residual monitor found not following their commands)."""
+    return {int(v) for v in monitors.faulty_valves}
+
+
 def park_pose(geom: PlatformGeometry, clearance_m: float) -> np.ndarray:
     """The neutral pose lowered until the shortest cylinder is ``clearance_m`` above its retracted stop."""
     z = np.zeros(6)
@@ -176,6 +193,10 @@ class Supervisor:
         self.open_loop_max_s = 12.0
         self._open_loop_until: float | None = None
         self.rehome_pending = False
+        self.isolated_valves: set[int] = set()  # requested supply isolations (latched until reset)
+        self.node_isolated: frozenset[int] = frozenset()  # what the valve node reports latched
+        self._isolation_handed_over = False
+        self._isolation_reset = False
 
     # ------------------------------------------------------------------ inputs
     def _go(self, t_s: float, new: State, reason: str) -> None:
@@ -229,6 +250,11 @@ class Supervisor:
                 return self._refuse(t_s, kind, "the open-loop descent is still under way")
             cleared = ", ".join(self.faults) or "nothing"
             self.faults.clear()
+            if self.isolated_valves or self.node_isolated:
+                cleared += f"; supply isolation of valve(s) {sorted(self.isolated_valves | self.node_isolated)} released"
+                self.isolated_valves.clear()
+                self._isolation_reset = True
+            self._isolation_handed_over = False
             self._go(t_s, State.PARKED, f"operator: reset (cleared {cleared})")
         return None
 
@@ -284,6 +310,8 @@ class Supervisor:
     def bound_open_loop(self, t_until_s: float) -> None:
         """Shorten the open-loop descent's time bound to ``t_until_s`` (the monitors' estimate of how
         long the valve node's own descent takes from where the platform was); never lengthens it."""
+        if self._isolation_handed_over:  # watched: the node's frames arrive, it ends on landing
+            return
         if self.open_loop and self._open_loop_until is not None:
             self._open_loop_until = min(self._open_loop_until, float(t_until_s))
 
@@ -300,10 +328,63 @@ class Supervisor:
         else:
             self.log.append(Transition(t_s, self.state.value, self.state.value, f"open-loop descent complete: {reason}"))
 
+    # ------------------------------------------------------------------ supply isolation
+    def isolate(self, valves, t_s: float) -> None:
+        """Isolate the supply of ``valves`` (indices 0..6: found not following their commands): latched
+        until ``reset``; sent to the node with every command (:attr:`isolation_mask`). Ignored during an
+        open-loop descent and while the pose is unknown after one (the bridge does not command the valves
+        then, so "not following" means nothing); the runtime calls it only while it is not silent."""
+        new = {int(v) for v in valves} - self.isolated_valves
+        bad = [v for v in new if not 0 <= v <= 6]
+        if bad:
+            raise ValueError(f"valve index must be in 0..6, got {bad[0]}")
+        if not new:
+            return
+        if self.open_loop or self.rehome_pending:
+            self.log.append(Transition(t_s, self.state.value, self.state.value,
+                                       f"isolation of valve(s) {sorted(new)} not requested: the bridge does not "
+                                       f"command the valves (open-loop descent or pose unknown)"))
+            return
+        self.isolated_valves |= new
+        self._isolation_handed_over = False
+        self._isolation_reset = False
+        self.log.append(Transition(t_s, self.state.value, self.state.value,
+                                   f"supply isolation of valve(s) {sorted(new)} requested (shut-off and vent)"))
+
+    @property
+    def isolation_mask(self) -> int:
+        """The 7-bit ``VC_Isolate`` value of :attr:`isolated_valves`."""
+        m = 0
+        for v in self.isolated_valves:
+            m |= 1 << v
+        return m
+
+    @property
+    def isolation_reset_request(self) -> bool:
+        """``VC_IsoReset``: after an operator reset, while the node still reports isolations."""
+        return self._isolation_reset and bool(self.node_isolated)
+
+    def node_isolation(self, isolated, t_s: float) -> None:
+        """The valve node's report (the Sensors frame's ``SN_Iso`` bits, 7 bool) at ``t_s``. Once every
+        requested isolation is latched there, the descent goes open loop at once: the bridge falls
+        silent and the node's own descent continues without the isolated cylinder(s) (measured on
+        ``valve_stuck_open``: keeping the bridge's closed-loop descent until the cylinder had vented,
+        0.8 s, raised the peak heave velocity from 0.320 to 0.343 m/s; the node's centred valves and
+        its coupled descent hold the venting cylinder's decaying push better)."""
+        now = frozenset(int(i) for i in np.flatnonzero(np.asarray(isolated, dtype=bool)))
+        self.node_isolated = now
+        if not now:
+            self._isolation_reset = False
+        if self.isolated_valves and not self._isolation_handed_over and self.isolated_valves <= now:
+            v = sorted(self.isolated_valves)
+            self._isolation_handed_over = True
+            self.fault("valve_isolated", f"supply of valve(s) {v} shut off and vented at the node: its own "
+                       f"descent on the other cylinders", t_s, open_loop=True)
+
     def rehome(self, pose) -> None:
         """Take the measured ``pose`` as the reference after an open-loop descent (valid sensors again)."""
-        if self.open_loop or self.state not in (State.PARKED, State.ESTOP):
-            return
+        if self.open_loop or self.state not in (State.PARKED, State.ESTOP) or self.isolated_valves:
+            return  # with a valve isolated the bridge stays silent until reset: the node holds the landing
         self._ref = (np.asarray(pose, dtype=float).copy(), np.zeros(6), np.zeros(6), np.zeros(6))
         self.rehome_pending = False
 

@@ -1,9 +1,10 @@
 """Fault scenarios in closed loop (offline, seeded, through the virtual CAN bus): detection within each
 scenario's bound, the path taken, the end state and the bounds on the platform's true motion.
 
-Every scenario that is safe today is asserted here (twelve of thirteen); the valve stuck fully open is
-detected (asserted) but does not yet end parked within the bounds (docs/safety.md), and ``motionbridge
-faults`` reports it with ``all_safe: false``.
+Every scenario of the issue's list is asserted here (thirteen). The valve stuck fully open is detected,
+isolated (its supply shut off and vented: the node's own descent on the other six starts at once) and
+lands parked within every bound; it has its own test for the isolation path. The middle cylinder's valve
+stuck open (``EXTRA_SCENARIOS``) is not yet safe (docs/safety.md): its test asserts what holds today.
 """
 
 import math
@@ -27,7 +28,36 @@ ALLOWED_FAULTS = {"sensor_stream_lost": {"sensors_stale", "sensors_lost"},
 
 @pytest.fixture(scope="module")
 def results():
-    return {r.name: r for r in run_all(SAFE_NOW, seed=1, processes=2)}
+    return {r.name: r for r in run_all(SAFE_NOW + ("valve_stuck_open", "valve_stuck_open_middle"), seed=1,
+                                       processes=2)}
+
+
+def test_valve_stuck_open_is_isolated_and_lands_on_the_other_six(results):
+    """Isolated from the first frame carrying it, then the node's own descent without cylinder 2 at
+    once: parked, no impact, acceleration and jerk within the bounds, Table 1 kept (the heave velocity
+    was 0.288 m/s, the manoeuvre's, when the valve stuck)."""
+    sc = next(s for s in SCENARIOS if s.name == "valve_stuck_open")
+    r = results["valve_stuck_open"]
+    assert r.path == sc.expect and r.faults[:2] == ("valve_residual", "valve_isolated")
+    assert any("supply isolation of valve(s) [2] requested" in x for x in r.transitions)
+    assert r.final_state == "parked"
+    assert r.impact_speed_m_s <= IMPACT_SPEED_MAX_MPS
+    assert r.peak_acceleration_m_s2 <= DESCENT_ACC_MAX_MPS2
+    assert r.peak_jerk_m_s3 <= DESCENT_JERK_MAX_MPS3
+    assert r.detected_ms is not None and r.detected_ms <= sc.detect_ms_max
+    assert r.limits_ok and r.limit_violations == ()
+
+
+def test_middle_valve_stuck_open_is_isolated_and_lands_without_impact_but_not_yet_within_table1(results):
+    """The extra scenario (docs/safety.md, known limitation): detected, isolated, landed on the six outer
+    cylinders without impact; what is not yet met is Table 1's heave velocity during the venting. If a
+    change makes it safe, this test fails: move the scenario into SCENARIOS."""
+    r = results["valve_stuck_open_middle"]
+    assert r.detected_ms is not None and r.detected_ms <= 100.0
+    assert r.faults[:2] == ("valve_residual", "valve_isolated")
+    assert any("supply isolation of valve(s) [6] requested" in x for x in r.transitions)
+    assert r.final_state == "parked" and r.impact_speed_m_s <= IMPACT_SPEED_MAX_MPS
+    assert not r.limits_ok and any(v.startswith("z velocity") for v in r.limit_violations)
 
 
 @pytest.mark.parametrize("name", SAFE_NOW)

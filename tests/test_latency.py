@@ -31,4 +31,4 @@ def test_a_known_added_delay_shows_up_within_one_tick(baseline):
     for style in ("pilot", "regulatory"):
         d0 = next(r.delay_ms for r in baseline.results if r.style == style)
         d1 = next(r.delay_ms for r in delayed.results if r.style == style)
-        assert d1 - d0 == pytest.approx(20.0, abs=1.0), style
+        assert d1 - d0 == pytest.approx(20.0, abs=1.0 + 1e-6), style  # one tick (plus rounding of the stamps)

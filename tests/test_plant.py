@@ -45,6 +45,8 @@ def random_state(p: Plant, rng) -> np.ndarray:
     x[K.IX_SPOOL:K.IX_SPOOL + 7] = rng.uniform(-1, 1, 7)
     x[K.IX_Z:K.IX_Z + 7] = rng.uniform(-3e-4, 3e-4, 7)
     x[K.IX_PMAN] = rng.uniform(6e5, 9e5)
+    x[K.IX_PBR:K.IX_PBR + 7] = rng.uniform(1.05e5, 9.5e5, 7)
+    x[K.IX_ISO:K.IX_ISO + 7] = rng.uniform(0.0, 1.0, 7)
     return x
 
 
@@ -56,9 +58,10 @@ def test_kernel_rhs_matches_numpy_reference(seed, ideal):
     rng = np.random.default_rng(seed)
     x = random_state(p, rng)
     tg = rng.uniform(-1.2, 1.2, 7)
+    iso = rng.integers(0, 2, 7).astype(float)  # shut-off targets: some supplied, some vented
     pk = p.packed
-    dk, _ = K.rhs_eval(x, tg, pk.P, pk.G, pk.base_B_m, pk.top_C_m)
-    dr = platform_rhs_reference(0.0, x, tg, p.reference_model())
+    dk, _ = K.rhs_eval(x, tg, pk.P, pk.G, pk.base_B_m, pk.top_C_m, iso)
+    dr = platform_rhs_reference(0.0, x, tg, p.reference_model(), iso)
     np.testing.assert_allclose(dk, dr, rtol=1e-9, atol=1e-9 * np.abs(dr).max() * 1e-3)
 
 
@@ -70,7 +73,7 @@ def test_rigid_body_matches_the_twist_dynamics_model():
     rng = np.random.default_rng(3)
     x = random_state(p, rng)
     pk = p.packed
-    dk, aux = K.rhs_eval(x, np.zeros(7), pk.P, pk.G, pk.base_B_m, pk.top_C_m)
+    dk, aux = K.rhs_eval(x, np.zeros(7), pk.P, pk.G, pk.base_B_m, pk.top_C_m, np.ones(7))
     R = quat_to_R(x[K.IX_QUAT:K.IX_QUAT + 4])
     from motionbridge.conventions import euler_from_R
     pose = np.concatenate([x[K.IX_POS:K.IX_POS + 3], euler_from_R(R)])
@@ -254,6 +257,6 @@ def test_ideal_turns_every_effect_off_and_reset_is_at_rest_in_equilibrium():
     assert all(getattr(PARAMS.effects, f) for f in PARAMS.effects.__dataclass_fields__)
     p = plant(ideal)
     pk = p.packed
-    dx, _ = K.rhs_eval(p.state_vector(), np.zeros(7), pk.P, pk.G, pk.base_B_m, pk.top_C_m)
+    dx, _ = K.rhs_eval(p.state_vector(), np.zeros(7), pk.P, pk.G, pk.base_B_m, pk.top_C_m, np.ones(7))
     assert np.abs(dx[K.IX_VEL:K.IX_VEL + 3]).max() < 1e-9 * G0_MPS2 * 1e3
     assert np.abs(dx[K.IX_OMEGA:K.IX_OMEGA + 3]).max() < 1e-9 * 1e3

@@ -28,7 +28,8 @@ def running(tmp_path):
     # The page and the loop together are under test here, not the timing of a loaded test machine
     # (a software-rendering browser shares its two cores): the overrun fault is relaxed here only.
     cfg = tmp_path / "lenient.toml"
-    cfg.write_text("[runtime]\noverrun_fault_count = 100000\n[can.bridge]\nsensor_timeout_s = 0.05\n")
+    cfg.write_text("[runtime]\noverrun_fault_count = 100000\noverrun_episode_max_s = 60.0\n[can.bridge]\n"
+                   "sensor_timeout_s = 0.05\n")
     port = _free_port()
     proc = subprocess.Popen([sys.executable, "-m", "motionbridge", "run", "--port", str(port), "--channel", "rb",
                              "--config", str(cfg), "--duration", "400"],
@@ -70,7 +71,10 @@ def test_operator_drives_the_real_loop_from_the_page(running):
         page.on("pageerror", lambda e: errors.append(str(e)))
         page.goto(f"http://127.0.0.1:{port}")
         page.locator("[data-mb-state]").first.wait_for(timeout=30000)
-        _wait_state(page, "neutral", 60)  # start-up raised the platform
+        try:
+            _wait_state(page, "neutral", 60)  # start-up raised the platform
+        except Exception as exc:  # the loop's own status lines say why
+            raise AssertionError(f"not raised to neutral: {exc}\n" + "".join(lines[-25:])) from None
         _press(page, "Engage")
         page.get_by_role("button", name="Confirm engage").wait_for(timeout=15000)
         _press(page, "Confirm engage")

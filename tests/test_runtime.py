@@ -160,3 +160,37 @@ def test_run_rejects_a_bad_host_without_token():
     r = subprocess.run([sys.executable, "-m", "motionbridge", "run", "--host", "0.0.0.0", "--no-dashboard"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "operator-token" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_overruns_count_episodes_a_single_stall_is_not_sustained():
+    """Late ticks in a row are one episode: a 80 ms stall of the host (one episode) is no fault; more
+    than ``overrun_fault_count`` separate episodes within the window are; so is one episode that lasts
+    ``overrun_episode_max_s`` (the loop never got back on time)."""
+
+    def late_ticks(b, pattern):
+        for late in pattern:
+            if late:
+                b._overrun(2000.0)
+            b.k += 1
+            b.t_s = b.k * b.dt_s
+
+    b = _bridge("ovr-1")
+    try:
+        p = b.params
+        late_ticks(b, [True] * 80 + [False] * 10)
+        assert b.overruns == 80 and "overruns" not in b.supervisor.faults
+        late_ticks(b, [True, False] * (p.overrun_fault_count - 1))
+        assert "overruns" not in b.supervisor.faults  # 1 + 49 episodes within the second
+        late_ticks(b, [True, False])
+        assert "overruns" in b.supervisor.faults and "episodes" in b.supervisor.faults["overruns"]
+    finally:
+        b.close()
+    b = _bridge("ovr-2")
+    try:
+        n = int(round(b.params.overrun_episode_max_s / b.dt_s))
+        late_ticks(b, [True] * (n - 1))
+        assert "overruns" not in b.supervisor.faults
+        late_ticks(b, [True] * 2)
+        assert "in a row" in b.supervisor.faults["overruns"]
+    finally:
+        b.close()

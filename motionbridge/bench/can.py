@@ -34,7 +34,7 @@ def run(args) -> dict:
     vc, sn = db.get_message_by_name("ValveCommand"), db.get_message_by_name("Sensors")
 
     def one_tick_cantools(i: int) -> None:
-        vals = {"VC_CRC": 0, "VC_Counter": i & 0xFF, "VC_Mode": 1}
+        vals = {"VC_CRC": 0, "VC_Counter": i & 0xFF, "VC_Mode": 1, "VC_Isolate": 0, "VC_IsoReset": 0}
         vals.update({f"VC_U{k}": float(u[i, k]) for k in range(7)})
         vc.encode(vals)
         sn.decode(sensors[i])

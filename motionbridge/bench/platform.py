@@ -41,4 +41,5 @@ def run(args) -> dict:
         "references_us_median": float(np.median(ref_us)),
         "references_us_p99": float(np.percentile(ref_us, 99)),
         "forward_kinematics_us_median": float(np.median(fk_us)),
+        "forward_kinematics_us_p99": float(np.percentile(fk_us, 99)),
     }

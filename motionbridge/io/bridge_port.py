@@ -129,10 +129,12 @@ class BridgeCanPort:
         self._next_hb_t = t_s + self.params.heartbeat_period_s
 
     def send_commands(self, u, enable: bool, t_s: float, supervisor: SupervisorCode | int = SupervisorCode.ENGAGED,
-                      fault: bool = False, overruns: int = 0) -> CommandSent:
+                      fault: bool = False, overruns: int = 0, isolate: int = 0, iso_reset: bool = False) -> CommandSent:
         """Send one ValveCommand (``u`` (7) in [-1, 1]; ``enable`` False = mode SAFE), preceded by the
         BridgeHeartbeat when it is due at ``t_s`` and by an EStop frame while one is asserted (which
-        also forces mode SAFE). Raises ValueError for a bad ``u`` (shape, NaN, outside [-1, 1])."""
+        also forces mode SAFE). ``isolate``: the 7-bit ``VC_Isolate`` mask (bit i: latch valve i's supply
+        isolation at the node), sent in any mode; ``iso_reset``: ``VC_IsoReset``. Raises ValueError for a
+        bad ``u`` (shape, NaN, outside [-1, 1]) or mask."""
         hb = False
         if self._next_hb_t is None or t_s >= self._next_hb_t - 1e-12:
             self.send_heartbeat(supervisor, t_s, fault, overruns)
@@ -145,7 +147,7 @@ class BridgeCanPort:
         c = self._counter["ValveCommand"]
         # = codec.encode(ValveCommand(u, mode), c), compiled, as the bytearray python-can keeps without
         # a copy; raises (ValueError) before anything is counted or stamped
-        fid, data = self.codec.encode_valve_command(u, mode, c)
+        fid, data = self.codec.encode_valve_command(u, mode, c, isolate, iso_reset)
         self._counter["ValveCommand"] = (c + 1) & 0xFF
         msg = self._can.Message(arbitration_id=fid, data=data, is_fd=True, bitrate_switch=True, is_extended_id=False)
         sent_ns = time.perf_counter_ns()

@@ -189,16 +189,20 @@ def _k_encode(raws, vals, flags, gidx, gscale, divide, v_abs_max, lay, frame_id,
 
 
 @njit(cache=True)
-def _k_encode_vc(u, counter, mode, mode_idx, gidx, gscale, lay, frame_id, out):
-    """Codec._encode_vc (|u| <= 1, ``rint(u / scale)``) and the packer, for the bridge's per-tick frame."""
+def _k_encode_vc(u, counter, mode, mode_idx, isolate, iso_idx, iso_reset, reset_idx, gidx, gscale, lay, frame_id,
+                 out):
+    """Codec._encode_vc (|u| <= 1, ``rint(u / scale)``; the isolation mask and its reset bit) and the
+    packer, for the bridge's per-tick frame."""
     raws = np.zeros(lay.shape[1], dtype=np.int64)
     raws[1] = counter
     raws[mode_idx] = mode
+    raws[iso_idx] = isolate
+    raws[reset_idx] = iso_reset
     return _k_encode(raws, u, np.zeros(0, dtype=np.bool_), gidx, gscale, True, 1.0, lay, frame_id, out)
 
 
 @njit(cache=True)
-def _k_encode_sensors(stroke, p1, p2, ps, p1c, p2c, sat, safe, bounds, counter, cmd_echo, state, supply_low,
+def _k_encode_sensors(stroke, p1, p2, ps, p1c, p2c, sat, safe, iso, bounds, counter, cmd_echo, state, supply_low,
                       node_tick, ints_idx, gidx, inv_scale, lay, frame_id, out):
     """Codec.encode(Codec.sensors_from_si(...)) in one pass: clip the strokes, pressures and supply into
     the frame's ranges (``bounds`` = stroke lo, hi, pressure lo, hi, supply lo, hi, as np.clip: an
@@ -208,7 +212,7 @@ def _k_encode_sensors(stroke, p1, p2, ps, p1c, p2c, sat, safe, bounds, counter, 
     (``rint(value * 1/scale)``) and the packer."""
     n = stroke.shape[0]
     vals = np.empty(3 * n + 1)
-    fl = np.empty(4 * n, dtype=np.bool_)
+    fl = np.empty(5 * n, dtype=np.bool_)
     s_lo, s_hi, p_lo, p_hi, ps_lo, ps_hi = bounds[0], bounds[1], bounds[2], bounds[3], bounds[4], bounds[5]
     for i in range(n):
         a, b, c = stroke[i], p1[i], p2[i]
@@ -221,6 +225,7 @@ def _k_encode_sensors(stroke, p1, p2, ps, p1c, p2c, sat, safe, bounds, counter, 
         fl[n + i] = p2c[i] or c < p_lo or c > p_hi
         fl[2 * n + i] = sat[i]
         fl[3 * n + i] = safe[i]
+        fl[4 * n + i] = iso[i]
     if np.isnan(ps):
         return _FAST_REJECTED
     vals[3 * n] = min(max(ps, ps_lo), ps_hi)
@@ -510,12 +515,38 @@ def _vec7(name: str, v, dtype=float) -> np.ndarray:
     return a
 
 
+_NO_ISOLATION = np.zeros(N_VALVES, dtype=bool)
+_NO_ISOLATION.setflags(write=False)
+
+
+def isolation_mask(bits) -> int:
+    """The 7-bit ``VC_Isolate`` value of 7 booleans (bit i = valve i)."""
+    b = np.asarray(bits, dtype=bool)
+    if b.shape != (N_VALVES,):
+        raise ValueError(f"isolation flags must have {N_VALVES} entries, got shape {b.shape}")
+    return int(sum(1 << i for i in range(N_VALVES) if b[i]))
+
+
+def isolation_bits(mask: int) -> np.ndarray:
+    """The 7 booleans (read-only) of a 7-bit ``VC_Isolate`` value."""
+    if mask == 0:
+        return _NO_ISOLATION
+    a = np.array([(int(mask) >> i) & 1 == 1 for i in range(N_VALVES)])
+    a.setflags(write=False)
+    return a
+
+
 @dataclass(frozen=True, eq=False)
 class ValveCommand:
-    """Bridge -> valve node, every tick: ``u`` (7) spool commands in [-1, 1] (+1 extends), ``mode``."""
+    """Bridge -> valve node, every tick: ``u`` (7) spool commands in [-1, 1] (+1 extends), ``mode``;
+    ``isolate`` (7 bool): valves whose supply shut-off the node must latch (``VC_Isolate``, sent
+    with the command stream in any mode); ``iso_reset``: clear the latched isolations (the node obeys
+    only at rest, ``VC_IsoReset``)."""
 
     u: np.ndarray
     mode: ValveMode = ValveMode.ENABLE
+    isolate: np.ndarray = field(default_factory=lambda: _NO_ISOLATION)
+    iso_reset: bool = False
 
     def __post_init__(self) -> None:
         u = _vec7("u", self.u)
@@ -523,15 +554,22 @@ class ValveCommand:
             raise ValueError(f"u must be finite, got {u.tolist()}")
         object.__setattr__(self, "u", u)
         object.__setattr__(self, "mode", ValveMode(self.mode))
+        object.__setattr__(self, "isolate", _vec7("isolate", self.isolate, dtype=bool))
+        object.__setattr__(self, "iso_reset", bool(self.iso_reset))
 
     @classmethod
-    def _from_checked(cls, u: np.ndarray, mode: ValveMode) -> "ValveCommand":
-        """``ValveCommand(u, mode)`` for a fresh float (7,) array of finite values that nobody else holds
-        (a decoded frame: raw integers times the scale) and a ValveMode: made read-only, not copied."""
+    def _from_checked(cls, u: np.ndarray, mode: ValveMode, isolate: np.ndarray = _NO_ISOLATION,
+                      iso_reset: bool = False) -> "ValveCommand":
+        """``ValveCommand(u, mode, isolate, iso_reset)`` for a fresh float (7,) array of finite values that
+        nobody else holds (a decoded frame: raw integers times the scale), a ValveMode, a read-only (7,)
+        bool array and a bool: made read-only, not copied."""
         u.setflags(write=False)
         o = object.__new__(cls)
-        o.__dict__["u"] = u
-        o.__dict__["mode"] = mode
+        d = o.__dict__
+        d["u"] = u
+        d["mode"] = mode
+        d["isolate"] = isolate
+        d["iso_reset"] = iso_reset
         return o
 
 
@@ -542,7 +580,8 @@ class Sensors:
     ``stroke_m`` (7) encoders (0.01 mm); ``p1_pa``/``p2_pa`` (7) absolute chamber pressures (20 Pa);
     ``p_supply_pa``; per cylinder flags ``p1_clipped``, ``p2_clipped``, ``saturated`` (command
     clipped), ``safe`` (valve in the safe state); ``cmd_echo`` = counter of the last valid command the
-    node applied; ``node_state``; ``supply_low``; ``node_tick`` = the node's clock in ticks.
+    node applied; ``node_state``; ``supply_low``; ``node_tick`` = the node's clock in ticks;
+    ``isolated`` (7): the node latched the valve's isolation (its supply shut-off de-energised).
     """
 
     stroke_m: np.ndarray
@@ -557,10 +596,11 @@ class Sensors:
     node_state: NodeState
     supply_low: bool
     node_tick: int
+    isolated: np.ndarray = field(default_factory=lambda: _NO_ISOLATION)
 
     @classmethod
     def _from_checked(cls, stroke_m, p1_pa, p2_pa, p_supply_pa, p1_clipped, p2_clipped, saturated, safe, cmd_echo,
-                      node_state, supply_low, node_tick) -> "Sensors":
+                      node_state, supply_low, node_tick, isolated=_NO_ISOLATION) -> "Sensors":
         """The same object as ``Sensors(...)`` (the class has no validation of its own), built without
         the frozen dataclass' per-field ``object.__setattr__``: the receive path's decoder."""
         o = object.__new__(cls)
@@ -577,6 +617,7 @@ class Sensors:
         d["node_state"] = node_state
         d["supply_low"] = supply_low
         d["node_tick"] = node_tick
+        d["isolated"] = isolated
         return o
 
 
@@ -675,19 +716,21 @@ class Codec:
         self._vc_u = [vc.index(f"VC_U{i}") for i in range(N_VALVES)]
         self._vc_scale = vc.spec("VC_U0").scale
         self._vc_mode = vc.index("VC_Mode")
+        self._vc_iso = vc.index("VC_Isolate")
+        self._vc_reset = vc.index("VC_IsoReset")
         self._sn = {k: np.array([sn.index(f"SN_{k}{i}") for i in range(N_VALVES)])
-                    for k in ("Pos", "P1_", "P2_", "P1Clip", "P2Clip", "Sat", "Safe")}
+                    for k in ("Pos", "P1_", "P2_", "P1Clip", "P2Clip", "Sat", "Safe", "Iso")}
         self._sn_pos_scale = sn.spec("SN_Pos0").scale
         self._sn_p_scale = sn.spec("SN_P1_0").scale
         self._sn_ps_scale = sn.spec("SN_PSupply").scale
         self._sn_one = {k: sn.index(f"SN_{k}") for k in ("CmdEcho", "NodeState", "SupplyLow", "NodeTick", "PSupply")}
-        # numeric signals in the order stroke (7), p1 (7), p2 (7), supply; then the 28 flags
+        # numeric signals in the order stroke (7), p1 (7), p2 (7), supply; then the 35 flags
         self._sn_num_idx = [*self._sn["Pos"].tolist(), *self._sn["P1_"].tolist(), *self._sn["P2_"].tolist(),
                             self._sn_one["PSupply"]]
         self._sn_num_scale = np.array([sn.signals[i].scale for i in self._sn_num_idx])
         self._sn_num_inv_scale = 1.0 / self._sn_num_scale
         self._sn_flag_idx = [*self._sn["P1Clip"].tolist(), *self._sn["P2Clip"].tolist(), *self._sn["Sat"].tolist(),
-                             *self._sn["Safe"].tolist()]
+                             *self._sn["Safe"].tolist(), *self._sn["Iso"].tolist()]
         self._sn_all_idx = np.array(self._sn_num_idx + self._sn_flag_idx)
         self._nh_drop = [self.nh.index(n) for n in DROP_SIGNALS]
         for name in ("Pos", "P1_", "P2_"):  # one scale per group, checked (the vector path needs it)
@@ -727,7 +770,7 @@ class Codec:
         b7 = np.zeros(N_VALVES, dtype=np.bool_)
         frames = [self.encode_valve_command(z7, ValveMode.ENABLE, 0), self.encode(ValveCommand(z7), 0),
                   self.encode_sensors_si(z7, np.full(N_VALVES, 1e5), np.full(N_VALVES, 1e5), 1e5, b7, b7, b7, b7,
-                                         0, NodeState.INIT, False, 0, 0),
+                                         0, NodeState.INIT, False, 0, 0, isolated=b7),
                   self.encode(BridgeHeartbeat(SupervisorCode.OFF), 0)]
         for fid, data in frames:
             self.decode_fast(fid, bytearray(data))
@@ -744,25 +787,30 @@ class Codec:
             data = bytes(data)
         return _k_decode(data, frame_id, lay._np, gidx, gscale, raws, num, flags), raws, num, flags
 
-    def encode_valve_command(self, u, mode: ValveMode | int, counter: int) -> tuple[int, bytearray]:
-        """``encode(ValveCommand(u, mode), counter)`` as a bytearray (the bus's own type: python-can keeps
-        it without a copy), compiled; any bad input goes through the reference and raises its error."""
+    def encode_valve_command(self, u, mode: ValveMode | int, counter: int, isolate_mask: int = 0,
+                             iso_reset: bool = False) -> tuple[int, bytearray]:
+        """``encode(ValveCommand(u, mode, isolation_bits(isolate_mask), iso_reset), counter)`` as a
+        bytearray (the bus's own type: python-can keeps it without a copy), compiled; any bad input goes
+        through the reference and raises its error. ``isolate_mask``: the 7-bit ``VC_Isolate``."""
         a = np.asarray(u, dtype=float)
         vc = self.vc
-        if self._fast and a.shape == (N_VALVES,) and 0 <= counter <= 255:
+        if self._fast and a.shape == (N_VALVES,) and 0 <= counter <= 255 and 0 <= isolate_mask <= 127:
             out = bytearray(vc.length)
             m = mode if type(mode) is ValveMode else ValveMode(mode)
-            if _k_encode_vc(a, counter, int(m), self._vc_mode, self._vc_gidx, self._vc_gscale, vc._np,
-                            vc.frame_id, out) == _FAST_OK:
+            if _k_encode_vc(a, counter, int(m), self._vc_mode, int(isolate_mask), self._vc_iso, int(bool(iso_reset)),
+                            self._vc_reset, self._vc_gidx, self._vc_gscale, vc._np, vc.frame_id, out) == _FAST_OK:
                 return vc.frame_id, out
-        fid, data = self.encode(ValveCommand(a, mode), counter)
+        if not 0 <= int(isolate_mask) <= 127:
+            raise OutOfRange(f"ValveCommand.VC_Isolate: {isolate_mask} outside [0, 127]")
+        fid, data = self.encode(ValveCommand(a, mode, isolation_bits(isolate_mask), iso_reset), counter)
         return fid, bytearray(data)
 
     def encode_sensors_si(self, stroke_m, p1_pa, p2_pa, p_supply_pa, p1_clipped, p2_clipped, saturated, safe,
                           cmd_echo: int, node_state: NodeState, supply_low: bool, node_tick: int,
-                          counter: int) -> tuple[int, bytearray]:
+                          counter: int, isolated=None) -> tuple[int, bytearray]:
         """``encode(sensors_from_si(...), counter)`` as a bytearray, compiled (the valve node's per-tick
-        frame); any bad input goes through the reference and raises its error."""
+        frame); any bad input goes through the reference and raises its error. ``isolated`` (7 bool,
+        default none): the valves whose isolation the node latched."""
         sn = self.sn
         f64, b1 = np.float64, np.bool_
         st = np.asarray(stroke_m, dtype=f64)
@@ -772,17 +820,19 @@ class Codec:
         c2 = np.asarray(p2_clipped, dtype=b1)
         sa = np.asarray(saturated, dtype=b1)
         sf = np.asarray(safe, dtype=b1)
+        iso = _NO_ISOLATION if isolated is None else np.asarray(isolated, dtype=b1)
         shape = (N_VALVES,)
         if (self._fast and 0 <= counter <= 255 and st.shape == shape and a1.shape == shape and a2.shape == shape
-                and c1.shape == shape and c2.shape == shape and sa.shape == shape and sf.shape == shape):
+                and c1.shape == shape and c2.shape == shape and sa.shape == shape and sf.shape == shape
+                and iso.shape == shape):
             out = bytearray(sn.length)
-            if _k_encode_sensors(st, a1, a2, float(p_supply_pa), c1, c2, sa, sf, self._sn_bounds, counter,
+            if _k_encode_sensors(st, a1, a2, float(p_supply_pa), c1, c2, sa, sf, iso, self._sn_bounds, counter,
                                  int(cmd_echo) & 0xFF, int(NodeState(node_state)), int(bool(supply_low)),
                                  int(node_tick) & 0xFFFFFFFF, self._sn_ints_idx, self._sn_gidx,
                                  self._sn_num_inv_scale, sn._np, sn.frame_id, out) == _FAST_OK:
                 return sn.frame_id, out
         msg = self.sensors_from_si(stroke_m, p1_pa, p2_pa, p_supply_pa, p1_clipped, p2_clipped, saturated, safe,
-                                   cmd_echo, node_state, supply_low, node_tick)
+                                   cmd_echo, node_state, supply_low, node_tick, iso)
         fid, data = self.encode(msg, counter)
         return fid, bytearray(data)
 
@@ -809,7 +859,8 @@ class Codec:
             if self._fast:
                 vc = self.vc
                 out = bytearray(vc.length)
-                if _k_encode_vc(msg.u, counter, int(msg.mode), self._vc_mode, self._vc_gidx, self._vc_gscale, vc._np,
+                if _k_encode_vc(msg.u, counter, int(msg.mode), self._vc_mode, isolation_mask(msg.isolate), self._vc_iso,
+                                int(msg.iso_reset), self._vc_reset, self._vc_gidx, self._vc_gscale, vc._np,
                                 vc.frame_id, out) == _FAST_OK:
                     return vc.frame_id, bytes(out)
             return self._encode_vc(msg, counter)
@@ -838,6 +889,8 @@ class Codec:
         raws = [0] * len(self.vc.signals)
         raws[1] = counter
         raws[self._vc_mode] = int(msg.mode)
+        raws[self._vc_iso] = isolation_mask(msg.isolate)
+        raws[self._vc_reset] = int(msg.iso_reset)
         for i, r in zip(self._vc_u, np.rint(u / self._vc_scale).astype(np.int64).tolist()):
             raws[i] = r
         return self._finish(self.vc, raws)
@@ -858,15 +911,16 @@ class Codec:
                              f"{vals.tolist()}")
         for i, r in zip(self._sn_num_idx, np.rint(vals * self._sn_num_inv_scale).astype(np.int64).tolist()):
             raws[i] = r
-        flags = np.concatenate((msg.p1_clipped, msg.p2_clipped, msg.saturated, msg.safe)).astype(bool)
-        if flags.shape != (4 * N_VALVES,):
-            raise ValueError(f"Sensors: the four flag vectors must have {N_VALVES} entries each")
+        flags = np.concatenate((msg.p1_clipped, msg.p2_clipped, msg.saturated, msg.safe, msg.isolated)).astype(bool)
+        if flags.shape != (5 * N_VALVES,):
+            raise ValueError(f"Sensors: the five flag vectors must have {N_VALVES} entries each")
         for i, b in zip(self._sn_flag_idx, flags.tolist()):
             raws[i] = int(b)
         return self._finish(sn, raws)
 
     def sensors_from_si(self, stroke_m, p1_pa, p2_pa, p_supply_pa, p1_clipped, p2_clipped, saturated, safe,
-                        cmd_echo: int, node_state: NodeState, supply_low: bool, node_tick: int) -> Sensors:
+                        cmd_echo: int, node_state: NodeState, supply_low: bool, node_tick: int,
+                        isolated=None) -> Sensors:
         """A :class:`Sensors` whose values are clamped into the frame's ranges, the clamped pressures
         flagged as clipped (what a sensor node does with a reading its frame cannot carry)."""
         stroke = np.clip(np.asarray(stroke_m, dtype=float), self._pos_lim[0] * self._sn_pos_scale,
@@ -879,7 +933,8 @@ class Codec:
         ps = float(np.clip(p_supply_pa, self._ps_lim[0] * self._sn_ps_scale, self._ps_lim[1] * self._sn_ps_scale))
         return Sensors(stroke, np.clip(p1, plo, phi), np.clip(p2, plo, phi), ps, c1, c2,
                        np.asarray(saturated, dtype=bool), np.asarray(safe, dtype=bool), int(cmd_echo) & 0xFF,
-                       NodeState(node_state), bool(supply_low), int(node_tick) & 0xFFFFFFFF)
+                       NodeState(node_state), bool(supply_low), int(node_tick) & 0xFFFFFFFF,
+                       _NO_ISOLATION if isolated is None else np.asarray(isolated, dtype=bool))
 
     # ------------------------------------------------------------------ decode
     def decode_checked(self, layout: FrameLayout, raws: np.ndarray, num: np.ndarray, flags: np.ndarray) -> Message:
@@ -892,9 +947,11 @@ class Codec:
                 state = NodeState(raws.item(ns))
             return Sensors._from_checked(
                 num[:n], num[n:2 * n], num[2 * n:3 * n], float(num[3 * n]), flags[:n], flags[n:2 * n],
-                flags[2 * n:3 * n], flags[3 * n:], raws.item(ce), state, bool(raws.item(sl)), raws.item(nt))
+                flags[2 * n:3 * n], flags[3 * n:4 * n], raws.item(ce), state, bool(raws.item(sl)), raws.item(nt),
+                flags[4 * n:])
         if layout is self.vc:
-            return ValveCommand._from_checked(num, ValveMode(raws.item(self._vc_mode)))
+            return ValveCommand._from_checked(num, ValveMode(raws.item(self._vc_mode)),
+                                              isolation_bits(raws.item(self._vc_iso)), bool(raws.item(self._vc_reset)))
         return self.decode_raws(layout, raws.tolist())
 
     def decode_raws(self, layout: FrameLayout, raws: list[int]) -> Message:
@@ -907,13 +964,14 @@ class Codec:
             o = self._sn_one
             return Sensors(
                 stroke_m=num[:n], p1_pa=num[n:2 * n], p2_pa=num[2 * n:3 * n], p_supply_pa=float(num[3 * n]),
-                p1_clipped=f[:n], p2_clipped=f[n:2 * n], saturated=f[2 * n:3 * n], safe=f[3 * n:],
+                p1_clipped=f[:n], p2_clipped=f[n:2 * n], saturated=f[2 * n:3 * n], safe=f[3 * n:4 * n],
                 cmd_echo=int(raws[o["CmdEcho"]]), node_state=NodeState(int(raws[o["NodeState"]])),
-                supply_low=bool(raws[o["SupplyLow"]]), node_tick=int(raws[o["NodeTick"]]),
+                supply_low=bool(raws[o["SupplyLow"]]), node_tick=int(raws[o["NodeTick"]]), isolated=f[4 * n:],
             )
         if layout is self.vc:
             u = np.array([raws[i] for i in self._vc_u], dtype=float) * self._vc_scale
-            return ValveCommand(u, ValveMode(raws[self._vc_mode]))
+            return ValveCommand(u, ValveMode(raws[self._vc_mode]), isolation_bits(raws[self._vc_iso]),
+                                bool(raws[self._vc_reset]))
         if layout is self.es:
             return EStop(bool(raws[2]), EStopReason(raws[3]))
         if layout is self.bh:
@@ -1085,6 +1143,6 @@ class FrameChecker:
 __all__ = [
     "N_VALVES", "crc8h2f", "frame_crc", "dbc_path", "SignalSpec", "OutOfRange", "FrameLayout", "layout_from_message",
     "MessageSet", "load_database", "load_message_set", "ValveMode", "NodeState", "SupervisorCode", "EStopReason",
-    "ValveCommand", "Sensors", "EStop", "BridgeHeartbeat", "DropReason", "DROP_SIGNALS", "DropCounts",
+    "ValveCommand", "isolation_mask", "isolation_bits", "Sensors", "EStop", "BridgeHeartbeat", "DropReason", "DROP_SIGNALS", "DropCounts",
     "NodeHeartbeat", "Codec", "Accepted", "FrameChecker",
 ]

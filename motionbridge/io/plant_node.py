@@ -33,6 +33,21 @@ States (:class:`~motionbridge.io.messages.NodeState`):
   to the landed strokes, a force loop inside a PID per cylinder), so that an abandoned platform
   comes down smoothly onto its stops instead of hanging in the air. The bridge hands over to it on
   purpose whenever it has no feedback (it stops its command stream, :mod:`motionbridge.monitors`).
+* Supply isolation (issue 8, docs/safety.md): each valve has a supply shut-off (a 3/2 solenoid valve in
+  its supply branch, :meth:`~motionbridge.platform.plant.Plant.set_isolation`). A valid ValveCommand
+  (one the frame checker accepts) whose ``VC_Isolate`` bit i is set, in any mode and any node state,
+  LATCHES valve i's isolation: its solenoid is de-energised (supply seat shut, branch
+  vented: a spool stuck open leaves the cylinder passive) and the Sensors frame's ``SN_Iso{i}`` bit is
+  set from then on. Only ``VC_IsoReset`` (or an e-stop release) clears the latch, and only while the
+  node's own encoders show the platform at rest (every stroke rate below
+  ``isolation_reset_rate_max_mps``). The node's own descent leaves isolated cylinders out
+  (:class:`LocalDescent` ``exclude``): the other six (five outer and the middle one) still define
+  the pose, the passive one follows. A new isolation latched while ACTIVE ends the bridge's control
+  AT ONCE: the bridge's controller assumes seven working legs, so the node goes to its substitute
+  behaviour (TIMEOUT, its own descent on the other cylinders) in the same tick instead of after the
+  watchdog's 20 ms + 20 ms (measured on ``valve_stuck_open``: those 40 ms of centred valves against
+  the venting cylinder's push took the heave velocity over Table 1's bound). While any valve is
+  isolated the node never becomes ACTIVE, and a mode-SAFE frame does not stop its descent.
 """
 
 from __future__ import annotations
@@ -45,6 +60,7 @@ import numpy as np
 
 from motionbridge.config import check_range, from_table, require, section
 from motionbridge.io.messages import (
+    _NO_ISOLATION,
     N_VALVES,
     BridgeHeartbeat,
     Codec,
@@ -56,6 +72,7 @@ from motionbridge.io.messages import (
     ValveCommand,
     ValveMode,
 )
+from motionbridge.pacing import wait_until
 
 
 @dataclass(frozen=True)
@@ -83,6 +100,7 @@ class NodeParams:
     descent_u_max: float = 0.5
     descent_clearance_m: float = 0.0
     descent_velocity_window_s: float = 0.01
+    isolation_reset_rate_max_mps: float = 0.002
 
     def __post_init__(self) -> None:
         check_range("tick_s", self.tick_s, 1e-4, 0.01)
@@ -105,6 +123,7 @@ class NodeParams:
         check_range("descent_u_max", self.descent_u_max, 0.01, 1.0)
         check_range("descent_clearance_m", self.descent_clearance_m, 0.0, 0.2)
         check_range("descent_velocity_window_s", self.descent_velocity_window_s, 2 * self.tick_s, 0.2)
+        check_range("isolation_reset_rate_max_mps", self.isolation_reset_rate_max_mps, 1e-4, 0.05)
         require(isinstance(self.seed, int) and self.seed >= 0, f"seed must be a non-negative integer, got {self.seed!r}")
 
     @classmethod
@@ -147,9 +166,23 @@ class LocalDescent:
     rate or a 0.25 m/s heave rate at the hand-over: peak 10 Hz acceleration 0.4 to 2.1 m/s^2; half the
     gain lets a pitch-rate hand-over diverge, twice the damping excites the valves' stick-slip)
     and the integral (Ki = 2e4 N/(m s)) removes the offset of the load share.
+
+    Without an isolated cylinder (``exclude`` at :meth:`start`; needs ``geometry`` and the pistons'
+    masses): six legs define the pose, but five outer and the middle one are far worse conditioned
+    than the full set (at neutral, without an outer leg: condition number 9.9 against 2.2, smallest
+    singular value 0.22: decentralised per-leg gains leave one pose direction about 20 times softer,
+    and the passive cylinder, pushed by gravity and the other legs' held forces, runs from stop to
+    stop: measured). The gains then act through the coupling matrix K6 = J6^-T (J7^T J7) J6^-1 at the
+    hand-over pose (J rows: stroke rates per twist, :func:`~motionbridge.platform.plant.leg_kinematics`;
+    the pose from the six trusted lengths, :func:`~motionbridge.monitors.pose_from_lengths`):
+    F_des = F_hold + K6 (Kp e + Kd e' + Ki int e), the pose stiffness and damping the seven legs give
+    with the per-leg gains (so the same modes, the same tuning), and F_hold = the six legs' static forces
+    holding the platform's weight at that pose (J6^T F_hold = -gravity wrench), not the forces at the
+    hand-over, which include the fight against the isolated cylinder.
     """
 
-    def __init__(self, target_m, params: NodeParams, area1_m2, area2_m2, p_ambient_pa: float = 101325.0) -> None:
+    def __init__(self, target_m, params: NodeParams, area1_m2, area2_m2, p_ambient_pa: float = 101325.0,
+                 geometry=None, piston_mass_kg=None) -> None:
         self.target_m = np.asarray(target_m, dtype=float).copy()
         require(self.target_m.shape == (N_VALVES,) and np.all(np.isfinite(self.target_m)),
                 f"target strokes must be {N_VALVES} finite values, got {self.target_m.tolist()}")
@@ -165,6 +198,10 @@ class LocalDescent:
         self._plan = None
         self._t_last: float | None = None
         self._zero = np.zeros(N_VALVES)
+        self.exclude = np.zeros(N_VALVES, dtype=bool)
+        self.geometry = geometry
+        self.piston_mass_kg = None if piston_mass_kg is None else np.asarray(piston_mass_kg, dtype=float).copy()
+        self.coupling = None  # K6 (7x7, zero rows/columns for the excluded) while a cylinder is excluded
 
     @property
     def active(self) -> bool:
@@ -175,9 +212,10 @@ class LocalDescent:
         a1, a2 = self.area1_m2, self.area2_m2
         return a2 * np.asarray(p2_pa, dtype=float) - a1 * np.asarray(p1_pa, dtype=float) - self.p_ambient_pa * (a2 - a1)
 
-    def start(self, t_s: float, stroke_m, stroke_d1_mps, p1_pa, p2_pa) -> None:
+    def start(self, t_s: float, stroke_m, stroke_d1_mps, p1_pa, p2_pa, exclude=None) -> None:
         """Plan from the measured strokes and rates at ``t_s`` (the hand-over); take the forces now as
-        each cylinder's load share."""
+        each cylinder's load share. ``exclude`` (7 bool): cylinders left out (their supply isolated:
+        passive, they follow the pose the others define); their valves get 0 (centred)."""
         from motionbridge.platform.trajectory import Hermite7, MoveSequence, plan_stop_then_move
 
         p = self.params
@@ -198,6 +236,42 @@ class LocalDescent:
         self.force_hold_n = f0
         self._integral = np.zeros(n)
         self._t_last = t_s
+        self.exclude = np.zeros(n, dtype=bool) if exclude is None else np.asarray(exclude, dtype=bool).copy()
+        require(self.exclude.shape == (n,), f"exclude must have {n} entries, got shape {self.exclude.shape}")
+        self.coupling = None
+        if self.exclude.any():
+            self._couple(s0)
+
+    def _couple(self, stroke_m) -> None:
+        """The coupling matrix and the static forces of the legs left (see the class docstring)."""
+        ex = np.flatnonzero(self.exclude)
+        require(self.geometry is not None and self.piston_mass_kg is not None,
+                "local descent: excluding a cylinder needs the geometry and the pistons' masses")
+        require(len(ex) == 1, f"local descent: six legs must define the pose, {len(ex)} excluded")
+        from motionbridge.conventions import G0_MPS2, R_from_euler
+        from motionbridge.monitors import pose_from_lengths
+        from motionbridge.platform.plant import leg_kinematics
+
+        g = self.geometry
+        fk = pose_from_lengths(g, np.asarray(stroke_m, dtype=float) + g.retracted_length_m, int(ex[0]), g.neutral_pose)
+        require(fk is not None, "local descent: no pose from the six trusted lengths")
+        pose = fk[0]
+        R = R_from_euler(pose[3:])
+        J7 = leg_kinematics(g, pose[:3], np.zeros(3), R, np.zeros(3)).J
+        keep = np.flatnonzero(~self.exclude)
+        J6inv = np.linalg.inv(J7[keep])
+        K = np.zeros((N_VALVES, N_VALVES))
+        K[np.ix_(keep, keep)] = J6inv.T @ (J7.T @ J7) @ J6inv
+        self.coupling = K
+        mp = self.piston_mass_kg
+        top = np.vstack([g.top_joints_C_m, g.mid_top_C_m])
+        g_B = np.array([0.0, 0.0, G0_MPS2])
+        wrench = np.zeros(6)
+        wrench[:3] = (g.mass_kg + mp.sum()) * g_B
+        wrench[3:] = g.mass_kg * np.cross(g.cg_C_m, R.T @ g_B) + np.cross(top, (R.T @ g_B)[None, :] * mp[:, None]).sum(0)
+        f = np.zeros(N_VALVES)
+        f[keep] = np.linalg.solve(J7[keep].T, -wrench)
+        self.force_hold_n = f
 
     def stop(self) -> None:
         self._plan = None
@@ -220,10 +294,16 @@ class LocalDescent:
         dt = 0.0 if self._t_last is None else max(t_s - self._t_last, 0.0)
         self._t_last = t_s
         lim = p.descent_integral_max_n
+        K = self.coupling
+        if K is not None:  # a cylinder excluded: the gains through the coupling matrix
+            e, e_d1 = K @ e, K @ e_d1
         self._integral = np.clip(self._integral + p.descent_ki_n_per_m_s * e * dt, -lim, lim)
         f_des = self.force_hold_n + p.descent_kp_n_per_m * e + p.descent_kd_n_s_per_m * e_d1 + self._integral
-        u = self.kf * (f_des - self.force_n(p1_pa, p2_pa))
-        return np.clip(u, -p.descent_u_max, p.descent_u_max)
+        u = np.clip(self.kf * (f_des - self.force_n(p1_pa, p2_pa)), -p.descent_u_max, p.descent_u_max)
+        if self.exclude.any():
+            u[self.exclude] = 0.0
+            self._integral[self.exclude] = 0.0
+        return u
 
 
 @dataclass(frozen=True, eq=False)
@@ -303,9 +383,11 @@ class PlantNode:
         cyl = plant.cylinders
         self.descent = LocalDescent(landed_strokes_m(plant.geometry, p.descent_clearance_m), p,
                                     [c.area_1_m2 for c in cyl], [c.area_2_m2 for c in cyl],
-                                    plant.params.gas.p_ambient_pa)
+                                    plant.params.gas.p_ambient_pa, plant.geometry, [c.piston_mass_kg for c in cyl])
         self._vel_n = max(2, int(round(p.descent_velocity_window_s / p.tick_s)))
         self._stroke_hist: list[np.ndarray] = []
+        self.isolated = np.zeros(N_VALVES, dtype=bool)  # latched supply isolations (VC_Isolate)
+        self.isolation_log: list[tuple[float, str]] = []
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -344,19 +426,58 @@ class PlantNode:
         k -= k.mean()
         return (k @ (y - y.mean(axis=0))) / (k @ k) / self.params.tick_s
 
+    def at_rest(self) -> bool:
+        """Every stroke rate from the node's own encoders below ``isolation_reset_rate_max_mps`` (a full window)."""
+        if len(self._stroke_hist) < self._vel_n:
+            return False
+        return bool(np.max(np.abs(self._stroke_rate())) <= self.params.isolation_reset_rate_max_mps)
+
+    def _isolate(self, bits, t: float) -> None:
+        new = self.isolated | bits
+        if np.any(new != self.isolated):
+            added = [int(i) for i in np.flatnonzero(new & ~self.isolated)]
+            self.isolated = new
+            self.plant.set_isolation(new)
+            if self.descent.active:  # the descent under way leaves them out from now on
+                if int(new.sum()) > 1:  # six legs no longer define the pose: hold (valves centred)
+                    self.descent.stop()
+                else:
+                    self.descent.exclude = self.descent.exclude | new
+                    self.descent._couple(self.readings.stroke_m)
+            self.isolation_log.append((t, f"isolated valve(s) {added}: supply shut off, branch vented"))
+            if self.state == NodeState.ACTIVE:  # the bridge's seven-leg control ends now: own descent
+                self._set_state(NodeState.TIMEOUT)
+                self._enable_run = 0
+                self._timeout_since = t - self.params.timeout_hold_s
+                self.isolation_log.append((t, "own descent on the other cylinders at once"))
+
+    def _clear_isolation(self, t: float, why: str) -> None:
+        if self.isolated.any():
+            if not self.at_rest():
+                self.isolation_log.append((t, f"{why} refused: the platform is not at rest"))
+                return
+            self.isolated = np.zeros(N_VALVES, dtype=bool)
+            self.plant.set_isolation(self.isolated)
+            self.isolation_log.append((t, f"{why}: isolations cleared, supply restored"))
+
     # ------------------------------------------------------------------ frames
     def _handle(self, acc, t: float) -> None:
         m = acc.message
         if isinstance(m, ValveCommand):
             self._cmd_echo = acc.counter
+            iso = m.isolate
+            if iso is not _NO_ISOLATION and iso.any():  # latched in any mode, from the first valid frame
+                self._isolate(iso, t)
+            if m.iso_reset:
+                self._clear_isolation(t, "VC_IsoReset")
             if m.mode == ValveMode.SAFE:
                 self._enable_run = 0
-                if self.state != NodeState.ESTOP:
+                if self.state != NodeState.ESTOP and not (self.state == NodeState.TIMEOUT and self.isolated.any()):
                     self._set_state(NodeState.SAFE)
                 return
             self._enable_run = self._enable_run + 1 if acc.lost == 0 else 1
             self._u_cmd = m.u
-            if (self.state in (NodeState.INIT, NodeState.SAFE, NodeState.TIMEOUT)
+            if (self.state in (NodeState.INIT, NodeState.SAFE, NodeState.TIMEOUT) and not self.isolated.any()
                     and self._enable_run >= self.params.resume_frames and self._hb_live(t)):
                 self._set_state(NodeState.ACTIVE)
         elif isinstance(m, EStop):
@@ -366,6 +487,7 @@ class PlantNode:
             elif self.state == NodeState.ESTOP:
                 self._enable_run = 0
                 self._set_state(NodeState.SAFE)
+                self._clear_isolation(t, "e-stop release")
         elif isinstance(m, BridgeHeartbeat):
             pass  # its arrival time is what counts (FrameChecker keeps it)
 
@@ -409,9 +531,14 @@ class PlantNode:
                 s_now = np.asarray(self.readings.stroke_m, dtype=float)
                 rd = self.readings
                 v_now = self._stroke_rate()
-                if not self.descent.active:
-                    self.descent.start(t, s_now, v_now, rd.p1_pa, rd.p2_pa)
-                u = self.descent.command(t, s_now, v_now, rd.p1_pa, rd.p2_pa)
+                if int(self.isolated.sum()) > 1:
+                    # two or more cylinders passive: the others no longer define the pose, no descent
+                    # can be planned; every valve centred (the cylinders hold, sagging through leakage)
+                    u = self._zero
+                else:
+                    if not self.descent.active:
+                        self.descent.start(t, s_now, v_now, rd.p1_pa, rd.p2_pa, exclude=self.isolated)
+                    u = self.descent.command(t, s_now, v_now, rd.p1_pa, rd.p2_pa)
         else:
             self._timeout_since = None
             if self.descent.active:
@@ -426,7 +553,8 @@ class PlantNode:
         c = self._tx_counter["Sensors"]
         fid, data = self.codec.encode_sensors_si(
             r.stroke_m, r.p1_pa, r.p2_pa, r.p_supply_pa, r.p1_clipped, r.p2_clipped, r.command_saturated,
-            self._safe_no if active else self._safe_yes, self._cmd_echo, self.state, r.supply_low, self.tick_count, c)
+            self._safe_no if active else self._safe_yes, self._cmd_echo, self.state, r.supply_low, self.tick_count, c,
+            self.isolated)
         self._tx_counter["Sensors"] = (c + 1) & 0xFF
         self.bus.send(self._can.Message(arbitration_id=fid, data=data, is_fd=True, bitrate_switch=True,
                                         is_extended_id=False))
@@ -457,11 +585,7 @@ class PlantNode:
         try:
             while n_total is None or k < n_total:
                 deadline = t0 + k * period_ns
-                now = clock()
-                if deadline - now > 200_000:  # sleep the bulk, then spin (FACTS.md: ~2 us p99 when quiet)
-                    time.sleep((deadline - now - 150_000) * 1e-9)
-                while clock() < deadline:
-                    pass
+                wait_until(deadline)  # motionbridge.pacing: spins at 1 kHz (sleep overshoots here)
                 lateness = clock() - deadline
                 late.append(lateness)
                 if lateness > period_ns:

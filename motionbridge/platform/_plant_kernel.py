@@ -30,7 +30,9 @@ IX_SPOOL = IX_T2 + N_CYL  # (7) spool position, -1..1
 IX_Z = IX_SPOOL + N_CYL  # (7) LuGre bristle deflection, m
 IX_PRES = IX_Z + N_CYL  # reservoir pressure, Pa
 IX_PMAN = IX_PRES + 1  # valve manifold pressure, Pa
-IX_M1 = IX_PMAN + 1  # (7) integral of chamber 1's net mass inflow, kg (bookkeeping)
+IX_PBR = IX_PMAN + 1  # (7) supply branch pressure (behind each valve's shut-off), Pa
+IX_ISO = IX_PBR + N_CYL  # (7) shut-off poppet position: 1 = supply through, 0 = branch vented
+IX_M1 = IX_ISO + N_CYL  # (7) integral of chamber 1's net mass inflow, kg (bookkeeping)
 IX_M2 = IX_M1 + N_CYL  # (7) same, chamber 2
 IX_QOUT = IX_M2 + N_CYL  # integral of heat lost to the walls, J
 IX_HIN = IX_QOUT + 1  # integral of enthalpy carried in through the valves, J
@@ -42,7 +44,9 @@ C_CSUP, C_CEXH, C_B, C_RLAM, C_CLEAK, C_DZ, C_TAU, C_RATE, C_CTUBE = 7, 8, 9, 10
 C_HWALL, C_BORE, C_ROD, C_PLEAK = 16, 17, 18, 19
 C_FS, C_FC, C_VISC, C_VS, C_SIG0, C_SIG1, C_VSIG1, C_VSMOOTH, C_STICTION = 20, 21, 22, 23, 24, 25, 26, 27, 28
 C_KSTOP, C_CSTOP = 29, 30
-N_CPAR = 31
+# the supply shut-off (3/2 valve) and its branch (pneumatics.IsolationValveParams)
+C_ISOCIN, C_ISOCV, C_ISOB, C_ISORL, C_VBR, C_ISOTAU, C_ISORATE = 31, 32, 33, 34, 35, 36, 37
+N_CPAR = 38
 
 # ---------------------------------------------------------------- global parameters
 G_R, G_KAPPA, G_TS, G_TW, G_TAMB, G_P0 = 0, 1, 2, 3, 4, 5
@@ -51,7 +55,8 @@ G_GRAV = 19  # gravity along +z of B, m/s^2
 G_VRES, G_VMAN, G_CLINE, G_BLINE, G_RLAMLINE = 20, 21, 22, 23, 24
 G_COMPMAX, G_PSET, G_BAND = 25, 26, 27
 G_LINE_ON, G_SAG_ON = 28, 29
-N_GPAR = 30
+G_ISO_ON = 30  # 1: the shut-off valves and branches as simulated states; 0: ideal instant shut-off
+N_GPAR = 31
 
 # ---------------------------------------------------------------- auxiliary outputs (per cylinder rows)
 A_STROKE, A_STROKE_D1, A_FPNEU, A_FFRIC, A_FSTOP, A_WSUP, A_LEN = 0, 1, 2, 3, 4, 5, 6
@@ -98,9 +103,10 @@ N_WORK = 9 + 36 + 6 + 6 + 9 + 9 + 36 + 6 + 6
 
 
 @njit(cache=True, error_model="numpy", fastmath=True)
-def rhs(x, target, P, G, base, top, dx, aux, ws):
+def rhs(x, target, P, G, base, top, dx, aux, ws, iso_target):
     """dx += f(x, u) (dx must come zeroed): ``target`` (7) spool targets, ``base``/``top`` (7, 3)
-    joints in B / C, ``aux`` (7, N_AUX) per-cylinder outputs, ``ws`` a work array of N_WORK floats."""
+    joints in B / C, ``aux`` (7, N_AUX) per-cylinder outputs, ``ws`` a work array of N_WORK floats,
+    ``iso_target`` (7) the shut-off poppets' targets (1 supply through, 0 vented; after the dead time)."""
     R = G[G_R]
     kap = G[G_KAPPA]
     Ts = G[G_TS]
@@ -140,6 +146,7 @@ def rhs(x, target, P, G, base, top, dx, aux, ws):
     p_res = x[IX_PRES]
     p_man = x[IX_PMAN] if G[G_LINE_ON] > 0.5 else p_res
     w_valves = 0.0
+    iso_on = G[G_ISO_ON] > 0.5
 
     for i in range(N_CYL):
         # kinematics of leg i
@@ -205,9 +212,19 @@ def rhs(x, target, P, G, base, top, dx, aux, ws):
         c_1r = series_c(P[i, C_CEXH] * op + cl, ct)
         c_p1 = series_c(P[i, C_CSUP] * on + cl, ct)
         c_2r = series_c(P[i, C_CEXH] * on + cl, ct)
-        w_p2, t_p2 = flow_iso(c_p2, p_man, Ts, p2, T2, bb, rl)
+        # the P port: the supply branch behind the shut-off valve
+        if iso_on:
+            p_port = x[IX_PBR + i]
+            t_port = Ts
+        elif iso_target[i] >= 0.5:
+            p_port = p_man
+            t_port = Ts
+        else:
+            p_port = p0
+            t_port = Tamb
+        w_p2, t_p2 = flow_iso(c_p2, p_port, t_port, p2, T2, bb, rl)
         w_2r, t_2r = flow_iso(c_2r, p2, T2, p0, Tamb, bb, rl)
-        w_p1, t_p1 = flow_iso(c_p1, p_man, Ts, p1, T1, bb, rl)
+        w_p1, t_p1 = flow_iso(c_p1, p_port, t_port, p1, T1, bb, rl)
         w_1r, t_1r = flow_iso(c_1r, p1, T1, p0, Tamb, bb, rl)
         w21 = P[i, C_PLEAK] * (p2 - p1)
         tl = T2 if w21 >= 0.0 else T1
@@ -240,7 +257,28 @@ def rhs(x, target, P, G, base, top, dx, aux, ws):
         dx[IX_M2 + i] = w2
         dx[IX_QOUT] -= q1 + q2
         dx[IX_HIN] += cp * (wt1v + wt2v)
-        w_valves += w_p1 + w_p2
+        if iso_on:
+            # shut-off poppet y: supply seat open 2y - 1, vent seat open 1 - 2y (pneumatics.branch_rates)
+            y = x[IX_ISO + i]
+            oin = 2.0 * y - 1.0
+            oin = 0.0 if oin < 0.0 else (1.0 if oin > 1.0 else oin)
+            ov = 1.0 - 2.0 * y
+            ov = 0.0 if ov < 0.0 else (1.0 if ov > 1.0 else ov)
+            ib = P[i, C_ISOB]
+            irl = P[i, C_ISORL]
+            w_in, _t = flow_iso(P[i, C_ISOCIN] * oin, p_man, Ts, p_port, Ts, ib, irl)
+            w_v, _t = flow_iso(P[i, C_ISOCV] * ov, p_port, Ts, p0, Tamb, ib, irl)
+            dx[IX_PBR + i] = R * Ts * (w_in - w_v - w_p1 - w_p2) / P[i, C_VBR]
+            ydot = (iso_target[i] - y) / P[i, C_ISOTAU]
+            yr = P[i, C_ISORATE]
+            if ydot > yr:
+                ydot = yr
+            elif ydot < -yr:
+                ydot = -yr
+            dx[IX_ISO + i] = ydot
+            w_valves += w_in
+        elif iso_target[i] >= 0.5:
+            w_valves += w_p1 + w_p2
 
         # spool
         tgt = target[i]
@@ -419,12 +457,12 @@ def rhs(x, target, P, G, base, top, dx, aux, ws):
 
 
 @njit(cache=True)
-def rhs_eval(x, target, P, G, base, top):
+def rhs_eval(x, target, P, G, base, top, iso_target):
     """rhs() returning fresh arrays (for tests and the reference comparison)."""
     dx = np.zeros(N_STATE)
     aux = np.zeros((N_CYL, N_AUX))
     ws = np.zeros(N_WORK)
-    rhs(x, target, P, G, base, top, dx, aux, ws)
+    rhs(x, target, P, G, base, top, dx, aux, ws, iso_target)
     return dx, aux
 
 
@@ -456,9 +494,13 @@ def shift_history(hist, u, n):
             hist[j, i] = u[i]
 
 
+RK4_OK, RK4_NON_PHYSICAL, RK4_BAD_COMMAND = 1, 0, -1
+
+
 @njit(cache=True)
-def rk4_tick(x, u_cmd, play, width, sat, hist, delay, n, h_s, P, G, base, top, target_last, aux):
-    """Advance x in place by n RK4 substeps of h_s with the valve command u_cmd (7).
+def rk4_tick(x, u_cmd, play, width, sat, hist, delay, n, h_s, P, G, base, top, target_last, aux, iso_target):
+    """Advance x in place by n RK4 substeps of h_s with the valve command u_cmd (7) and the shut-off
+    poppets' targets ``iso_target`` (7, held over the tick).
 
     The valve electronics clip the command to [-1, 1] (``sat`` flags where they did) and the
     spool's hysteresis is a backlash of total ``width`` whose output ``play`` is updated in place
@@ -467,8 +509,12 @@ def rk4_tick(x, u_cmd, play, width, sat, hist, delay, n, h_s, P, G, base, top, t
     Cylinder i's spool target at substep k is the command ``delay[i]`` substeps earlier (from
     ``hist``, then u); the history is updated. The quaternion is renormalised after each substep.
     On return ``aux`` holds the outputs at the final state and ``target_last`` the last targets.
-    Returns False as soon as the state becomes non-finite or a pressure/temperature non-positive.
+    Returns RK4_OK, RK4_BAD_COMMAND (a command not finite: nothing touched) or RK4_NON_PHYSICAL as soon
+    as the state becomes non-finite or a pressure/temperature non-positive.
     """
+    for i in range(N_CYL):
+        if not math.isfinite(u_cmd[i]):
+            return RK4_BAD_COMMAND
     ns = x.shape[0]
     k1 = np.zeros(ns)
     k2 = np.zeros(ns)
@@ -489,38 +535,39 @@ def rk4_tick(x, u_cmd, play, width, sat, hist, delay, n, h_s, P, G, base, top, t
         for i in range(N_CYL):
             tg[i] = delayed_target(hist, delay, u, i, step)
         k1[:] = 0.0
-        rhs(x, tg, P, G, base, top, k1, aux, ws)
+        rhs(x, tg, P, G, base, top, k1, aux, ws, iso_target)
         for j in range(ns):
             xt[j] = x[j] + 0.5 * h_s * k1[j]
         k2[:] = 0.0
-        rhs(xt, tg, P, G, base, top, k2, aux, ws)
+        rhs(xt, tg, P, G, base, top, k2, aux, ws, iso_target)
         for j in range(ns):
             xt[j] = x[j] + 0.5 * h_s * k2[j]
         k3[:] = 0.0
-        rhs(xt, tg, P, G, base, top, k3, aux, ws)
+        rhs(xt, tg, P, G, base, top, k3, aux, ws, iso_target)
         for j in range(ns):
             xt[j] = x[j] + h_s * k3[j]
         k4[:] = 0.0
-        rhs(xt, tg, P, G, base, top, k4, aux, ws)
+        rhs(xt, tg, P, G, base, top, k4, aux, ws, iso_target)
         ok = True
         for j in range(ns):
             x[j] += h_s / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
             if not math.isfinite(x[j]):
                 ok = False
         if not ok:
-            return False
+            return RK4_NON_PHYSICAL
         qn = math.sqrt(x[IX_QUAT] ** 2 + x[IX_QUAT + 1] ** 2 + x[IX_QUAT + 2] ** 2 + x[IX_QUAT + 3] ** 2)
         for j in range(4):
             x[IX_QUAT + j] /= qn
         for i in range(N_CYL):
-            if x[IX_P1 + i] <= 0.0 or x[IX_P2 + i] <= 0.0 or x[IX_T1 + i] <= 0.0 or x[IX_T2 + i] <= 0.0:
-                return False
+            if x[IX_P1 + i] <= 0.0 or x[IX_P2 + i] <= 0.0 or x[IX_T1 + i] <= 0.0 or x[IX_T2 + i] <= 0.0 \
+                    or x[IX_PBR + i] <= 0.0:
+                return RK4_NON_PHYSICAL
     for i in range(N_CYL):
         target_last[i] = tg[i]
     shift_history(hist, u, n)
     k1[:] = 0.0
-    rhs(x, target_last, P, G, base, top, k1, aux, ws)
-    return True
+    rhs(x, target_last, P, G, base, top, k1, aux, ws, iso_target)
+    return RK4_OK
 
 
 @njit(cache=True)

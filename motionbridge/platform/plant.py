@@ -43,10 +43,12 @@ from motionbridge.platform.pneumatics import (
     EndStopParams,
     FrictionParams,
     GasParams,
+    IsolationValveParams,
     TubeParams,
     ValveParams,
     apply_effects,
     backlash,
+    branch_rates,
     cylinder_air_rates,
     end_stop_energy_j,
     iso6358_mass_flow,
@@ -70,6 +72,7 @@ class CylinderConfig:
     piston_mass_kg: float = 3.0
     h_wall_w_per_m2k: float = 40.0
     piston_leak_kg_per_spa: float = 8.0e-11
+    isolation: IsolationValveParams = IsolationValveParams()
 
     def cylinder(self, bore_m: float, rod_m: float, stroke_m: float) -> CylinderParams:
         return CylinderParams(
@@ -77,7 +80,7 @@ class CylinderConfig:
             tube=self.tube, friction=self.friction, end_stop=self.end_stop,
             dead_volume_1_m3=self.dead_volume_1_m3, dead_volume_2_m3=self.dead_volume_2_m3,
             piston_mass_kg=self.piston_mass_kg, h_wall_w_per_m2k=self.h_wall_w_per_m2k,
-            piston_leak_kg_per_spa=self.piston_leak_kg_per_spa,
+            piston_leak_kg_per_spa=self.piston_leak_kg_per_spa, isolation=self.isolation,
         )
 
 
@@ -207,6 +210,10 @@ def pack(params: PlantParams, geom: PlatformGeometry) -> PackedModel:
         row[K.C_VSIG1], row[K.C_VSMOOTH] = f.v_sigma1_mps, f.v_smooth_mps
         row[K.C_STICTION] = 1.0 if f.stiction else 0.0
         row[K.C_KSTOP], row[K.C_CSTOP] = e.stiffness_n_per_m, e.damping_ns_per_m
+        iso = c.isolation
+        row[K.C_ISOCIN], row[K.C_ISOCV] = iso.c_supply_m3_per_spa, iso.c_vent_m3_per_spa
+        row[K.C_ISOB], row[K.C_ISORL], row[K.C_VBR] = iso.b_critical, iso.ratio_laminar, iso.branch_volume_m3
+        row[K.C_ISOTAU], row[K.C_ISORATE] = iso.tau_s, iso.rate_max_per_s
     g, s, fx = params.gas, params.supply, params.effects
     G = np.zeros(K.N_GPAR)
     G[K.G_R], G[K.G_KAPPA], G[K.G_TS] = g.r_j_per_kgk, g.kappa, g.t_supply_k
@@ -222,6 +229,7 @@ def pack(params: PlantParams, geom: PlatformGeometry) -> PackedModel:
     G[K.G_BAND] = s.compressor_band_pa
     G[K.G_LINE_ON] = 1.0 if fx.supply_line_drop else 0.0
     G[K.G_SAG_ON] = 1.0 if fx.reservoir_sag else 0.0
+    G[K.G_ISO_ON] = 1.0 if fx.isolation_branch else 0.0
     base = np.vstack([geom.base_joints_B_m, geom.mid_base_B_m[None, :]])
     top = np.vstack([geom.top_joints_C_m, geom.mid_top_C_m[None, :]])
     for a in (P, G, base, top):
@@ -305,10 +313,12 @@ def leg_kinematics(geom: PlatformGeometry, pos_B, vel_B, R_B_C, omega_C) -> LegK
     return LegKinematics(L, Ld, n, J, bias, a)
 
 
-def platform_rhs_reference(t, x, spool_target, model: ReferenceModel) -> np.ndarray:
+def platform_rhs_reference(t, x, spool_target, model: ReferenceModel, iso_target=None) -> np.ndarray:
     """f(t, x, u, params) of the whole plant in plain numpy (the kernel's independent twin).
 
-    State layout as :mod:`motionbridge.platform._plant_kernel` (``IX_*``); ``spool_target`` (7).
+    State layout as :mod:`motionbridge.platform._plant_kernel` (``IX_*``); ``spool_target`` (7);
+    ``iso_target`` (7): the shut-off poppets' targets after their dead time (1 supply through, 0
+    vented; default all through).
     """
     x = np.asarray(x, dtype=float)
     geom, gas = model.geometry, model.gas
@@ -324,13 +334,21 @@ def platform_rhs_reference(t, x, spool_target, model: ReferenceModel) -> np.ndar
     p1, p2, t1, t2, xs, z = (sl(ix) for ix in (K.IX_P1, K.IX_P2, K.IX_T1, K.IX_T2, K.IX_SPOOL, K.IX_Z))
     p_res = x[K.IX_PRES]
     p_man = x[K.IX_PMAN] if model.effects.supply_line_drop else p_res
+    iso_tgt = np.ones(N_CYL) if iso_target is None else np.asarray(iso_target, dtype=float)
+    p_br, y_iso = sl(K.IX_PBR), sl(K.IX_ISO)
 
     dx = np.zeros_like(x)
     f_axial = np.zeros(N_CYL)
     w_valves = 0.0
     for i, cyl in enumerate(model.cylinders):
+        if cyl.isolation_branch:  # the P port sees the branch behind the shut-off valve
+            p_port, t_port = p_br[i], gas.t_supply_k
+        elif iso_tgt[i] >= 0.5:  # an ideal shut-off, open
+            p_port, t_port = p_man, gas.t_supply_k
+        else:  # an ideal shut-off, vented: the P port at atmosphere
+            p_port, t_port = gas.p_ambient_pa, gas.t_ambient_k
         r = cylinder_air_rates(cyl, gas, s[i], sd[i], p1[i], p2[i], t1[i], t2[i], xs[i], z[i],
-                               spool_target[i], p_man)
+                               spool_target[i], p_port, t_port)
         dx[K.IX_P1 + i], dx[K.IX_P2 + i] = r.p1_d1, r.p2_d1
         dx[K.IX_T1 + i], dx[K.IX_T2 + i] = r.t1_d1, r.t2_d1
         dx[K.IX_SPOOL + i], dx[K.IX_Z + i] = r.spool_d1, r.z_d1
@@ -338,7 +356,12 @@ def platform_rhs_reference(t, x, spool_target, model: ReferenceModel) -> np.ndar
         dx[K.IX_QOUT] += r.q_wall_out_w
         dx[K.IX_HIN] += r.h_in_w
         f_axial[i] = r.force_axial_n
-        w_valves += float(r.w_supply_kg_s)
+        if cyl.isolation_branch:
+            br = branch_rates(cyl.isolation, gas, y_iso[i], iso_tgt[i], p_br[i], p_man, r.w_supply_kg_s)
+            dx[K.IX_PBR + i], dx[K.IX_ISO + i] = br.p_d1, br.y_d1
+            w_valves += float(br.w_manifold_kg_s)
+        elif iso_tgt[i] >= 0.5:
+            w_valves += float(r.w_supply_kg_s)
 
     # supply: isothermal reservoir and manifold
     sp = model.supply
@@ -445,6 +468,9 @@ class PlantTruth:
     p_supply_pa: float
     chamber_mass_kg: np.ndarray  # (7, 2) p V / (R T)
     mass_in_kg: np.ndarray  # (7, 2)
+    p_branch_pa: np.ndarray  # (7) each valve's supply branch (behind its shut-off valve)
+    isolation_position: np.ndarray  # (7) shut-off poppet: 1 supply through, 0 branch vented
+    isolation_commanded: np.ndarray  # (7) bool: shut-off commanded (solenoid de-energised)
 
 
 @dataclass(frozen=True)
@@ -494,6 +520,9 @@ class Plant:
             [int(round(c.tube_delay_s(params.gas) / self._h)) for c in self.cylinders], dtype=np.int64)
         self._dmax = int(self._delay_steps.max())
         self._hyst_width = np.array([c.valve.hysteresis for c in self.cylinders])
+        # the supply shut-offs: the solenoid's dead time (tick resolution), then the poppet's own dynamics
+        self._dt_last, self._n_last = None, 0
+        self._iso_dead_s = np.array([c.isolation.dead_time_s if c.isolation_branch else 0.0 for c in self.cylinders])
         sn, p0 = params.sensors, params.gas.p_ambient_pa
         self._sigma_p = sn.pressure_noise_pa if sn.noise else 0.0
         self._p_lo, self._p_hi = p0 + sn.pressure_range_gauge_pa[0], p0 + sn.pressure_range_gauge_pa[1]
@@ -610,6 +639,12 @@ class Plant:
         self._u_play = np.zeros(N_CYL)
         self._u_hist = np.zeros((max(self._dmax, 1), N_CYL))
         self._target_now = np.zeros(N_CYL)
+        self._iso_cmd = np.zeros(N_CYL, dtype=bool)
+        self._iso_target = np.ones(N_CYL)
+        self._iso_switch_t = np.zeros(N_CYL)
+        self._iso_pending = False
+        x[K.IX_PBR:K.IX_PBR + N_CYL] = p0 + ps_g
+        x[K.IX_ISO:K.IX_ISO + N_CYL] = 1.0
         self._aux_now = self._aux_eval()
         self._rng = np.random.default_rng(self.seed)
         self._s_home = s.copy()
@@ -619,27 +654,67 @@ class Plant:
         self._last_sat = np.zeros(N_CYL, dtype=bool)
         return self._read()
 
+    # ------------------------------------------------------------------ supply shut-offs
+    def set_isolation(self, mask) -> None:
+        """Command the supply shut-off of each valve: ``mask`` (7) True = de-energise its solenoid (the
+        branch's supply seat shuts and the branch vents), False = energise (supply through). A change
+        takes effect after the solenoid's dead time (``[plant.*.isolation] dead_time_s``, counted from
+        the current plant time, applied at the first step that starts after it), then the poppet moves
+        with its own lag (docs/plant.md); with ``isolation_branch`` off the shut-off is ideal and instant."""
+        m = np.asarray(mask, dtype=bool)
+        if m.shape != (N_CYL,):
+            raise ValueError(f"isolation mask must have {N_CYL} entries, got shape {m.shape}")
+        changed = m != self._iso_cmd
+        if changed.any():
+            self._iso_cmd = m.copy()
+            self._iso_switch_t[changed] = self._t
+            self._iso_pending = True
+            self._iso_update()
+
+    @property
+    def isolation_target(self) -> np.ndarray:
+        """(7) the poppets' present targets (1 supply through, 0 vented): the commands past their dead time."""
+        return self._iso_target.copy()
+
+    @property
+    def isolation_commanded(self) -> np.ndarray:
+        """(7) bool: the shut-offs commanded (see :meth:`set_isolation`)."""
+        return self._iso_cmd.copy()
+
+    def _iso_update(self) -> None:
+        """Apply the commands whose dead time has elapsed to the poppets' targets."""
+        due = self._t - self._iso_switch_t >= self._iso_dead_s - 1e-12
+        want = np.where(self._iso_cmd, 0.0, 1.0)
+        self._iso_target = np.where(due, want, self._iso_target)
+        self._iso_pending = bool(np.any(self._iso_target != want))
+
     # ------------------------------------------------------------------ stepping
     def step(self, u_cmd, dt_s: float) -> SensorReadings:
         """Hold the valve commands ``u_cmd`` (7) for ``dt_s`` (a whole number of substeps); read the sensors."""
         u = np.asarray(u_cmd, dtype=float)
         if u.shape != (N_CYL,):
             raise ValueError(f"u_cmd must have {N_CYL} entries, got shape {u.shape}")
-        if not np.isfinite(u).all():
-            raise ValueError(f"u_cmd must be finite, got {u.tolist()}")
-        n = int(round(float(dt_s) / self._h))
-        if n < 1 or abs(n * self._h - dt_s) > 1e-9 * max(1.0, dt_s) + 1e-12:
-            raise ValueError(f"dt_s must be a positive multiple of the substep {self._h} s, got {dt_s!r}")
+        if dt_s == self._dt_last:  # the same tick as before (every call of a control loop)
+            n = self._n_last
+        else:
+            n = int(round(float(dt_s) / self._h))
+            if n < 1 or abs(n * self._h - dt_s) > 1e-9 * max(1.0, dt_s) + 1e-12:
+                raise ValueError(f"dt_s must be a positive multiple of the substep {self._h} s, got {dt_s!r}")
+            self._dt_last, self._n_last = dt_s, n
         x = self._x.copy()
         play = self._u_play.copy()
         hist = self._u_hist.copy()
         target = self._target_now.copy()
+        if self._iso_pending:
+            self._iso_update()
         sat = np.empty(N_CYL, dtype=np.bool_)
         aux = np.empty((N_CYL, K.N_AUX))
         pk = self._packed
         ok = K.rk4_tick(x, u, play, self._hyst_width, sat, hist, self._delay_steps, n, self._h, pk.P, pk.G,
-                        pk.base_B_m, pk.top_C_m, target, aux)
-        if not ok:
+                        pk.base_B_m, pk.top_C_m, target, aux, self._iso_target)
+        if ok == K.RK4_BAD_COMMAND:  # checked by the kernel before it touched anything
+            raise ValueError(f"u_cmd must be finite, got {u.tolist()}")
+        if ok != K.RK4_OK:
             raise FloatingPointError(
                 f"plant state became non-physical (non-finite or non-positive pressure/temperature) "
                 f"between t = {self._t:.4f} s and {self._t + n * self._h:.4f} s; last state kept")
@@ -660,16 +735,24 @@ class Plant:
         flags = np.empty(2 * N_CYL + 1, dtype=np.bool_)
         ps = K.read_sensors(self._x, self._aux_now, self._s_home, self._s_home_reading, sn.encoder_resolution_m,
                             sn.quantise, noise, self._p_lo, self._p_hi, self._p_low, stroke, p1, p2, flags)
-        return SensorReadings(
-            t_s=self._t, stroke_m=stroke, p1_pa=p1, p2_pa=p2, p_supply_pa=float(ps),
-            p1_clipped=flags[:N_CYL], p2_clipped=flags[N_CYL:2 * N_CYL], supply_low=bool(flags[-1]),
-            command_saturated=self._last_sat,
-        )
+        # = SensorReadings(t_s=..., ...), without the frozen dataclass' per-field setattr (every tick)
+        r = object.__new__(SensorReadings)
+        d = r.__dict__
+        d["t_s"] = self._t
+        d["stroke_m"] = stroke
+        d["p1_pa"] = p1
+        d["p2_pa"] = p2
+        d["p_supply_pa"] = float(ps)
+        d["p1_clipped"] = flags[:N_CYL]
+        d["p2_clipped"] = flags[N_CYL:2 * N_CYL]
+        d["supply_low"] = bool(flags[-1])
+        d["command_saturated"] = self._last_sat
+        return r
 
     # ------------------------------------------------------------------ truth
     def _aux_eval(self) -> np.ndarray:
         _, aux = K.rhs_eval(self._x, self._target_now, self._packed.P, self._packed.G,
-                            self._packed.base_B_m, self._packed.top_C_m)
+                            self._packed.base_B_m, self._packed.top_C_m, self._iso_target)
         return aux
 
     def _aux(self) -> np.ndarray:
@@ -708,6 +791,7 @@ class Plant:
             force_end_stop_n=aux[:, K.A_FSTOP].copy(), supply_flow_kg_s=aux[:, K.A_WSUP].copy(),
             p_reservoir_pa=float(x[K.IX_PRES]), p_supply_pa=float(x[K.IX_PMAN]),
             chamber_mass_kg=self._chamber_masses(), mass_in_kg=self._m0 + m_in,
+            p_branch_pa=sl(K.IX_PBR), isolation_position=sl(K.IX_ISO), isolation_commanded=self._iso_cmd.copy(),
         )
 
     def energy(self) -> EnergyBookkeeping:
@@ -797,6 +881,7 @@ def _state_scale() -> np.ndarray:
     sc[K.IX_T1:K.IX_T2 + N_CYL] = 300.0
     sc[K.IX_Z:K.IX_Z + N_CYL] = 1e-4
     sc[K.IX_PRES:K.IX_PMAN + 1] = 1e5
+    sc[K.IX_PBR:K.IX_PBR + N_CYL] = 1e5
     sc[K.IX_M1:K.IX_M2 + N_CYL] = 1e-3
     sc[K.IX_QOUT:K.IX_HIN + 1] = 1e3
     return sc
@@ -807,7 +892,8 @@ def reference_run(plant: "Plant", u_ticks: np.ndarray, tick_s: float, rtol: floa
     """Integrate the numpy reference RHS with scipy's solve_ivp from the plant's current state.
 
     Valve commands u_ticks (n, 7), one per tick, pass through the same clip, backlash and tube
-    delay as in :meth:`Plant.step` (the delays must be whole ticks: see :func:`step_size_study`).
+    delay as in :meth:`Plant.step` (the delays must be whole ticks: see :func:`step_size_study`);
+    the supply shut-offs' targets are held at the plant's present ones (:attr:`Plant.isolation_target`).
     Returns the state after every tick, shape (n, N_STATE).
     """
     from scipy.integrate import solve_ivp
@@ -824,11 +910,12 @@ def reference_run(plant: "Plant", u_ticks: np.ndarray, tick_s: float, rtol: floa
         played[k] = play
     model = plant.reference_model()
     x = plant.state_vector()
+    iso = plant.isolation_target
     atol = rtol * _state_scale()
     out = np.empty((len(u_ticks), K.N_STATE))
     for k in range(len(u_ticks)):
         tgt = np.array([played[k - d[i], i] if k - d[i] >= 0 else 0.0 for i in range(N_CYL)])
-        sol = solve_ivp(lambda t, y: platform_rhs_reference(t, y, tgt, model), (k * tick_s, (k + 1) * tick_s), x,
+        sol = solve_ivp(lambda t, y: platform_rhs_reference(t, y, tgt, model, iso), (k * tick_s, (k + 1) * tick_s), x,
                         method=method, rtol=rtol, atol=atol)
         if not sol.success:
             raise RuntimeError(f"reference integration failed at tick {k}: {sol.message}")

@@ -203,6 +203,48 @@ class EndStopParams:
 
 
 @dataclass(frozen=True)
+class IsolationValveParams:
+    """The supply shut-off of one proportional valve: a 3/2 solenoid valve in the valve's supply branch
+    (Festo VSVA / MS6-SV soft-start-and-dump class), normally closed and fail-safe.
+
+    Energised: manifold -> branch open (the proportional valve's P port is fed). De-energised
+    (commanded by the valve node, or power lost): the manifold port shut AND the branch vented to
+    atmosphere, so a spool stuck open connects both chambers to atmosphere (one through the vented P
+    port, the other through the valve's own exhaust) and the cylinder goes passive.
+
+    ``c_supply_m3_per_spa``/``c_vent_m3_per_spa``: ISO 6358 sonic conductance of the manifold -> branch
+    and branch -> atmosphere paths when fully open; ``b_critical``/``ratio_laminar``: as the valve's;
+    ``branch_volume_m3``: the air between the shut-off valve and the proportional valve's spool (hose
+    and the valve's P gallery); ``dead_time_s``: from the command to the armature moving (the coil's
+    current and flux decay); then the poppet travels as a first-order lag ``tau_s``, rate limited to
+    ``rate_max_per_s`` (position 1 = supply through, 0 = vented). The poppet closes the supply seat
+    before it lifts the vent seat (supply open 2y - 1, vent open 1 - 2y, both shut at y = 1/2: no
+    flow from the manifold straight to atmosphere). Defaults and their sources: docs/plant.md.
+    """
+
+    c_supply_m3_per_spa: float = 2.0e-7
+    c_vent_m3_per_spa: float = 2.0e-7
+    b_critical: float = 0.30
+    ratio_laminar: float = 0.995
+    branch_volume_m3: float = 1.0e-4
+    dead_time_s: float = 0.010
+    tau_s: float = 2.0e-3
+    rate_max_per_s: float = 200.0
+
+    def __post_init__(self) -> None:
+        check_range("c_supply_m3_per_spa", self.c_supply_m3_per_spa, 0.0, 1e-5, lo_open=True)
+        check_range("c_vent_m3_per_spa", self.c_vent_m3_per_spa, 0.0, 1e-5, lo_open=True)
+        check_range("b_critical", self.b_critical, 0.0, 0.9)
+        check_range("ratio_laminar", self.ratio_laminar, 0.9, 0.99999)
+        require(self.ratio_laminar > self.b_critical,
+                f"ratio_laminar must exceed b_critical, got {self.ratio_laminar} <= {self.b_critical}")
+        check_range("branch_volume_m3", self.branch_volume_m3, 1e-6, 0.1)
+        check_range("dead_time_s", self.dead_time_s, 0.0, 0.5)
+        check_range("tau_s", self.tau_s, 1e-4, 0.1)
+        check_range("rate_max_per_s", self.rate_max_per_s, 1.0, 1e5)
+
+
+@dataclass(frozen=True)
 class CylinderParams:
     """One cylinder with its valve and tubes (geometry from the platform, the rest from ``[plant]``).
 
@@ -226,6 +268,8 @@ class CylinderParams:
     h_wall_w_per_m2k: float = 40.0
     piston_leak_kg_per_spa: float = 8.0e-11
     tubes: bool = True  # False: no tube volume, restriction or delay (the paper's model)
+    isolation: IsolationValveParams = IsolationValveParams()
+    isolation_branch: bool = True  # False: an ideal, instant shut-off (no branch volume, restriction or delay)
 
     def __post_init__(self) -> None:
         check_range("bore_m", self.bore_m, 0.005, 1.0)
@@ -300,7 +344,11 @@ class Effects:
     ``heat_exchange``: wall heat transfer (off: adiabatic chambers, the paper's eq 15);
     ``supply_line_drop``: the restriction and manifold between reservoir and valves;
     ``reservoir_sag``: the reservoir's pressure falls when the compressor cannot keep up
-    (off: a stiff supply at the set pressure).
+    (off: a stiff supply at the set pressure);
+    ``isolation_branch``: each valve's supply shut-off (:class:`IsolationValveParams`) as a real 3/2
+    solenoid valve: switching time, the branch's volume vented through the valve's vent path, the
+    restriction of its supply path (off: an ideal shut-off, the P port at the manifold's pressure or,
+    isolated, at atmosphere at once).
     """
 
     stiction: bool = True
@@ -312,6 +360,7 @@ class Effects:
     heat_exchange: bool = True
     supply_line_drop: bool = True
     reservoir_sag: bool = True
+    isolation_branch: bool = True
 
     @classmethod
     def none(cls) -> "Effects":
@@ -334,6 +383,7 @@ def apply_effects(cyl: CylinderParams, fx: Effects) -> CylinderParams:
         piston_leak_kg_per_spa=cyl.piston_leak_kg_per_spa if fx.piston_leakage else 0.0,
         h_wall_w_per_m2k=cyl.h_wall_w_per_m2k if fx.heat_exchange else 0.0,
         tubes=cyl.tubes and fx.tubes,
+        isolation_branch=cyl.isolation_branch and fx.isolation_branch,
     )
 
 
@@ -423,8 +473,10 @@ class ValveFlows:
         return self.w_p1 + self.w_p2
 
 
-def valve_flows(cyl: CylinderParams, x_spool, p1_pa, t1_k, p2_pa, t2_k, p_supply_pa, gas: GasParams):
-    """The four flows of the 5/3 valve at spool x (eqs 18-21, corrected: one path each)."""
+def valve_flows(cyl: CylinderParams, x_spool, p1_pa, t1_k, p2_pa, t2_k, p_supply_pa, gas: GasParams,
+                t_source_k: float | None = None):
+    """The four flows of the 5/3 valve at spool x (eqs 18-21, corrected: one path each); the P port at
+    ``p_supply_pa`` and ``t_source_k`` (default the supply temperature)."""
     v = cyl.valve
     op, on = spool_openings(x_spool, v.dead_zone)
     ct = cyl.c_tube_m3_per_spa
@@ -433,7 +485,8 @@ def valve_flows(cyl: CylinderParams, x_spool, p1_pa, t1_k, p2_pa, t2_k, p_supply
     c_p1 = series_conductance(v.c_supply_m3_per_spa * on + v.c_leak_m3_per_spa, ct)
     c_2r = series_conductance(v.c_exhaust_m3_per_spa * on + v.c_leak_m3_per_spa, ct)
     b, rl = v.b_critical, v.ratio_laminar
-    ps, ts, p0, t0 = p_supply_pa, gas.t_supply_k, gas.p_ambient_pa, gas.t_ambient_k
+    ps, p0, t0 = p_supply_pa, gas.p_ambient_pa, gas.t_ambient_k
+    ts = gas.t_supply_k if t_source_k is None else t_source_k
     return ValveFlows(
         w_p2=iso6358_mass_flow(c_p2, ps, ts, p2_pa, t2_k, b, rl),
         w_2r=iso6358_mass_flow(c_2r, p2_pa, t2_k, p0, t0, b, rl),
@@ -534,20 +587,22 @@ class CylinderAirRates:
 
 
 def cylinder_air_rates(cyl: CylinderParams, gas: GasParams, s_m, s_d1_mps, p1_pa, p2_pa, t1_k, t2_k,
-                       x_spool, z_m, spool_target, p_supply_pa) -> CylinderAirRates:
+                       x_spool, z_m, spool_target, p_supply_pa, t_source_k: float | None = None) -> CylinderAirRates:
     """Air, spool and friction dynamics of one cylinder whose piston moves at (s, s').
 
     ``spool_target`` is the spool's target position after the valve electronics (hysteresis) and the
-    tube delay; ``p_supply_pa`` the pressure at the valve's P port.
+    tube delay; ``p_supply_pa`` the pressure at the valve's P port (the supply branch's, behind the
+    shut-off valve) and ``t_source_k`` the temperature of the air it delivers (default: the supply's).
     """
     R, k = gas.r_j_per_kgk, gas.kappa
     cp = k * R / (k - 1.0)
     v1, v2, v1_d1, v2_d1 = cyl.volumes_m3(s_m, s_d1_mps)
-    fl = valve_flows(cyl, x_spool, p1_pa, t1_k, p2_pa, t2_k, p_supply_pa, gas)
+    fl = valve_flows(cyl, x_spool, p1_pa, t1_k, p2_pa, t2_k, p_supply_pa, gas, t_source_k)
+    t_src = gas.t_supply_k if t_source_k is None else t_source_k
     w_21 = cyl.piston_leak_kg_per_spa * (np.asarray(p2_pa) - np.asarray(p1_pa))  # 2 -> 1, laminar
-    t_p2 = upstream_temperature(fl.w_p2, gas.t_supply_k, t2_k)
+    t_p2 = upstream_temperature(fl.w_p2, t_src, t2_k)
     t_r2 = upstream_temperature(-fl.w_2r, gas.t_ambient_k, t2_k)
-    t_p1 = upstream_temperature(fl.w_p1, gas.t_supply_k, t1_k)
+    t_p1 = upstream_temperature(fl.w_p1, t_src, t1_k)
     t_r1 = upstream_temperature(-fl.w_1r, gas.t_ambient_k, t1_k)
     t_leak = np.where(w_21 >= 0.0, t2_k, t1_k)
     w1 = fl.w_p1 - fl.w_1r + w_21
@@ -573,6 +628,56 @@ def cylinder_air_rates(cyl: CylinderParams, gas: GasParams, s_m, s_d1_mps, p1_pa
         w1_kg_s=w1, w2_kg_s=w2, w_supply_kg_s=fl.from_supply_kg_s,
         h_in_w=cp * (wt1_valve + wt2_valve), q_wall_out_w=-(q1 + q2),
     )
+
+
+# ====================================================================== the supply shut-off and its branch
+def isolation_openings(y):
+    """(supply, vent) openings in [0, 1] of the shut-off poppet at position y (1 = supply through,
+    0 = vented): the supply seat closes before the vent seat lifts (both shut at y = 1/2)."""
+    y = np.asarray(y, dtype=float)
+    return np.clip(2.0 * y - 1.0, 0.0, 1.0), np.clip(1.0 - 2.0 * y, 0.0, 1.0)
+
+
+def isolation_d1(y, target, tau_s: float, rate_max_per_s: float):
+    """The poppet's velocity: first-order lag to its target (0 or 1, after the dead time), rate-limited."""
+    return np.clip((np.asarray(target, dtype=float) - np.asarray(y)) / tau_s, -rate_max_per_s, rate_max_per_s)
+
+
+@dataclass(frozen=True, eq=False)
+class BranchRates:
+    """The supply branch of one valve: ``p_d1`` of its (isothermal) air, ``w_manifold_kg_s`` drawn from
+    the manifold (negative: back into it), ``w_vent_kg_s`` vented to atmosphere, ``y_d1`` the poppet's rate."""
+
+    p_d1: np.ndarray
+    w_manifold_kg_s: np.ndarray
+    w_vent_kg_s: np.ndarray
+    y_d1: np.ndarray
+
+
+def branch_rates(iso: IsolationValveParams, gas: GasParams, y, y_target, p_branch_pa, p_manifold_pa,
+                 w_to_valve_kg_s) -> BranchRates:
+    """The branch between the shut-off valve and the proportional valve's P port: an isothermal volume
+    at the supply temperature (a hose of 0.1 l exchanges heat with its wall within tens of ms),
+    fed from the manifold through the supply seat, vented through the vent seat (ISO 6358 both), and
+    drained by the valve's P->1 and P->2 flows ``w_to_valve_kg_s``:
+    p' = R T_s (w_in - w_vent - w_valve) / V_branch."""
+    op_in, op_v = isolation_openings(y)
+    ts, p0, t0 = gas.t_supply_k, gas.p_ambient_pa, gas.t_ambient_k
+    b, rl = iso.b_critical, iso.ratio_laminar
+    w_in = iso6358_mass_flow(iso.c_supply_m3_per_spa * op_in, p_manifold_pa, ts, p_branch_pa, ts, b, rl)
+    w_v = iso6358_mass_flow(iso.c_vent_m3_per_spa * op_v, p_branch_pa, ts, p0, t0, b, rl)
+    p_d1 = gas.r_j_per_kgk * ts * (w_in - w_v - np.asarray(w_to_valve_kg_s)) / iso.branch_volume_m3
+    return BranchRates(p_d1, w_in, w_v, isolation_d1(y, y_target, iso.tau_s, iso.rate_max_per_s))
+
+
+def branch_vent_closed_form(iso: IsolationValveParams, gas: GasParams, p0_pa: float, t_s):
+    """Pressure of a closed branch (nothing drawn by the valve) venting through the fully open vent seat,
+    from ``p0_pa`` at t = 0, while the flow is choked (p_atm / p <= b): the
+    isothermal blow-down p' = -(R T / V) C rho0 p sqrt(T0 / T) has the closed form
+    p(t) = p0 exp(-t / tau), tau = V / (R T C rho0 sqrt(T0 / T)) (an independent check of the model)."""
+    ts = gas.t_supply_k
+    tau = iso.branch_volume_m3 / (gas.r_j_per_kgk * ts * iso.c_vent_m3_per_spa * RHO0_ISO_KG_M3 * math.sqrt(T0_ISO_K / ts))
+    return p0_pa * np.exp(-np.asarray(t_s, dtype=float) / tau), tau
 
 
 # ====================================================================== a single cylinder on a test rig
@@ -604,9 +709,10 @@ def chamber_masses_kg(cyl: CylinderParams, gas: GasParams, s_m, p1_pa, p2_pa, t1
 
 __all__ = [
     "RHO0_ISO_KG_M3", "T0_ISO_K", "GasParams", "ValveParams", "TubeParams", "FrictionParams",
-    "EndStopParams", "CylinderParams", "Effects", "apply_effects", "iso6358_psi", "iso6358_mass_flow",
+    "EndStopParams", "IsolationValveParams", "CylinderParams", "Effects", "apply_effects", "iso6358_psi", "iso6358_mass_flow",
     "series_conductance", "spool_openings", "spool_d1", "backlash", "ValveFlows", "valve_flows",
     "chamber_d1", "upstream_temperature", "FrictionResult", "friction", "end_stop_force",
     "end_stop_energy_j", "CylinderAirRates", "cylinder_air_rates", "SINGLE_STATE", "single_cylinder_rhs",
-    "chamber_masses_kg",
+    "chamber_masses_kg", "isolation_openings", "isolation_d1", "BranchRates", "branch_rates",
+    "branch_vent_closed_form",
 ]

@@ -60,6 +60,9 @@ class AxisMove:
         return tuple(out)
 
 
+_POWERS = np.arange(8.0)
+
+
 @dataclass(frozen=True, eq=False)
 class Hermite7:
     """A C3 move on every axis from a state (x, x', x'', x''') to rest at ``x1`` in ``duration_s``.
@@ -74,6 +77,19 @@ class Hermite7:
     duration_s: float
     coeffs: np.ndarray  # (8, n): x(tau) = sum_k c_k tau^k with tau = t - t0 in seconds
     x1: np.ndarray
+
+    def __post_init__(self) -> None:
+        # the derivatives' coefficients, (8, n) each with zero rows at the top: d^m x / dt^m (tau) =
+        # sum_k D_m[k] tau^k, so every derivative is one product with the same power vector
+        c = np.asarray(self.coeffs, dtype=float)
+        k = np.arange(8.0)
+        d = [c]
+        for _ in range(3):
+            prev = d[-1]
+            nxt = np.zeros_like(c)
+            nxt[:-1] = k[1:, None] * prev[1:]
+            d.append(nxt)
+        object.__setattr__(self, "_D", np.stack(d))  # (4, 8, n)
 
     @staticmethod
     def plan(t0_s: float, x0, v0, a0, j0, x1, duration_s: float) -> "Hermite7":
@@ -116,14 +132,14 @@ class Hermite7:
 
     def peak_excess(self, v_max, a_max, n: int = 200, j_max=None) -> float:
         """max over the path and the axes of |x'|/v_max, |x''|/a_max (and |x'''|/j_max if given);
-        <= 1 means within the bounds."""
-        ts = self.t0_s + np.linspace(0.0, self.duration_s, n)
-        worst = 0.0
-        for t in ts:
-            _, v, a, j = self.sample(t)
-            worst = max(worst, float(np.max(np.abs(v) / v_max)), float(np.max(np.abs(a) / a_max)))
-            if j_max is not None:
-                worst = max(worst, float(np.max(np.abs(j) / j_max)))
+        <= 1 means within the bounds. The ``n`` points from t0 to t0 + T are evaluated at once (a few
+        hundred microseconds: a supervisor plans its descent inside one control tick)."""
+        tau = np.linspace(0.0, self.duration_s, n)
+        P = tau[:, None] ** _POWERS[None, :]  # (n, 8)
+        D = self._D
+        worst = max(float(np.max(np.abs(P @ D[1]) / v_max)), float(np.max(np.abs(P @ D[2]) / a_max)))
+        if j_max is not None:
+            worst = max(worst, float(np.max(np.abs(P @ D[3]) / j_max)))
         return worst
 
     def done(self, t_s: float) -> bool:
@@ -135,13 +151,8 @@ class Hermite7:
         if t_s - self.t0_s >= self.duration_s:
             z = np.zeros_like(self.x1)
             return self.x1.copy(), z, z.copy(), z.copy()
-        c = self.coeffs
-        p = np.array([tau**k for k in range(8)])
-        x = p @ c
-        v = np.array([k * tau ** (k - 1) if k >= 1 else 0.0 for k in range(8)]) @ c
-        a = np.array([k * (k - 1) * tau ** (k - 2) if k >= 2 else 0.0 for k in range(8)]) @ c
-        j = np.array([k * (k - 1) * (k - 2) * tau ** (k - 3) if k >= 3 else 0.0 for k in range(8)]) @ c
-        return x, v, a, j
+        out = (tau ** _POWERS) @ self._D  # (4, n): the position and its three derivatives
+        return out[0], out[1], out[2], out[3]
 
 
 @dataclass(frozen=True, eq=False)
