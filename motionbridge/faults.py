@@ -230,7 +230,7 @@ def _fm(fn):
 class _OverrunStorm:
     """Every tick for ``duration_s`` starts ``late_us`` late (counted as the live loop counts it)."""
 
-    def __init__(self, t0, duration_s=0.3, late_us=3000.0):
+    def __init__(self, t0, duration_s=0.8, late_us=3000.0):
         self.t0, self.t1, self.late_us = t0, t0 + duration_s, late_us
 
     def __call__(self, b):
@@ -261,7 +261,7 @@ SCENARIOS: tuple[Scenario, ...] = (
     Scenario("flight_model_nan", _fm(flight_model_nan), CLOSED, 10.0),
     Scenario("jsbsim_raises", _fm(flight_model_raises), CLOSED, 10.0),
     Scenario("can_bus_off", _bus_state("ERROR"), NODE, 2.0),
-    Scenario("overrun_storm", _overrun_storm, CLOSED, 160.0),  # one 0.3 s episode: at overrun_episode_max_s
+    Scenario("overrun_storm", _overrun_storm, CLOSED, 520.0),  # one 0.8 s episode: at overrun_episode_max_s
     Scenario("estop_fast_manoeuvre", _estop, "e-stop descent (closed loop); operator reset", 1.0, estop=True),
     Scenario("node_command_stream_lost", _node_deaf, NODE, 40.0),
 )

@@ -19,9 +19,10 @@ extrapolated, so that a slow drift is not taken for a response) by ``threshold_d
 (default 0.05 deg: 0.9 mm at the 1 m lever of the cockpit, 90 encoder counts, ten times the loop's
 resting jitter). Simulated-time delays are multiples of the 1 ms tick.
 
-With the live loop the probe also stamps wall clock (``perf_counter_ns``): the pilot input's sample
-time (or the injection tick's start) and the arrival of the sensor frame in which the motion was
-first seen; their difference is the wall-clock delay (compute, bus and scheduling included).
+With the live loop the probe also stamps wall clock (``perf_counter_ns``): the start of the tick at
+which the stick starts to move (or the step is injected) and the arrival of the sensor frame in which
+the motion was first seen; their difference is the wall-clock delay (compute, bus and scheduling
+included, and any stall of the host: this VM stalls a process for 10-76 ms now and then).
 
 Budget: for each run, the delay is split at the first flight-model frame that saw the input
 (``flight_model_ms``: the frame period's share), the cueing reference's own crossing of the threshold
@@ -194,8 +195,10 @@ class LatencyProbe:
 
     def _watch(self, b, t: float, pitch_meas: float, pitch_ref: float) -> None:
         if self._wall_in is None and t >= self._t_in:
-            # the wall-clock moment of the input: the stick's sample stamp, or the injection tick
-            self._wall_in = b.last_timing.input_ns if self._style == "pilot" else time.perf_counter_ns()
+            # the wall-clock moment of the input: the tick at which the stick starts to move (pilot; the
+            # flight model samples it at its next frame, part of the delay) or the step is injected. Not
+            # the last frame's stamp: that sample was taken before the stick moved (an earlier command's)
+            self._wall_in = time.perf_counter_ns()
         tr = self._trace
         tr[0].append(t - self._t_in)
         tr[1].append(float(b.pilot.read(t).pitch) if self._style == "pilot" else

@@ -185,6 +185,7 @@ class MonitorParams:
     sensor_lost_s: float = 0.1
     stuck_window_s: float = 0.018
     stuck_min_rate_mps: float = 0.01
+    stuck_consistency_m: float = 1.0e-4
     pressure_min_pa: float = 5.0e4
     pressure_over_supply_pa: float = 1.5e5
     pressure_bad_ticks: int = 3
@@ -208,6 +209,7 @@ class MonitorParams:
         check_range("sensor_lost_s", self.sensor_lost_s, 0.01, 5.0)
         check_range("stuck_window_s", self.stuck_window_s, 0.005, 1.0)
         check_range("stuck_min_rate_mps", self.stuck_min_rate_mps, 0.001, 1.0)
+        check_range("stuck_consistency_m", self.stuck_consistency_m, 1.0e-6, 0.01)
         check_range("pressure_min_pa", self.pressure_min_pa, 0.0, 1.0e5)
         check_range("pressure_over_supply_pa", self.pressure_over_supply_pa, 1.0e4, 1.0e6)
         check_range("pressure_bad_ticks", self.pressure_bad_ticks, 1, 1000)
@@ -298,6 +300,7 @@ class Monitors:
         self.last_residual = np.zeros(7)
         self.last_residual_allowed = np.full(7, self.params.valve_residual_max)
         self._zeros7 = np.zeros(7)
+        self.last_stuck_mismatch_m = None  # of the last stuck-encoder candidate checked
         self._r_scratch = np.zeros(7)
         # the commands sent, by their rolling counter: the residual predicts with the one the node
         # reports it applied (SN_CmdEcho), whatever the bus delay (a process bus adds milliseconds)
@@ -607,6 +610,18 @@ class Monitors:
                                           self._enc_eq_run, self._enc_mov_run, self._stuck_n, p.stuck_min_rate_mps,
                                           self._stroke_max(bridge), p.landed_stroke_m, stuck)
         if any_stuck:
+            # model-based confirmation: the pose of the OTHER six lengths predicts this cylinder's length.
+            # A cylinder held by stiction or the tube delay really did not move: consistent, no fault
+            # (the full-aft pull of the latency test holds one for ~20 ms); a stuck encoder on a moving
+            # cylinder reads a length the platform no longer has
+            lengths = np.asarray(s.stroke_m, dtype=float) + bridge.geom.retracted_length_m
+            for j in np.flatnonzero(stuck):
+                fk = pose_from_lengths(bridge.geom, lengths, int(j), bridge.servo.pose_meas)
+                self.last_stuck_mismatch_m = None if fk is None else float(abs(fk[1][j] - lengths[j]))
+                if fk is not None and self.last_stuck_mismatch_m <= p.stuck_consistency_m:
+                    stuck[j] = False
+            if not stuck.any():
+                return
             i = int(np.flatnonzero(stuck)[0])
             self.untrusted_encoders.update(int(j) for j in np.flatnonzero(stuck))
             # one bad encoder of seven: the other six still give the pose (closed loop); more: open loop

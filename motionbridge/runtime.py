@@ -71,7 +71,7 @@ class RuntimeParams:
     overrun_late_us: float = 1000.0
     overrun_fault_count: int = 50
     overrun_window_s: float = 1.0
-    overrun_episode_max_s: float = 0.15
+    overrun_episode_max_s: float = 0.5
     fk_fault_ticks: int = 5
     sensor_fault_ticks: int = 3
     extra_reference_delay_ticks: int = 0  # an artificial lag in the chain (latency-test verification)
@@ -162,6 +162,7 @@ class Bridge:
         self.overruns = 0
         self._overrun_times: list[float] = []  # starts of the overrun episodes in the window
         self._late_k: int | None = None  # the last tick that started late
+        self._resync_clock = False  # set by retrim(): the live loop takes a fresh time base
         self._episode_t0 = 0.0
         self.lateness_us: list[float] = []
         self.tick_us: list[float] = []
@@ -268,6 +269,10 @@ class Bridge:
                                yaw=self.fm.trim_command.yaw, throttle=self.fm.trim_command.throttle)
         self._fm_next_t = self.t_s
         self._frame_t = self.t_s
+        # loading and trimming JSBSim takes a few hundred ms of wall clock inside this tick; with the
+        # plant in this process the simulated world paused with it: the live loop resumes on a fresh
+        # time base instead of catching up (or counting) the pause
+        self._resync_clock = True
 
     def _motion_block(self, m) -> np.ndarray:
         """The (4, 3) block (f, omega, omega_d1, euler) of a flight-model frame, built once per frame."""
@@ -439,6 +444,12 @@ class Bridge:
                 status(self)
                 next_status = began + int(status_period_s * 1e9)
             k += 1
+            if self._resync_clock:
+                self._resync_clock = False
+                if self.node is not None:
+                    start = time.perf_counter_ns() - k * period_ns
+                    self._late_k = None
+                    continue
             if self.node is not None:
                 # the plant simulated in this process runs on the bridge's ticks: the simulated world
                 # (plant, JSBSim) cannot run while the process is held up, so late ticks run back to

@@ -419,3 +419,26 @@ def test_a_held_frame_is_not_a_new_reading():
     assert calls == ["_encoders", "_valves"] and len(pressures) == 1
     m.check(b, 0.031, _ss(sensors=_sensors(), new=True))
     assert calls == ["_encoders", "_valves"] * 2 and len(pressures) == 2
+
+
+def test_a_cylinder_held_still_is_not_a_stuck_encoder():
+    """Readings frozen while the references move, but consistent with the pose of the other six lengths
+    (the platform really held, e.g. by stiction at a full-aft pull's onset): no encoder_stuck."""
+    from motionbridge.platform.kinematics import cylinder_references
+
+    b = _servo_bridge()
+    try:
+        m = b.monitors
+        geom = b.geom
+        z = np.zeros(6)
+        x = geom.neutral_pose + np.array([0.01, -0.02, 0.03, 0.02, -0.03, 0.01])
+        st = np.round(cylinder_references(geom, x, z, z, z).stroke_m / 1e-5) * 1e-5  # 0.01 mm counts
+        b.servo.pose_meas = x.copy()
+        out = SimpleNamespace(references=SimpleNamespace(length_d1=np.full(7, 0.05)))
+        ev = []
+        for _ in range(3 * m._stuck_n):
+            m._encoders(b, _sensors(stroke_m=st.copy()), out, ev)
+        assert ev == [] and not m.untrusted_encoders
+        assert m.last_stuck_mismatch_m is not None and m.last_stuck_mismatch_m <= m.params.stuck_consistency_m
+    finally:
+        b.close()
