@@ -263,6 +263,8 @@ class Monitors:
         self._enc_eq_run = np.zeros(7, dtype=np.int64)
         self._enc_mov_run = np.zeros(7, dtype=np.int64)
         self._enc_stuck = np.zeros(7, dtype=np.bool_)
+        self._enc_frame = 0  # frames seen by the stuck-encoder monitor
+        self._enc_ok_frame = np.full(7, -10**9)  # frame at which a candidate was last found consistent
         self._pressure_bad = 0
         self._supply_seen_ok = False
         self._supply_bad = 0
@@ -606,6 +608,7 @@ class Monitors:
     def _encoders(self, bridge, s, out, ev) -> None:
         p = self.params
         stuck = self._enc_stuck
+        self._enc_frame += 1
         any_stuck = MK.stuck_encoder_step(_f64(s.stroke_m), _f64(out.references.length_d1), self._enc_last,
                                           self._enc_eq_run, self._enc_mov_run, self._stuck_n, p.stuck_min_rate_mps,
                                           self._stroke_max(bridge), p.landed_stroke_m, stuck)
@@ -614,12 +617,21 @@ class Monitors:
             # A cylinder held by stiction or the tube delay really did not move: consistent, no fault
             # (the full-aft pull of the latency test holds one for ~20 ms); a stuck encoder on a moving
             # cylinder reads a length the platform no longer has
+            # (one six-length pose a frame at most, ~0.25 ms: candidates wait their turn; one found
+            # consistent is checked again only after another window, as the reading stays frozen)
             lengths = np.asarray(s.stroke_m, dtype=float) + bridge.geom.retracted_length_m
+            checked = False
             for j in np.flatnonzero(stuck):
+                due = self._enc_frame - self._enc_ok_frame[j] >= self._stuck_n
+                if checked or not due:
+                    stuck[j] = False
+                    continue
+                checked = True
                 fk = pose_from_lengths(bridge.geom, lengths, int(j), bridge.servo.pose_meas)
                 self.last_stuck_mismatch_m = None if fk is None else float(abs(fk[1][j] - lengths[j]))
                 if fk is not None and self.last_stuck_mismatch_m <= p.stuck_consistency_m:
                     stuck[j] = False
+                    self._enc_ok_frame[j] = self._enc_frame
             if not stuck.any():
                 return
             i = int(np.flatnonzero(stuck)[0])

@@ -23,6 +23,7 @@ from __future__ import annotations
 import gc
 import math
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Literal
 
@@ -46,6 +47,8 @@ from motionbridge.platform.limits import TABLE1
 from motionbridge.platform.servo import PlatformServo
 from motionbridge.snapshot import AircraftView, Command, CommandQueue, DelayStats, Snapshot, SnapshotBox
 from motionbridge.supervisor import State, Supervisor, SupervisorParams, valves_to_isolate
+
+LATENESS_WINDOW_TICKS = 5000  # the live figure "lateness p99" is over the last 5 s
 
 _CODES = {
     State.OFF: SupervisorCode.OFF, State.PRESSURISING: SupervisorCode.PRESSURISING, State.PARKED: SupervisorCode.PARKED,
@@ -164,8 +167,10 @@ class Bridge:
         self._late_k: int | None = None  # the last tick that started late
         self._resync_clock = False  # set by retrim(): the live loop takes a fresh time base
         self._episode_t0 = 0.0
-        self.lateness_us: list[float] = []
+        self.lateness_us: list[float] = []  # every live tick's (the last 100k to 200k kept)
         self.tick_us: list[float] = []
+        self._late_recent: deque = deque(maxlen=LATENESS_WINDOW_TICKS)  # for the 1 Hz figure
+        self._late_p99_cache = (-1, 0.0)  # (tick it was computed at, value)
         self._snap_every = max(1, int(round(1.0 / (self.params.snapshot_hz * self.dt_s))))
         self._last_u = np.zeros(7)
         self._last_out = None
@@ -433,6 +438,7 @@ class Bridge:
             began = time.perf_counter_ns()
             late_us = (began - deadline) * 1e-3
             self.lateness_us.append(late_us)
+            self._late_recent.append(late_us)
             if late_us > self.params.overrun_late_us:
                 self._overrun(late_us)
             self.tick()
@@ -497,7 +503,16 @@ class Bridge:
 
     # ------------------------------------------------------------------ views
     def lateness_p99_us(self) -> float:
-        return float(np.percentile(self.lateness_us, 99)) if self.lateness_us else 0.0
+        """p99 of the live ticks' lateness over the last ``LATENESS_WINDOW_TICKS`` (5 s), recomputed once
+        a second: the status line and every snapshot read it (a percentile over every tick of a long
+        run cost a snapshot 2 ms at 50 s: a late tick every 20 ms, an overrun fault)."""
+        if not self._late_recent:
+            return 0.0
+        k, v = self._late_p99_cache
+        if k < 0 or self.k - k >= 1000 or self.k < k:
+            v = float(np.percentile(np.fromiter(self._late_recent, dtype=float), 99))
+            self._late_p99_cache = (self.k, v)
+        return v
 
     def snapshot(self) -> Snapshot:
         s, out, sup, m = self._sensors, self._last_out, self._last_sup, self.motion

@@ -194,3 +194,23 @@ def test_overruns_count_episodes_a_single_stall_is_not_sustained():
         assert "in a row" in b.supervisor.faults["overruns"]
     finally:
         b.close()
+
+
+def test_lateness_p99_is_over_the_last_seconds_and_cheap_to_read():
+    """The status line's and every snapshot's "lateness p99": over the last LATENESS_WINDOW_TICKS live
+    ticks, recomputed at most once a second (over every tick of a long run it cost a snapshot 2 ms)."""
+    from motionbridge.runtime import LATENESS_WINDOW_TICKS
+
+    b = _bridge("late-p99")
+    try:
+        assert b.lateness_p99_us() == 0.0
+        for _ in range(LATENESS_WINDOW_TICKS):
+            b._late_recent.append(5000.0)  # an old stall
+        assert b.lateness_p99_us() == 5000.0
+        for _ in range(LATENESS_WINDOW_TICKS):
+            b._late_recent.append(2.0)
+        assert b.lateness_p99_us() == 5000.0  # cached: not recomputed within the second
+        b.k += 1000
+        assert b.lateness_p99_us() == 2.0  # the window holds only the recent ticks
+    finally:
+        b.close()

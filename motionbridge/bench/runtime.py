@@ -86,7 +86,7 @@ def run(args) -> dict:
             b.run_live(float(live))
             out["live_seconds"] = float(live)
             out["live_overruns"] = int(b.overruns)
-            out["live_lateness_us_p99"] = b.lateness_p99_us()
+            out["live_lateness_us_p99"] = float(np.percentile(b.lateness_us, 99)) if b.lateness_us else 0.0
             out["live_tick_us_p99"] = float(np.percentile(b.tick_us, 99)) if b.tick_us else 0.0
             out["live_state"] = b.supervisor.state.value
         return out
