@@ -268,7 +268,6 @@ class Monitors:
         self._pressure_bad = 0
         self._supply_seen_ok = False
         self._supply_bad = 0
-        self._u_hist: deque = deque(maxlen=p.valve_delay_ticks + 1)
         # the valve-residual window (the compiled MK.valve_residual_step): ring buffers and their fill count
         self._valve_ring = np.zeros((self._valve_n, 3, 7))
         self._force_ring = np.zeros((self._valve_n + 1, 7))
@@ -299,6 +298,7 @@ class Monitors:
 
         self.node_params = node_params or NodeParams()
         self._landed_hist: deque = deque(maxlen=self._landed_n)
+        self._landed_m = None  # the node descent's landed strokes (prepare())
         self.last_residual = np.zeros(7)
         self.last_residual_allowed = np.full(7, self.params.valve_residual_max)
         self._zeros7 = np.zeros(7)
@@ -378,7 +378,6 @@ class Monitors:
         self._was_silent = self.silent
         if self.silent:
             u, enable = np.zeros(7), False
-        self._u_hist.append(np.asarray(u, dtype=float).copy() if enable else np.zeros(7))
         return u, enable
 
     def command_sent(self, counter: int, u, enable: bool) -> None:
@@ -399,24 +398,21 @@ class Monitors:
         strokes of the node's descent (a root search over the inverse kinematics, ~16 ms)."""
         from motionbridge.io.plant_node import landed_strokes_m
 
-        np_ = self.node_params
-        self._landed_key = (id(bridge.geom), np_.descent_clearance_m)
-        self._landed_m = landed_strokes_m(bridge.geom, np_.descent_clearance_m)
+        self._landed_m = landed_strokes_m(bridge.geom, self.node_params.descent_clearance_m)
 
     def node_descent_bound_s(self, bridge) -> float:
         """How long the valve node's own descent can take from the last strokes the bridge saw (the
         node's path planned as the node plans it, :class:`~motionbridge.io.plant_node.LocalDescent`,
         from rest, plus the command timeout, the hold and one second for the stop); at most
         ``open_loop_max_s``. The supervisor ends an open-loop descent it cannot watch after this."""
-        from motionbridge.io.plant_node import LocalDescent, landed_strokes_m
+        from motionbridge.io.plant_node import LocalDescent
 
         np_ = self.node_params
         p = self.params
         if self._last_strokes is None:
             return p.open_loop_max_s
-        key = (id(bridge.geom), np_.descent_clearance_m)
-        if getattr(self, "_landed_key", None) != key:  # a root search over the IK: once per geometry
-            self._landed_key, self._landed_m = key, landed_strokes_m(bridge.geom, np_.descent_clearance_m)
+        if self._landed_m is None:
+            self.prepare(bridge)
         d = LocalDescent(self._landed_m, np_, np.ones(7), np.ones(7))
         d.start(0.0, self._last_strokes, np.zeros(7), np.full(7, 1e5), np.full(7, 1e5))
         t = np_.command_timeout_s + np_.timeout_hold_s + d._plan.duration_s + 1.0 + p.landed_window_s
@@ -499,7 +495,7 @@ class Monitors:
         f3 = np.concatenate([f.f3_n_s for f in frs])
         gp = np.concatenate([f.g_pos for f in frs])
         gn = np.concatenate([f.g_neg for f in frs])
-        u = self._u_hist[0] if self._u_hist else np.zeros(7)
+        u = self._applied_command(s)
         rate = f3 + np.where(u >= 0.0, gp, gn) * u
         force_now = a2 * p2 - a1 * p1 - p0 * (a2 - a1)
         tau = self.params.pressure_estimate_tau_s

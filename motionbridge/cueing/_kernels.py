@@ -29,6 +29,7 @@ import numpy as np
 from numba import njit
 
 from motionbridge.conventions import G0_MPS2
+from motionbridge.platform._kernels import euler_R  # conventions.R_from_euler, compiled
 
 # ---------------------------------------------------------------- layouts
 # lim_p columns
@@ -83,23 +84,6 @@ def scale(sc, k, x):
     if x != 0.0:
         return math.copysign(y, x)
     return 0.0
-
-
-@njit(cache=True)
-def euler_R(phi, theta, psi, R):
-    """conventions.R_from_euler into R (3, 3)."""
-    cf, sf = math.cos(phi), math.sin(phi)
-    ct, st = math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
-    R[0, 0] = ct * cp
-    R[0, 1] = sf * st * cp - cf * sp
-    R[0, 2] = cf * st * cp + sf * sp
-    R[1, 0] = ct * sp
-    R[1, 1] = sf * st * sp + cf * cp
-    R[1, 2] = cf * st * sp - sf * cp
-    R[2, 0] = -st
-    R[2, 1] = sf * ct
-    R[2, 2] = cf * ct
 
 
 @njit(cache=True)
