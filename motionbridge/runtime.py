@@ -31,6 +31,7 @@ import numpy as np
 
 from motionbridge.config import check_range, from_table, section
 from motionbridge.conventions import G0_MPS2
+from motionbridge.cueing._kernels import blend
 from motionbridge.cueing.mca import CueingInput, build_cueing
 from motionbridge.experiments._closed_loop import control_settings
 from motionbridge.flightmodel.errors import FlightModelError
@@ -120,6 +121,7 @@ class Bridge:
         # flight model and pilot
         self.fm = FlightModel(flightmodel_params(cfg))
         self._blk_motion = self._blk_motion_prev = (None, None)
+        self._blk_buf = np.empty((4, 3))  # the interpolated cueing input (reused every tick)
         self.motion = self.fm.start(start)
         self._motion_prev = self.motion
         self.fm_dt_s = self.fm.params.dt_s
@@ -289,14 +291,18 @@ class Bridge:
         self._blk_motion_prev, self._blk_motion = self._blk_motion, (m, blk)
         return blk
 
-    def _cueing_input(self, t: float) -> CueingInput:
+    def _cueing_block(self, t: float) -> np.ndarray:
+        """This tick's cueing input as a (4, 3) block (rows f, omega, omega_d1, euler; see
+        :meth:`MotionCueing.step_block`): the flight-model frames interpolated, then the tests' and the
+        operator's modifications. It may be a reused buffer or a frame's cached block: read, never kept."""
         m1, m0 = self.motion, self._motion_prev
         b1 = self._motion_block(m1)
         if self.params.fm_interpolation == "linear" and m1 is not m0:
             # first-order hold, one frame late: at t, the value of time t - dt_fm, between the last
             # two frames (m0 at frame_t - dt_fm, m1 at frame_t)
             a = min(max((t - self._frame_t) / self.fm_dt_s, 0.0), 1.0)
-            blk = (1.0 - a) * self._motion_block(m0) + a * b1
+            blk = self._blk_buf
+            blend(self._motion_block(m0), b1, a, blk)  # = (1 - a) * b0 + a * b1, compiled
         else:
             blk = b1
         if self.cueing_freeze:  # the regulatory delay test: the aircraft's own motion excluded
@@ -313,7 +319,11 @@ class Bridge:
             g = np.array([0.0, 0.0, -G0_MPS2])
             blk[0] = g + self.intensity * (blk[0] - g)
             blk[1:3] *= self.intensity
-        return CueingInput.from_block(blk)
+        return blk
+
+    def _cueing_input(self, t: float) -> CueingInput:
+        """This tick's cueing input as a checked :class:`CueingInput` (the tick itself passes the block)."""
+        return CueingInput.from_block(self._cueing_block(t))
 
     def tick(self) -> None:
         """One control tick (see the module docstring)."""
@@ -332,7 +342,7 @@ class Bridge:
         elif target < 0.5 and self.cueing.fade.target > 0.5:
             self.cueing.disengage(fade_s)
         try:
-            ref = self.cueing.step(self._cueing_input(t))
+            ref = self.cueing.step_block(self._cueing_block(t))
         except ValueError as exc:
             self.supervisor.fault("cueing_input", str(exc), t)
             ref = self.cueing.last_reference
@@ -393,7 +403,10 @@ class Bridge:
             sent_ns = sent.sent_ns
             self.monitors.command_sent(sent.counter, u, enable and sent.mode == ValveMode.ENABLE)
         compute_ns = time.perf_counter_ns() - t0
-        self.last_timing = TickTiming(self._input_ns, sent_ns, ss.received_ns, compute_ns, fm_ns)
+        lt = object.__new__(TickTiming)  # = TickTiming(input_ns, sent_ns, ...), every tick
+        lt.__dict__.update(input_ns=self._input_ns, sent_ns=sent_ns, received_ns=ss.received_ns,
+                           compute_ns=compute_ns, flight_model_ns=fm_ns)
+        self.last_timing = lt
         if self.node is not None:
             self.node.tick()
         if self.recorder is not None:
@@ -421,13 +434,18 @@ class Bridge:
                 i += 1
             self.tick()
 
+    def settle_memory(self) -> None:
+        """Before a long run (live, or an offline run that is timed): everything built so far (JSBSim,
+        the compiled kernels, the dashboard's link) is long-lived, so it is collected once and moved out
+        of the garbage collector's generations (``gc.freeze``): the collections the loop's own
+        short-lived objects trigger then stay short (measured, engaged offline: tick p50 158 -> 111 us)."""
+        gc.collect()
+        gc.freeze()
+
     def run_live(self, duration_s: float | None, stop=None, status=None, status_period_s: float = 1.0) -> None:
         """Paced to the wall clock on absolute deadlines until ``duration_s`` or ``stop.is_set()``."""
         period_ns = int(round(self.dt_s * 1e9))
-        # everything built so far (JSBSim, the compiled kernels, the dashboard's link) is long-lived:
-        # out of the collector's generations, so that a full collection in the loop stays short
-        gc.collect()
-        gc.freeze()
+        self.settle_memory()
         start = time.perf_counter_ns()
         next_status = start
         n_max = None if duration_s is None else int(round(duration_s / self.dt_s))

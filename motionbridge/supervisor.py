@@ -172,6 +172,17 @@ class SupervisorOutput:
     use_cueing: bool  # True when x.. is the cueing's output
 
 
+def _frozen_f64(a) -> bool:
+    """A float64 ndarray that cannot be written through (nor through its base): safe to share."""
+    return type(a) is np.ndarray and a.dtype == np.float64 and not a.flags.writeable and \
+        (a.base is None or (type(a.base) is np.ndarray and not a.base.flags.writeable))
+
+
+def _own(a: np.ndarray) -> np.ndarray:
+    """``a`` itself if nobody can change it, else a copy."""
+    return a if _frozen_f64(a) else a.copy()
+
+
 class Supervisor:
     """The state machine (see the module docstring). Feed it with :meth:`command`, :meth:`fault`
     and :meth:`step` once per tick."""
@@ -371,6 +382,10 @@ class Supervisor:
         ``valve_stuck_open``: keeping the bridge's closed-loop descent until the cylinder had vented,
         0.8 s, raised the peak heave velocity from 0.320 to 0.343 m/s; the node's centred valves and
         its coupled descent hold the venting cylinder's decaying push better)."""
+        if not self.node_isolated and not self.isolated_valves and type(isolated) is np.ndarray \
+                and not isolated.any():  # every tick: nothing isolated, nothing requested
+            self._isolation_reset = False
+            return
         now = frozenset(int(i) for i in np.flatnonzero(np.asarray(isolated, dtype=bool)))
         self.node_isolated = now
         if not now:
@@ -440,7 +455,7 @@ class Supervisor:
         st = self.state
         use_cueing = st is State.ENGAGED or (st is State.PARKING and self._pending == "park")
         if use_cueing and cueing_ref is not None:
-            ref = tuple(np.asarray(a, dtype=float) for a in cueing_ref)
+            ref = tuple(a if _frozen_f64(a) else np.asarray(a, dtype=float) for a in cueing_ref)
         elif self._move is not None:
             ref = self._move.sample(t_s)
         else:
@@ -448,8 +463,13 @@ class Supervisor:
         self._ref = ref
         enabled = st not in (State.OFF, State.PRESSURISING)
         target = 1.0 if st is State.ENGAGED else 0.0
-        return SupervisorOutput(st, ref[0].copy(), ref[1].copy(), ref[2].copy(), ref[3].copy(), enabled, target,
-                                use_cueing and cueing_ref is not None)
+        # = SupervisorOutput(st, copies of ref..., ...), every tick: an array nobody can change (the
+        # cueing's read-only reference rows) is not copied; the frozen dataclass filled directly
+        out = object.__new__(SupervisorOutput)
+        out.__dict__.update(state=st, x=_own(ref[0]), x_d1=_own(ref[1]), x_d2=_own(ref[2]), x_d3=_own(ref[3]),
+                            valves_enabled=enabled, motion_target=target,
+                            use_cueing=use_cueing and cueing_ref is not None)
+        return out
 
     # ------------------------------------------------------------------ views
     @property

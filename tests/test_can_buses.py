@@ -12,6 +12,7 @@ from motionbridge.io.buses import (
     BusConfig,
     BusError,
     check_remote_url,
+    fd_frame,
     open_bus,
     parse_ip_link_json,
     socketcan_setup_command,
@@ -81,6 +82,59 @@ def test_virtual_buses_carry_fd_frames():
     finally:
         a.shutdown()
         b.shutdown()
+
+
+_SLOTS = [n for n in can.Message.__slots__ if n != "__weakref__"]
+
+
+def test_fd_frame_is_the_constructors_frame():
+    data = bytearray(range(48))
+    a = fd_frame(0x123, data)
+    b = can.Message(arbitration_id=0x123, data=data, is_fd=True, bitrate_switch=True, is_extended_id=False)
+    assert type(a) is can.Message and a.data is data
+    assert {n: getattr(a, n) for n in _SLOTS} == {n: getattr(b, n) for n in _SLOTS}
+
+
+def test_the_in_process_bus_copies_as_python_can_does():
+    """Every receiver gets its own copy, stamped, with the fields python-can's own virtual bus gives
+    (its receive path is python-can's, plain: compared on the same channel)."""
+    from can.interfaces.virtual import VirtualBus
+
+    a, b = open_bus("virtual", "test-copy"), open_bus("virtual", "test-copy")
+    plain = VirtualBus(channel="test-copy", protocol=can.CanProtocol.CAN_FD)
+    try:
+        sent = fd_frame(0x31, bytearray(b"\x01\x02\x03"))
+        a.send(sent)
+        m, p = b.recv(0.0), plain.recv(1.0)
+        assert m is not None and p is not None and m is not sent and m.data is not sent.data
+        sent.data[0] = 9  # the sender's buffer is its own
+        assert bytes(m.data) == bytes(p.data) == b"\x01\x02\x03"
+        for n in _SLOTS:
+            if n != "timestamp":
+                assert getattr(m, n) == getattr(p, n), n
+        assert m.is_rx and m.channel == "test-copy" and abs(m.timestamp - p.timestamp) < 1.0
+        plain.send(fd_frame(0x32, bytearray(2)))  # python-can's own sender reaches ours
+        assert b.recv(0.0).arbitration_id == 0x32 and b.recv(0.0) is None and b.recv(0.01) is None
+    finally:
+        for bus in (a, b, plain):
+            bus.shutdown()
+
+
+def test_the_non_blocking_poll_keeps_filters_and_refuses_a_closed_bus():
+    a, b = open_bus("virtual", "test-poll"), open_bus("virtual", "test-poll")
+    try:
+        b.set_filters([{"can_id": 0x40, "can_mask": 0x7FF, "extended": False}])
+        a.send(fd_frame(0x41, bytearray(1)))
+        a.send(fd_frame(0x40, bytearray(1)))
+        # python-can's own filtered path: a poll takes one frame, 0x41 is dropped, the next poll has 0x40
+        assert b.recv(0.0) is None
+        assert b.recv(0.0).arbitration_id == 0x40
+        assert b.recv(0.0) is None
+    finally:
+        a.shutdown()
+        b.shutdown()
+    with pytest.raises(can.CanOperationError):
+        b.recv(0.0)
 
 
 _IP_LINK = [{

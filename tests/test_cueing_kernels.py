@@ -258,3 +258,53 @@ def test_stroke_box_margin_equals_the_reference():
         hi = np.abs(rng.normal(0, 0.05, 6))
         ref = guard.box_margin_m(GEOM.neutral_pose + lo, GEOM.neutral_pose + hi)
         assert math.isclose(K.box_margin(c._k.guard, c._k.neutral, lo, hi), ref, rel_tol=1e-13, abs_tol=1e-15)
+
+
+def test_step_block_equals_step_and_leaves_the_block_alone():
+    """The runtime's path (a reused (4, 3) buffer into the kernel, no CueingInput) gives the same
+    references and state as ``step`` on the compiled and on the reference pipeline."""
+    c, r = _pair()
+    c2, r2 = _pair()
+    f, w, w1, e = _aggressive(7, 1500, 20.0, 40)
+    buf = np.empty((4, 3))
+    for k in range(len(f)):
+        buf[:] = (f[k], w[k], w1[k], e[k])
+        before = buf.copy()
+        a, b = c.step_block(buf), r2.step_block(buf)
+        assert np.array_equal(buf, before)
+        x, y = c2.step(CueingInput.from_block(buf)), r.step(CueingInput.from_block(buf))
+        for n in FIELDS:
+            assert np.array_equal(getattr(a, n), getattr(x, n)), (k, n)
+            assert _close(getattr(a, n), getattr(y, n)) and np.array_equal(getattr(b, n), getattr(y, n)), (k, n)
+    _assert_same_state(c, r)
+    assert c.counters.as_dict() == c2.counters.as_dict() == r2.counters.as_dict()
+
+
+def test_step_block_rejects_a_bad_block_as_step_does():
+    c, r = _pair()
+    good = np.array([LEVEL_F, np.zeros(3), np.zeros(3), np.zeros(3)])
+    for bad, match in ((np.array([LEVEL_F, [0, np.nan, 0], np.zeros(3), np.zeros(3)]), "omega_B_radps must be finite"),
+                       (np.array([LEVEL_F, np.zeros(3), np.zeros(3), [np.inf, 0, 0]]), "euler_rad must be finite"),
+                       (np.zeros((3, 3)), r"shape \(4, 3\)"),
+                       (np.zeros((4, 3), dtype=np.float32) + np.nan, "f_pilot_B_mps2 must be finite")):
+        msgs = []
+        for m in (c, r):
+            last = m.last_reference
+            with pytest.raises(ValueError, match=match) as exc:
+                m.step_block(bad)
+            assert m.last_reference is last
+            msgs.append(str(exc.value))
+        assert msgs[0] == msgs[1] and msgs[0].startswith("cueing input rejected, holding the last reference: ")
+    assert c.counters.rejected_inputs == r.counters.rejected_inputs == 4
+    a, b = c.step_block(good), r.step_block(good)
+    assert _close(a.x, b.x)
+
+
+@given(a=st.floats(0.0, 1.0), seed=st.integers(0, 2**31))
+@settings(max_examples=100, deadline=None, derandomize=True)
+def test_blend_equals_the_numpy_first_order_hold(a, seed):
+    rng = np.random.default_rng(seed)
+    b0, b1 = rng.normal(0, 10, (4, 3)), rng.normal(0, 10, (4, 3))
+    out = np.empty((4, 3))
+    K.blend(b0, b1, a, out)
+    assert np.array_equal(out, (1.0 - a) * b0 + a * b1)

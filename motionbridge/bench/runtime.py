@@ -60,6 +60,7 @@ def run(args) -> dict:
         _fly_engaged(b)
         trim = b.fm.trim_command
         b.last_timing = None
+        b.settle_memory()  # as run_live does before its loop
         compute, with_fm = [], []
         n = int(round(seconds / b.dt_s))
         t0 = time.perf_counter()

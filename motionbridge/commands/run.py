@@ -185,6 +185,7 @@ def _drive(bridge, args, script, status_line) -> int:
         if args.offline:
             duration = args.duration if args.duration is not None else 60.0
             n = int(round(duration / bridge.dt_s))
+            bridge.settle_memory()  # as run_live does
             for k in range(n):
                 if stop.is_set():
                     break

@@ -367,6 +367,17 @@ def filter_inputs(f, w, w1, beta_A, neutral, ref_s, sc, euler_transform, u):
 
 
 @njit(cache=True)
+def blend(b0, b1, a, out):
+    """``out = (1 - a) * b0 + a * b1`` elementwise over two (4, 3) input blocks: the runtime's
+    first-order hold between two flight-model frames, the same IEEE operations in the same order as
+    the numpy statement (so the two give equal bits; ``tests/test_cueing_kernels.py``)."""
+    c = 1.0 - a
+    for i in range(b0.shape[0]):
+        for j in range(b0.shape[1]):
+            out[i, j] = c * b0[i, j] + a * b1[i, j]
+
+
+@njit(cache=True)
 def _finite3(a):
     return a.shape[0] == 3 and math.isfinite(a[0]) and math.isfinite(a[1]) and math.isfinite(a[2])
 

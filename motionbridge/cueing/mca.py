@@ -461,6 +461,43 @@ class MotionCueing:
         self._last = ref
         return ref
 
+    def step_block(self, block: np.ndarray) -> PoseReference:
+        """``step(CueingInput.from_block(block))`` without building the input object (the 1 kHz
+        runtime's path): ``block`` (4, 3) rows f, omega, omega_d1, euler, read here and not kept (the
+        caller may reuse its buffer). The same result, the same errors and counters: a rejected block
+        raises the ValueError ``step`` raises, naming the first bad field."""
+        k = self._k
+        if (k is None or type(block) is not np.ndarray or block.dtype != np.float64 or block.shape != (4, 3)
+                or not block.flags.c_contiguous):
+            try:
+                inp = CueingInput.from_block(block)
+            except (ValueError, TypeError) as exc:
+                self._counters.rejected_inputs += 1
+                raise ValueError(f"cueing input rejected, holding the last reference: {exc}") from None
+            return self.step(inp)
+        fade = self.fade
+        t = self._tick * self.dt_s
+        out = np.empty((4, 6))
+        f = self.filters
+        status = K.cueing_step(block, k.neutral, k.scaling, k.euler, f.Ad, f.Bd, f.C, f.D, f.z,
+                               fade._coef, k.fact, fade._t0, fade._T, fade._target, t, t + self.dt_s,
+                               k.lim_p, k.lim_s, self._state, self._tilt, k.box, k.guard, k.has_guard,
+                               k.counts, out)
+        if status != K.OK:
+            if status == K.BAD_INPUT:  # nothing changed: the message names the field, as step's does
+                try:
+                    CueingInput.from_block(block)
+                except ValueError as exc:
+                    self._counters.rejected_inputs += 1
+                    raise ValueError(f"cueing input rejected, holding the last reference: {exc}") from None
+            self._compiled_failure(status, out)
+        out.setflags(write=False)
+        ref = PoseReference._from_checked_block(out)
+        self._tick += 1
+        self._counters.ticks += 1
+        self._last = ref
+        return ref
+
     def _compiled_failure(self, status: int, out: np.ndarray) -> None:
         """Raise what the reference path raises for the kernel's failure ``status``."""
         if status == K.BAD_OUTPUT:  # the reference's PoseReference refuses it (state as there)

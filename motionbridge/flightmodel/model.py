@@ -117,6 +117,7 @@ class FlightModel:
         self.n_engines = fdm.get_propulsion().get_num_engines()
         pm = fdm.get_property_manager()
         self._nodes = [pm.get_node(p, True) for p in PROPERTIES]
+        self._control_nodes: dict = {}  # apply(): control property -> its node
         self.trim_command: PilotCommand | None = None
         self.start_name: str | None = None
         self._brake_release: float | None = None
@@ -168,15 +169,23 @@ class FlightModel:
 
     def check(self, m: AircraftMotion) -> AircraftMotion:
         """Raise :class:`FlightModelError` if ``m`` is non-finite or beyond the divergence limits."""
-        ok, bad = m.finite()
-        if not ok:
+        # every frame (120 Hz, inside a 1 kHz tick): the numbers as Python floats, one pass of
+        # isfinite; AircraftMotion.finite() names the bad field only when one is bad
+        w, w1, f = m.omega_B_radps.tolist(), m.omega_d1_B_radps2.tolist(), m.f_pilot_B_mps2.tolist()
+        c = m.controls
+        values = (w + w1 + f + m.euler_rad.tolist()
+                  + [m.t_s, m.ias_mps, m.tas_mps, m.altitude_m, m.height_agl_m, m.climb_rate_mps, m.alpha_rad,
+                     m.beta_rad, m.load_factor, c.elevator_rad, c.aileron_rad, c.rudder_rad, c.flap_rad,
+                     c.gear_pos, c.throttle_pos])
+        if not all(map(math.isfinite, values)):
+            ok, bad = m.finite()
             raise FlightModelError(f"non-finite flight-model output ({bad}) at t={m.t_s:.3f} s",
                                    "non_finite", m.t_s)
         L = self.params.limits
         checks = (
-            (float(np.max(np.abs(m.omega_B_radps))), L.max_rate_radps, "body rate [rad/s]"),
-            (float(np.max(np.abs(m.omega_d1_B_radps2))), L.max_rate_d1_radps2, "angular acceleration [rad/s^2]"),
-            (float(np.linalg.norm(m.f_pilot_B_mps2)), L.max_specific_force_mps2, "specific force [m/s^2]"),
+            (max(abs(w[0]), abs(w[1]), abs(w[2])), L.max_rate_radps, "body rate [rad/s]"),
+            (max(abs(w1[0]), abs(w1[1]), abs(w1[2])), L.max_rate_d1_radps2, "angular acceleration [rad/s^2]"),
+            (math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]), L.max_specific_force_mps2, "specific force [m/s^2]"),
             (m.tas_mps, L.max_tas_mps, "true airspeed [m/s]"),
             (m.altitude_m, L.max_altitude_m, "altitude [m]"),
         )
@@ -325,7 +334,12 @@ class FlightModel:
     # ------------------------------------------------------------------ stepping
     def apply(self, command: PilotCommand) -> None:
         """Write a pilot command to JSBSim (signs mapped in :func:`jsbsim_controls`)."""
-        self._set(jsbsim_controls(command, self.params.flap_detents_norm, self.n_engines))
+        nodes = self._control_nodes  # every frame: the property nodes, not a lookup by name each
+        for k, v in jsbsim_controls(command, self.params.flap_detents_norm, self.n_engines).items():
+            node = nodes.get(k)
+            if node is None:
+                node = nodes[k] = self.fdm.get_property_manager().get_node(k, True)
+            node.set_double_value(v)
         if self._brake_release is not None and command.throttle > self._brake_release:
             self._brakes(0.0)
             self._brake_release = None

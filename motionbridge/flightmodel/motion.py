@@ -105,9 +105,15 @@ def motion_from_properties(values, command: PilotCommand) -> AircraftMotion:
         raise ValueError(f"expected {len(PROPERTIES)} property values, got {len(v)}")
     (t, ax, ay, az, p, q, r, pd, qd, rd, phi, theta, psi, vc_kt, vt_kt, h_ft, agl_ft, hdot_fps,
      alpha, beta, nz, de, da, dr, flap_deg, gear, thr) = v
-    return AircraftMotion(
+    # = AircraftMotion(t_s=t, ..., controls=ControlPositions(...), command=command), filled directly:
+    # built every frame, and a frozen dataclass' __init__ sets each field through object.__setattr__
+    c = object.__new__(ControlPositions)
+    c.__dict__.update(elevator_rad=de, aileron_rad=da, rudder_rad=dr, flap_rad=flap_deg * DEG_TO_RAD,
+                      gear_pos=gear, throttle_pos=thr)
+    m = object.__new__(AircraftMotion)
+    m.__dict__.update(
         t_s=t,
-        f_pilot_B_mps2=np.array([ax, ay, az]) * FT_TO_M,
+        f_pilot_B_mps2=np.array([ax * FT_TO_M, ay * FT_TO_M, az * FT_TO_M]),
         omega_B_radps=np.array([p, q, r]),
         omega_d1_B_radps2=np.array([pd, qd, rd]),
         euler_rad=np.array([phi, theta, psi]),
@@ -119,10 +125,10 @@ def motion_from_properties(values, command: PilotCommand) -> AircraftMotion:
         alpha_rad=alpha,
         beta_rad=beta,
         load_factor=nz,
-        controls=ControlPositions(elevator_rad=de, aileron_rad=da, rudder_rad=dr,
-                                  flap_rad=flap_deg * DEG_TO_RAD, gear_pos=gear, throttle_pos=thr),
+        controls=c,
         command=command,
     )
+    return m
 
 
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 from motionbridge.config import check_range, from_table, section
+from motionbridge.io.buses import fd_frame
 from motionbridge.io.messages import (
     BridgeHeartbeat,
     Codec,
@@ -118,8 +119,7 @@ class BridgeCanPort:
         c = self._counter[name]
         fid, data = self.codec.encode(msg, c)
         self._counter[name] = (c + 1) & 0xFF
-        self.bus.send(self._can.Message(arbitration_id=fid, data=data, is_fd=True, bitrate_switch=True,
-                                        is_extended_id=False))
+        self.bus.send(fd_frame(fid, data))
         self.frames_sent += 1
         return c
 
@@ -149,7 +149,7 @@ class BridgeCanPort:
         # a copy; raises (ValueError) before anything is counted or stamped
         fid, data = self.codec.encode_valve_command(u, mode, c, isolate, iso_reset)
         self._counter["ValveCommand"] = (c + 1) & 0xFF
-        msg = self._can.Message(arbitration_id=fid, data=data, is_fd=True, bitrate_switch=True, is_extended_id=False)
+        msg = fd_frame(fid, data)  # = can.Message(arbitration_id=fid, data=data, is_fd=True, bitrate_switch=True, ...)
         sent_ns = time.perf_counter_ns()
         self.bus.send(msg)
         self.frames_sent += 1

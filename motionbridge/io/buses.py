@@ -251,6 +251,76 @@ def _check_socketcan(cfg: BusConfig) -> None:
                        f"sudo sh -c '{socketcan_setup_command(cfg)}'")
 
 
+# ====================================================================== frames
+# can.Message's fields (python-can 4.x): the builders below fill them directly (its __init__ costs
+# ~1 us, a frame is built twice a tick on each side); any other layout uses the constructor
+_MESSAGE_SLOTS = frozenset({"__weakref__", "arbitration_id", "bitrate_switch", "channel", "data", "dlc",
+                            "error_state_indicator", "is_error_frame", "is_extended_id", "is_fd",
+                            "is_remote_frame", "is_rx", "timestamp"})
+
+
+def _message_class():
+    """(can.Message, whether its fields are the known ones), imported on first use."""
+    global _MESSAGE
+    if _MESSAGE is None:
+        import can
+
+        _MESSAGE = (can.Message, set(getattr(can.Message, "__slots__", ())) == _MESSAGE_SLOTS)
+    return _MESSAGE
+
+
+_MESSAGE = None
+_new = object.__new__
+
+
+def fd_frame(arbitration_id: int, data: bytearray):
+    """``can.Message(arbitration_id=..., data=data, is_fd=True, bitrate_switch=True,
+    is_extended_id=False)``: a CAN FD data frame with bit rate switch and an 11-bit id, the only kind
+    the message set sends. ``data`` is kept as it is (a bytearray, as the constructor keeps it)."""
+    M, known = _MESSAGE or _message_class()
+    if not known:
+        return M(arbitration_id=arbitration_id, data=data, is_fd=True, bitrate_switch=True, is_extended_id=False)
+    m = _new(M)
+    m.timestamp = 0.0
+    m.arbitration_id = arbitration_id
+    m.is_extended_id = False
+    m.is_remote_frame = False
+    m.is_error_frame = False
+    m.channel = None
+    m.is_fd = True
+    m.is_rx = True
+    m.bitrate_switch = True
+    m.error_state_indicator = False
+    m.data = data
+    m.dlc = len(data)
+    return m
+
+
+def _copy_frame(msg, timestamp: float, channel, is_rx: bool):
+    """A receiver's own copy of a sent frame, as python-can's virtual bus makes it (its ``deepcopy``:
+    a new payload; ``timestamp``, ``channel`` and ``is_rx`` set)."""
+    M, known = _MESSAGE or _message_class()
+    if not known:
+        return M(timestamp=timestamp, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
+                 is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame, channel=channel,
+                 dlc=msg.dlc, data=bytearray(msg.data), is_fd=msg.is_fd, is_rx=is_rx,
+                 bitrate_switch=msg.bitrate_switch, error_state_indicator=msg.error_state_indicator, check=False)
+    c = _new(M)
+    c.timestamp = timestamp
+    c.arbitration_id = msg.arbitration_id
+    c.is_extended_id = msg.is_extended_id
+    c.is_remote_frame = msg.is_remote_frame
+    c.is_error_frame = msg.is_error_frame
+    c.channel = channel
+    c.dlc = msg.dlc
+    c.data = bytearray(msg.data)
+    c.is_fd = msg.is_fd
+    c.is_rx = is_rx
+    c.bitrate_switch = msg.bitrate_switch
+    c.error_state_indicator = msg.error_state_indicator
+    return c
+
+
 # ====================================================================== the in-process bus
 def _fast_virtual_bus_class():
     """:class:`FastVirtualBus`, defined on first use (python-can is imported lazily)."""
@@ -265,28 +335,38 @@ def _fast_virtual_bus_class():
         ``can.Bus(interface="virtual")`` on the channel), with a cheaper per-receiver copy in ``send``:
         python-can's ``copy.deepcopy`` of each frame costs about 10 us a receiver, a direct
         ``can.Message`` with a copied payload about 2 us. Every receiver still gets its own frame
-        (own ``bytearray``), stamped, with ``channel`` and ``is_rx`` set as python-can sets them."""
+        (own ``bytearray``), stamped, with ``channel`` and ``is_rx`` set as python-can sets them
+        (:func:`_copy_frame`)."""
 
         def send(self, msg, timeout=None) -> None:
             self._check_if_open()
             timestamp = msg.timestamp if self.preserve_timestamps else time.time()
             all_sent = True
-            Message = can.Message
             for bus_queue in self.channel:
                 if bus_queue is self.queue and not self.receive_own_messages:
                     continue
-                copy = Message(timestamp=timestamp, arbitration_id=msg.arbitration_id,
-                               is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
-                               is_error_frame=msg.is_error_frame, channel=self.channel_id, dlc=msg.dlc,
-                               data=bytearray(msg.data), is_fd=msg.is_fd, is_rx=bus_queue is not self.queue,
-                               bitrate_switch=msg.bitrate_switch, error_state_indicator=msg.error_state_indicator,
-                               check=False)
+                copy = _copy_frame(msg, timestamp, self.channel_id, bus_queue is not self.queue)
                 try:
                     bus_queue.put(copy, block=True, timeout=timeout)
                 except queue.Full:
                     all_sent = False
             if not all_sent:
                 raise can.CanOperationError("Could not send message to one or more recipients")
+
+        def recv(self, timeout=None):
+            """python-can's ``recv``; the non-blocking poll of the 1 kHz loops (``timeout`` 0, no
+            filters) is answered without ``BusABC.recv``'s timing loop and without the ``queue.Empty``
+            exception that ends every poll: an empty queue returns None at once."""
+            if timeout == 0.0 and self._filters is None:
+                self._check_if_open()
+                q = self.queue
+                if not q.queue:  # the deque behind the queue.Queue: nothing waiting
+                    return None
+                try:
+                    return q.get_nowait()
+                except queue.Empty:  # taken by another reader of this bus object in between
+                    return None
+            return super().recv(timeout)
 
     _FAST_VIRTUAL = FastVirtualBus
     return FastVirtualBus
@@ -324,5 +404,5 @@ def open_bus(kind: str | None = None, channel: str | None = None, config: BusCon
         raise BusError(f"cannot open {cfg.kind} bus {cfg.channel!r}: {exc}") from None
 
 
-__all__ = ["BusKind", "BUS_KINDS", "BusError", "BusConfig", "check_remote_url", "free_port", "RemoteServer",
+__all__ = ["BusKind", "BUS_KINDS", "BusError", "BusConfig", "check_remote_url", "free_port", "RemoteServer", "fd_frame",
            "socketcan_setup_command", "LinkTiming", "parse_ip_link_json", "timing_mismatches", "open_bus"]
