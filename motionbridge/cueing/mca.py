@@ -444,22 +444,7 @@ class MotionCueing:
         except (ValueError, TypeError, AttributeError) as exc:
             self._counters.rejected_inputs += 1
             raise ValueError(f"cueing input rejected, holding the last reference: {exc}") from None
-        fade = self.fade
-        t = self._tick * self.dt_s
-        out = np.empty((4, 6))
-        f = self.filters
-        status = K.cueing_step(inp._block, k.neutral, k.scaling, k.euler, f.Ad, f.Bd, f.C, f.D, f.z,
-                               fade._coef, k.fact, fade._t0, fade._T, fade._target, t, t + self.dt_s,
-                               k.lim_p, k.lim_s, self._state, self._tilt, k.box, k.guard, k.has_guard,
-                               k.counts, out)
-        if status != K.OK:
-            self._compiled_failure(status, out)
-        out.setflags(write=False)
-        ref = PoseReference._from_checked_block(out)
-        self._tick += 1
-        self._counters.ticks += 1
-        self._last = ref
-        return ref
+        return self._step_compiled(k, inp._block)
 
     def step_block(self, block: np.ndarray) -> PoseReference:
         """``step(CueingInput.from_block(block))`` without building the input object (the 1 kHz
@@ -475,6 +460,10 @@ class MotionCueing:
                 self._counters.rejected_inputs += 1
                 raise ValueError(f"cueing input rejected, holding the last reference: {exc}") from None
             return self.step(inp)
+        return self._step_compiled(k, block)
+
+    def _step_compiled(self, k, block: np.ndarray) -> PoseReference:
+        """One tick on the kernel from a (4, 3) float64 block (checked finite there)."""
         fade = self.fade
         t = self._tick * self.dt_s
         out = np.empty((4, 6))
