@@ -131,6 +131,8 @@ class CommandQueue:
 
     def drain(self) -> list[Command]:
         out = []
+        if not self._q.qsize():  # every tick, nearly always empty: no get and no queue.Empty
+            return out
         while True:
             try:
                 out.append(self._q.get_nowait())
