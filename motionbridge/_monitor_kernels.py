@@ -6,6 +6,16 @@ the pressure plausibility); ``tests/test_monitor_kernels.py`` checks them agains
 
 Cylinder constants are packed per cylinder in a (N_CONST, 7) array (:func:`pack_models`) so that the
 outer cylinders' and the middle cylinder's models (different bores, strokes and valves) are one array.
+
+The per-tick path of :class:`motionbridge.monitors.Monitors` calls the FUSED kernels below it
+(:func:`pressure_step` once per Sensors frame, :func:`frame_step` once per frame for the stuck-encoder
+and valve-residual windows and the valve monitor's persistence counters, :func:`record_command` per
+ValveCommand sent): numba's dispatch costs ~0.2 us a call plus ~70 ns an array argument, so the whole
+state lives in two preallocated arrays (``F``: float64 rows of 7, ``I``: int64, layouts ``F_*`` /
+``I_*`` below, built by :func:`state_arrays`) that the monitors read through numpy views. They do
+exactly what :func:`stuck_encoder_step`, :func:`valve_residual_step` and :func:`bad_pressures` (kept:
+the reference, each held to the readable numpy statements) and the monitors' numpy counters did;
+``tests/test_monitor_kernels.py`` holds them to those bit for bit.
 """
 
 from __future__ import annotations
@@ -154,5 +164,178 @@ def bad_pressures(p1_pa, p2_pa, clip1, clip2, clip_top_pa, p_min_pa, p_hi_pa, ou
     return anyb
 
 
+# ---------------------------------------------------------------------------------------------- fused state
+# F: float64 (F_RING + 4 W + 1, 7) rows
+F_C = 0  # N_CONST rows: pack_models
+F_PAR = N_CONST  # one row of scalar parameters, columns P_*
+P_RES_MAX, P_REL_ERR, P_FAST_RATIO, P_MIN_RATE, P_END_MARGIN, P_DT, P_NODE_TICK = range(7)
+F_PRESS = F_PAR + 1  # pressure plausibility: columns Q_*
+Q_CLIP_TOP, Q_P_MIN, Q_OVER_SUPPLY, Q_SUPPLY_MAX, Q_SUPPLY = range(5)  # Q_SUPPLY: this frame's reading
+F_ENC_LAST = F_PRESS + 1  # the stuck-encoder window's last readings
+F_STROKE_MAX = F_ENC_LAST + 1  # the cylinders' strokes (the end stops)
+F_TERMS = F_STROKE_MAX + 1  # 3 rows: f3, g_pos, g_neg of the last frame
+F_RES = F_TERMS + 3  # the last residual (updated while the window is full and the valves enabled)
+F_ALLOWED = F_RES + 1  # its allowance
+F_P1 = F_ALLOWED + 1  # this frame's chamber readings (pressure_step copies them for frame_step)
+F_P2 = F_P1 + 1
+F_BADP = F_P2 + 1  # 2 rows = (7, 2) row-major: this frame's implausible chamber readings (0/1)
+F_U = F_BADP + 2  # 256 rows: the openings sent, by ValveCommand counter
+F_U_KNOWN = F_U + 256  # 37 rows = 256 flags (0/1, counter c at [c // 7, c % 7]): those openings are known
+F_RING = F_U_KNOWN + 37  # 3 W rows: ring[m, q] is row F_RING + 3 m + q; then W + 1 rows of measured forces
+# I: int64 (I_SIZE,)
+I_VALVE_K, I_LAST_TICK, I_ENC_FRAME, I_W, I_STUCK_N, I_DELAY, I_RES_TICKS, I_FAST_TICKS = range(8)
+I_EQ = 8  # 7 each from here: eq_run, mov_run, stuck (0/1), valve_bad, valve_bad_fast, ok_frame
+I_MOV = I_EQ + 7
+I_STUCK = I_MOV + 7
+I_VBAD = I_STUCK + 7
+I_VFAST = I_VBAD + 7
+I_OK_FRAME = I_VFAST + 7
+I_SIZE = I_OK_FRAME + 7
+NO_TICK = -1  # I[I_LAST_TICK] before the first frame of a stream
+STUCK, VALVE_HIT = 1, 2  # frame_step's flags
+ENC, VALVES = 1, 2  # frame_step's modes (ENC | VALVES: both windows)
+
+
+def state_arrays(W: int) -> tuple[np.ndarray, np.ndarray]:
+    """Zeroed (F, I) for a valve window of W frames (the caller fills parameters and constants)."""
+    F = np.zeros((F_RING + 3 * W + W + 1, 7))
+    I = np.zeros(I_SIZE, dtype=np.int64)
+    I[I_W] = W
+    I[I_LAST_TICK] = NO_TICK
+    return F, I
+
+
+@njit(cache=True)
+def pressure_step(p1_pa, p2_pa, clip1, clip2, p_supply_pa, F):
+    """:func:`bad_pressures` into ``F[F_BADP:F_BADP + 2]`` with the highest supply reading seen kept in
+    ``F[F_PRESS, Q_SUPPLY_MAX]`` (updated first as Python's ``max(seen, supply)``: a NaN reading is
+    ignored once a supply was seen); returns any implausible reading. The first kernel to see a Sensors
+    frame: it keeps the frame's pressures (``F[F_P1]``, ``F[F_P2]``, ``F[F_PRESS, Q_SUPPLY]``) for
+    :func:`frame_step`."""
+    F[F_PRESS, Q_SUPPLY] = p_supply_pa
+    m = F[F_PRESS, Q_SUPPLY_MAX]
+    if p_supply_pa > m:
+        m = p_supply_pa
+    F[F_PRESS, Q_SUPPLY_MAX] = m
+    hi = m + F[F_PRESS, Q_OVER_SUPPLY]
+    top = F[F_PRESS, Q_CLIP_TOP]
+    p_min = F[F_PRESS, Q_P_MIN]
+    anyb = False
+    for i in range(7):
+        b1 = (clip1[i] and p1_pa[i] > top) or p1_pa[i] < p_min or p1_pa[i] > hi
+        b2 = (clip2[i] and p2_pa[i] > top) or p2_pa[i] < p_min or p2_pa[i] > hi
+        F[F_P1, i] = p1_pa[i]
+        F[F_P2, i] = p2_pa[i]
+        F[F_BADP + (2 * i) // 7, (2 * i) % 7] = b1
+        F[F_BADP + (2 * i + 1) // 7, (2 * i + 1) % 7] = b2
+        anyb = anyb or b1 or b2
+    return anyb
+
+
+@njit(cache=True)
+def record_command(F, counter, u, enable):
+    """The ValveCommand ``counter`` was sent with openings ``u`` (zeros unless ``enable``)."""
+    c = counter & 0xFF
+    for i in range(7):
+        F[F_U + c, i] = u[i] if enable else 0.0
+    F[F_U_KNOWN + c // 7, c % 7] = 1.0
+    old = (c + 128) & 0xFF  # half a counter cycle old: no longer identifiable
+    F[F_U_KNOWN + old // 7, old % 7] = 0.0
+
+
+@njit(cache=True)
+def frame_step(F, I, mode, stroke_m, ref_rate_mps, v_mps, force_n, cmd_echo, node_tick, enabled):
+    """One Sensors frame (its pressures kept by :func:`pressure_step`) of the stuck-encoder window
+    (``mode & ENC``: :func:`stuck_encoder_step` and the frame counter) and of the valve residual
+    (``mode & VALVES``: the command the node applied ``I[I_DELAY]`` frames before the echoed
+    ``cmd_echo``, the time since the previous frame on the node's clock ``node_tick``,
+    :func:`valve_residual_step` and the window count; then, while the window is full and the valves are
+    ``enabled``, the residual and its allowance into ``F[F_RES]`` / ``F[F_ALLOWED]`` and the persistence
+    counters, else the counters cleared). Returns the flags STUCK (a stuck candidate) and VALVE_HIT (a
+    valve's counter reached its persistence)."""
+    flags = 0
+    if mode & ENC:
+        I[I_ENC_FRAME] += 1
+        n = I[I_STUCK_N]
+        min_rate = F[F_PAR, P_MIN_RATE]
+        margin = F[F_PAR, P_END_MARGIN]
+        for i in range(7):
+            s = stroke_m[i]
+            if I[I_EQ + i] > 0 and s == F[F_ENC_LAST, i]:
+                I[I_EQ + i] += 1
+            else:
+                I[I_EQ + i] = 1
+            F[F_ENC_LAST, i] = s
+            if abs(ref_rate_mps[i]) > min_rate:
+                I[I_MOV + i] += 1
+            else:
+                I[I_MOV + i] = 0
+            at_end = s <= margin or s >= F[F_STROKE_MAX, i] - margin
+            st = I[I_EQ + i] >= n and I[I_MOV + i] >= n and not at_end
+            I[I_STUCK + i] = st
+            if st:
+                flags |= STUCK
+    if mode & VALVES:
+        W = I[I_W]
+        j = (cmd_echo - I[I_DELAY]) & 0xFF
+        known = F[F_U_KNOWN + j // 7, j % 7] != 0.0
+        dt = F[F_PAR, P_DT]
+        last = I[I_LAST_TICK]
+        I[I_LAST_TICK] = node_tick
+        if last != NO_TICK:
+            d = (node_tick - last) & 0xFFFFFFFF
+            dt = min(max(d, 1), W) * F[F_PAR, P_NODE_TICK]
+        force_rate_terms(F[F_C:F_C + N_CONST], stroke_m, v_mps, F[F_P1], F[F_P2], F[F_PRESS, Q_SUPPLY],
+                         F[F_TERMS:F_TERMS + 3])
+        k = I[I_VALVE_K]
+        jr = F_RING + 3 * (k % W)
+        jf = F_RING + 3 * W + k % (W + 1)
+        for i in range(7):
+            u = F[F_U + j, i] if known else 0.0
+            f3 = F[F_TERMS, i]
+            gp = F[F_TERMS + 1, i]
+            gn = F[F_TERMS + 2, i]
+            g = gp if u >= 0.0 else gn
+            gu = g * u
+            F[jr, i] = (f3 + gu) * dt
+            F[jr + 1, i] = max(gp, gn) * dt
+            F[jr + 2, i] = (abs(f3) + abs(gu)) * dt
+            F[jf, i] = force_n[i]
+        I[I_VALVE_K] = k + 1
+        if k >= W and enabled:  # the force window needs W + 1 samples: full from k = W on
+            newest = F_RING + 3 * W + k % (W + 1)
+            oldest = F_RING + 3 * W + (k + 1) % (W + 1)
+            res_max = F[F_PAR, P_RES_MAX]
+            rel = F[F_PAR, P_REL_ERR]
+            fast = F[F_PAR, P_FAST_RATIO]
+            n_slow = I[I_RES_TICKS]
+            n_fast = I[I_FAST_TICKS]
+            for i in range(7):
+                sp = 0.0
+                sg = 0.0
+                ss = 0.0
+                for m in range(W):
+                    sp += F[F_RING + 3 * m, i]
+                    sg += F[F_RING + 3 * m + 1, i]
+                    ss += F[F_RING + 3 * m + 2, i]
+                g_int = max(sg, 1e-9)
+                r = (F[newest, i] - F[oldest, i] - sp) / g_int
+                allowed = res_max + rel * ss / g_int
+                F[F_RES, i] = r
+                F[F_ALLOWED, i] = allowed
+                ar = abs(r)
+                vb = I[I_VBAD + i] + 1 if ar > allowed else 0
+                vf = I[I_VFAST + i] + 1 if ar > fast * allowed else 0
+                I[I_VBAD + i] = vb
+                I[I_VFAST + i] = vf
+                if vb >= n_slow or vf >= n_fast:
+                    flags |= VALVE_HIT
+        else:
+            for i in range(7):
+                I[I_VBAD + i] = 0
+                I[I_VFAST + i] = 0
+    return flags
+
+
 __all__ = ["N_CONST", "pack_models", "force_rate_terms", "valve_residual_step", "stuck_encoder_step",
-           "bad_pressures"]
+           "bad_pressures", "state_arrays", "pressure_step", "record_command", "frame_step"]

@@ -93,29 +93,19 @@ CLIP_TOP_MIN_PA = 101325.0 + 2.0e5
 
 
 _NODE_STATE = None
+_NODE_ACTIVE = None  # NodeState.ACTIVE once imported: Monitors.check's common case
+_NO_STATE = object()  # no bus state seen yet
 
 
 def _node_state_enum():
     """``io.messages.NodeState``, imported once on first use (monitors stay importable without python-can)."""
-    global _NODE_STATE
+    global _NODE_STATE, _NODE_ACTIVE
     if _NODE_STATE is None:
         from motionbridge.io.messages import NodeState
 
         _NODE_STATE = NodeState
+        _NODE_ACTIVE = NodeState.ACTIVE
     return _NODE_STATE
-
-
-def _f64(a) -> np.ndarray:
-    """``a`` as a contiguous float64 array for the compiled kernels (no copy when it already is one)."""
-    if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous:
-        return a
-    return np.ascontiguousarray(a, dtype=np.float64)
-
-
-def _b(a) -> np.ndarray:
-    if type(a) is np.ndarray and a.dtype == np.bool_:
-        return a
-    return np.ascontiguousarray(a, dtype=np.bool_)
 
 
 def pose_from_lengths(geom, lengths_m, exclude: int, x0, tol_m: float = 1e-9, max_iter: int = 12,
@@ -247,7 +237,12 @@ class MonitorEvent:
 
 
 class Monitors:
-    """All of this module's monitors for one bridge (pure logic over the bridge's readings)."""
+    """All of this module's monitors for one bridge (pure logic over the bridge's readings).
+
+    The per-frame windows and counters live in two preallocated arrays (``_F`` float64, ``_I`` int64,
+    layouts in :mod:`motionbridge._monitor_kernels`) that the compiled kernels update in place; the
+    attributes below (``_enc_eq_run``, ``_valve_bad``, ``last_residual``, ...) are numpy views of them.
+    The parameters are read once, here (:class:`MonitorParams` is frozen)."""
 
     def __init__(self, params: MonitorParams | None = None, dt_s: float = 1e-3, node_params=None) -> None:
         self.params = params or MonitorParams()
@@ -256,59 +251,83 @@ class Monitors:
         self._stuck_n = max(2, int(round(p.stuck_window_s / dt_s)))
         self._valve_n = max(2, int(round(p.valve_window_s / dt_s)))
         self._landed_n = max(2, int(round(p.landed_window_s / dt_s)))
+        from motionbridge.io.plant_node import NodeParams
+
+        self.node_params = node_params or NodeParams()
+        W = self._valve_n
+        F, I = MK.state_arrays(W)
+        self._F, self._I = F, I
+        F[MK.F_PAR, MK.P_RES_MAX] = p.valve_residual_max
+        F[MK.F_PAR, MK.P_REL_ERR] = p.valve_model_rel_error
+        F[MK.F_PAR, MK.P_FAST_RATIO] = p.valve_residual_fast_ratio
+        F[MK.F_PAR, MK.P_MIN_RATE] = p.stuck_min_rate_mps
+        F[MK.F_PAR, MK.P_END_MARGIN] = p.landed_stroke_m
+        F[MK.F_PAR, MK.P_DT] = self.dt_s
+        F[MK.F_PAR, MK.P_NODE_TICK] = self.node_params.tick_s
+        F[MK.F_PRESS, MK.Q_CLIP_TOP] = CLIP_TOP_MIN_PA
+        F[MK.F_PRESS, MK.Q_P_MIN] = p.pressure_min_pa
+        F[MK.F_PRESS, MK.Q_OVER_SUPPLY] = p.pressure_over_supply_pa
+        F[MK.F_PRESS, MK.Q_SUPPLY_MAX] = 0.0  # the highest supply reading seen (_supply_max_seen)
+        I[MK.I_STUCK_N] = self._stuck_n
+        I[MK.I_DELAY] = p.valve_delay_ticks
+        I[MK.I_RES_TICKS] = p.valve_residual_ticks
+        I[MK.I_FAST_TICKS] = p.valve_residual_fast_ticks
+        self._packed = 0  # MK.ENC: the strokes' end stops, MK.VALVES: the controller's models (first bridge seen)
         self._lost_frames = 0
         self._lost_warn_until = -1.0
-        # stuck-encoder window as run lengths (the compiled MK.stuck_encoder_step)
-        self._enc_last = np.zeros(7)
-        self._enc_eq_run = np.zeros(7, dtype=np.int64)
-        self._enc_mov_run = np.zeros(7, dtype=np.int64)
-        self._enc_stuck = np.zeros(7, dtype=np.bool_)
-        self._enc_frame = 0  # frames seen by the stuck-encoder monitor
-        self._enc_ok_frame = np.full(7, -10**9)  # frame at which a candidate was last found consistent
+        self._sensor_lost_s = p.sensor_lost_s
+        self._supply_low_gauge_pa = p.supply_low_gauge_pa
+        # stuck-encoder window as run lengths (MK.frame_step, as MK.stuck_encoder_step); the frames seen
+        # (I[I_ENC_FRAME]) and the frame at which a candidate was last found consistent
+        self._enc_last = F[MK.F_ENC_LAST]
+        self._enc_eq_run = I[MK.I_EQ:MK.I_EQ + 7]
+        self._enc_mov_run = I[MK.I_MOV:MK.I_MOV + 7]
+        self._enc_stuck = I[MK.I_STUCK:MK.I_STUCK + 7]  # 0/1
+        self._enc_ok_frame = I[MK.I_OK_FRAME:MK.I_OK_FRAME + 7]
+        self._enc_ok_frame[:] = -10**9
+        self._stroke_max_m = F[MK.F_STROKE_MAX]
         self._pressure_bad = 0
         self._supply_seen_ok = False
         self._supply_bad = 0
-        # the valve-residual window (the compiled MK.valve_residual_step): ring buffers and their fill count
-        self._valve_ring = np.zeros((self._valve_n, 3, 7))
-        self._force_ring = np.zeros((self._valve_n + 1, 7))
-        self._valve_k = 0
-        self._terms = np.zeros((3, 7))
-        self._consts = None  # packed controller models, from the first bridge seen
-        self._valve_bad = np.zeros(7, dtype=int)
-        self._valve_bad_fast = np.zeros(7, dtype=int)
+        # the valve-residual window (MK.frame_step, as MK.valve_residual_step): ring buffers and their fill
+        # count (I[I_VALVE_K]); the node tick of the previous frame (I[I_LAST_TICK], NO_TICK: none)
+        self._valve_ring = F[MK.F_RING:MK.F_RING + 3 * W].reshape(W, 3, 7)
+        self._force_ring = F[MK.F_RING + 3 * W:MK.F_RING + 4 * W + 1]
+        self._terms = F[MK.F_TERMS:MK.F_TERMS + 3]
+        self._valve_bad = I[MK.I_VBAD:MK.I_VBAD + 7]
+        self._valve_bad_fast = I[MK.I_VFAST:MK.I_VFAST + 7]
         self._was_silent = False
-        self._last_node_tick = None
+        self._step_flags = 0  # of the last MK.frame_step
+        self._valve_for = None  # the frame whose valve step _encoders already ran (with its own, one call)
         #: valves the ``valve_residual`` monitor found not following their command (filled when it fires)
         self.faulty_valves: set[int] = set()
-        self._bad_p = np.zeros((7, 2), dtype=np.bool_)
+        self._bad_p = F[MK.F_BADP:MK.F_BADP + 2].reshape(7, 2)  # 0/1
         self._bad_p_for = None  # the Sensors object _bad_p was computed for
         self._bad_p_any = False
         self._node_bad = 0
         self._enabled_ticks = 0
         self._joystick_was = None
+        self._bus_quiet = _NO_STATE  # the last bus state seen that is neither bus-off nor error-passive
         self.untrusted_encoders: set[int] = set()
         self.untrusted_pressures: set[tuple[int, int]] = set()  # (cylinder, chamber 1|2), latched by the fault
-        self._p_good = None
+        self._p_good = None  # the last frame with no pressure reading replaced
         self._p_est: dict = {}
         self.silent = False
-        self._supply_max_seen = 0.0
         self._bound_set = False
         self._last_strokes = None
-        from motionbridge.io.plant_node import NodeParams
-
-        self.node_params = node_params or NodeParams()
         self._landed_hist: deque = deque(maxlen=self._landed_n)
         self._landed_m = None  # the node descent's landed strokes (prepare())
-        self.last_residual = np.zeros(7)
-        self.last_residual_allowed = np.full(7, self.params.valve_residual_max)
+        #: the valve monitor's last residual and allowance (while its window is full and the valves are
+        #: enabled), per cylinder; views updated in place
+        self.last_residual = F[MK.F_RES]
+        self.last_residual_allowed = F[MK.F_ALLOWED]
+        self.last_residual_allowed[:] = self.params.valve_residual_max
         self._zeros7 = np.zeros(7)
         self.last_stuck_mismatch_m = None  # of the last stuck-encoder candidate checked
-        self._r_scratch = np.zeros(7)
         # the commands sent, by their rolling counter: the residual predicts with the one the node
         # reports it applied (SN_CmdEcho), whatever the bus delay (a process bus adds milliseconds)
-        self._u_by_counter = np.zeros((256, 7))
-        self._u_known = np.zeros(256, dtype=bool)
-        self._allowed_scratch = np.zeros(7)
+        self._u_by_counter = F[MK.F_U:MK.F_U + 256]
+        self._u_known = F[MK.F_U_KNOWN:MK.F_U_KNOWN + 37].reshape(-1)[:256]  # 0/1
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any], dt_s: float) -> "Monitors":
@@ -317,32 +336,54 @@ class Monitors:
         node = NodeParams.from_config(cfg) if "can" in cfg else None
         return cls(MonitorParams.from_config(cfg), dt_s, node)
 
+    @property
+    def _supply_max_seen(self) -> float:
+        return float(self._F[MK.F_PRESS, MK.Q_SUPPLY_MAX])
+
     # ------------------------------------------------------------------ the tick
     def check(self, bridge, t_s: float, ss) -> list[MonitorEvent]:
-        """Run every monitor on this tick's readings (``ss``: the port's SensorSet); returns the faults."""
+        """Run every monitor on this tick's readings (``ss``: the port's SensorSet); returns the faults.
+
+        Each monitor's common case (nothing lost, the bus active, the node active, plausible readings,
+        no window full of anomalies) is decided inline from scalars; its method runs only when the case
+        may give a warning or an event (the same decisions, in the same order)."""
         ev: list[MonitorEvent] = []
         sup = bridge.supervisor
-        p = self.params
-        self._sensor_stream(bridge, t_s, ss, ev)
-        self._bus_state(bridge, ev)
-        self._joystick(bridge)
+        if ss.lost_sensor_frames > self._lost_frames or self._lost_warn_until >= 0.0 \
+                or ss.age_s > self._sensor_lost_s:
+            self._sensor_stream(bridge, t_s, ss, ev)
+        state = getattr(bridge.port.bus, "state", None)
+        if state is not self._bus_quiet:
+            self._bus_state(state, ev)
+        connected = getattr(bridge.pilot, "connected", None)
+        if connected is not None:
+            self._joystick(bridge, connected)
         s = ss.sensors
         fresh = s is not None and not ss.stale
         if not fresh:
-            self._valve_k = 0
-            self._enc_eq_run[:] = 0
-            self._enc_mov_run[:] = 0
-            self._last_node_tick = None
+            self._frames_interrupted()
         # the frame-based monitors count FRAMES: a tick without a new one (a lost frame held, or frames
         # bunched by a process bus) is not a second reading of the same frame
-        if fresh and ss.new:
-            self._last_strokes = np.asarray(s.stroke_m, dtype=float)
-            self._node_state(bridge, s, ev)
-            self._pressures(s, ev)
-            self._supply(sup, s, ev)
+        elif ss.new:
+            self._last_strokes = s.stroke_m  # as float when used (node_descent_bound_s)
+            if s.node_state is _NODE_ACTIVE:  # neither TIMEOUT nor ESTOP
+                self._node_bad = 0
+            else:
+                self._node_state(bridge, s, ev)
+            if s is not self._bad_p_for:
+                self._bad_pressures_now(s)
+            if self._bad_p_any:
+                self._pressures(s, ev)
+            else:
+                self._pressure_bad = 0
+            if s.p_supply_pa - 101325.0 >= self._supply_low_gauge_pa:
+                self._supply_seen_ok = True
+                self._supply_bad = 0
+            elif self._supply_seen_ok:
+                self._supply(sup, s, ev)
             out = bridge._last_out
             if out is not None:
-                self._encoders(bridge, s, out, ev)
+                self._encoders(bridge, s, out, ev, MK.ENC | MK.VALVES)  # one compiled call: both windows
                 self._valves(bridge, s, out, ev)
         if sup.open_loop:
             if not fresh or ss.new:
@@ -350,11 +391,20 @@ class Monitors:
         elif sup.rehome_pending and fresh and bridge._last_out is not None and bridge._last_out.fk_ok \
                 and not self.untrusted_encoders:
             sup.rehome(bridge.servo.pose_meas)
-        if bridge._last_sup is not None and bridge._last_sup.valves_enabled and not self.silent:
+        ls = bridge._last_sup
+        if ls is not None and ls.valves_enabled and not self.silent:
             self._enabled_ticks += 1
         else:
             self._enabled_ticks = 0
         return ev
+
+    def _frames_interrupted(self) -> None:
+        """No fresh frame this tick: the frame windows start afresh with the next one."""
+        I = self._I
+        I[MK.I_VALVE_K] = 0
+        self._enc_eq_run[:] = 0
+        self._enc_mov_run[:] = 0
+        I[MK.I_LAST_TICK] = MK.NO_TICK
 
     def valve_override(self, bridge, ss, u: np.ndarray, enable: bool) -> tuple[np.ndarray, bool]:
         """The commands to send: the servo's while its feedback is fresh. Without feedback (the descent
@@ -364,32 +414,33 @@ class Monitors:
         descent on its own encoders (:class:`~motionbridge.io.plant_node.LocalDescent`); the bridge
         never drives on stale feedback and never sends blind openings."""
         sup = bridge.supervisor
-        if sup.open_loop and not self._bound_set:
-            self._bound_set = True
-            sup.bound_open_loop(bridge.t_s + self.node_descent_bound_s(bridge))
-        elif not sup.open_loop:
+        open_loop = sup.open_loop
+        if open_loop:
+            if not self._bound_set:
+                self._bound_set = True
+                sup.bound_open_loop(bridge.t_s + self.node_descent_bound_s(bridge))
+        elif self._bound_set:
             self._bound_set = False
-        self.silent = bool(sup.open_loop or (enable and (sup.rehome_pending or ss.stale)))
-        if self._was_silent and not self.silent:
+        silent = self.silent = bool(open_loop or (enable and (sup.rehome_pending or ss.stale)))
+        if silent:
+            self._was_silent = True
+            return np.zeros(7), False
+        if self._was_silent:
             # the bridge commands again: the residual's window starts afresh (it held the silent ticks)
-            self._valve_k = 0
+            self._was_silent = False
+            self._I[MK.I_VALVE_K] = 0
             self._valve_bad[:] = 0
             self._valve_bad_fast[:] = 0
-        self._was_silent = self.silent
-        if self.silent:
-            u, enable = np.zeros(7), False
         return u, enable
 
     def command_sent(self, counter: int, u, enable: bool) -> None:
         """The runtime's report of the ValveCommand just sent (its counter, the openings, mode)."""
-        c = int(counter) & 0xFF
-        self._u_by_counter[c] = u if enable else 0.0
-        self._u_known[c] = True
-        self._u_known[(c + 128) & 0xFF] = False  # half a counter cycle old: no longer identifiable
+        MK.record_command(self._F, counter, u, enable)
 
     def _applied_command(self, s) -> np.ndarray:
         """The openings the valves now follow: the command the node applied ``valve_delay_ticks`` frames
-        before the one it echoes in this Sensors frame (the tube and the spool), zeros if not known."""
+        before the one it echoes in this Sensors frame (the tube and the spool), zeros if not known
+        (:func:`MK.frame_step` does the same for the residual)."""
         j = (int(s.cmd_echo) - self.params.valve_delay_ticks) & 0xFF
         return self._u_by_counter[j] if self._u_known[j] else self._zeros7
 
@@ -414,7 +465,7 @@ class Monitors:
         if self._landed_m is None:
             self.prepare(bridge)
         d = LocalDescent(self._landed_m, np_, np.ones(7), np.ones(7))
-        d.start(0.0, self._last_strokes, np.zeros(7), np.full(7, 1e5), np.full(7, 1e5))
+        d.start(0.0, np.asarray(self._last_strokes, dtype=float), np.zeros(7), np.full(7, 1e5), np.full(7, 1e5))
         t = np_.command_timeout_s + np_.timeout_hold_s + d._plan.duration_s + 1.0 + p.landed_window_s
         return float(min(t, p.open_loop_max_s))
 
@@ -427,39 +478,36 @@ class Monitors:
         that gives the cylinder its reference force (the force distribution's F, eq 70) with the other
         chamber's reading, low-passed with ``pressure_estimate_tau_s`` from the last good reading (the
         replacement must not jump)."""
+        if s is not self._bad_p_for:  # = self._bad_pressures_now(s), inline: the first to see a new frame
+            self._bad_p_any = MK.pressure_step(s.p1_pa, s.p2_pa, s.p1_clipped, s.p2_clipped, s.p_supply_pa, self._F)
+            self._bad_p_for = s
+        if not (self._bad_p_any or self.untrusted_pressures or self.untrusted_encoders):
+            self._p_good = s  # the frame's own arrays: a new frame brings new arrays
+            if self._p_est:
+                self._p_est.clear()
+            return s.stroke_m, s.p1_pa, s.p2_pa
         stroke, p1, p2 = s.stroke_m, s.p1_pa, s.p2_pa
-        bad = self._bad_pressures_now(s)
         chambers = self.untrusted_pressures
         if self._bad_p_any:
-            chambers = chambers | {(int(i), int(c) + 1) for i, c in zip(*np.nonzero(bad))}
+            chambers = chambers | {(int(i), int(c) + 1) for i, c in zip(*np.nonzero(self._bad_p))}
         if chambers:
             p1, p2 = self._estimate_pressures(bridge, np.asarray(p1, dtype=float), np.asarray(p2, dtype=float),
                                               s, chambers)
         else:
-            self._p_good = (p1, p2)  # the frame's own arrays: a new frame brings new arrays
+            self._p_good = s
             if self._p_est:
                 self._p_est.clear()
         if self.untrusted_encoders:
             stroke = self._estimate_strokes(bridge, np.asarray(stroke, dtype=float))
         return stroke, p1, p2
 
-    def _supply_ref(self, s) -> float:
-        """The highest supply reading seen: a chamber keeps its air when the supply falls, so a chamber
-        above the PRESENT supply reading is not implausible (the supply-falls scenario)."""
-        self._supply_max_seen = max(self._supply_max_seen, float(s.p_supply_pa))
-        return self._supply_max_seen
-
     def _bad_pressures_now(self, s) -> np.ndarray:
-        """(7, 2) bool: this frame's implausible chamber readings (the ``pressure_sensor`` criteria): a
+        """(7, 2) 0/1: this frame's implausible chamber readings (the ``pressure_sensor`` criteria): a
         reading clipped at the TOP of the span (``CLIP_TOP_MIN_PA``; at its bottom, 0 bar gauge, a vented
-        chamber reads the same), below ``pressure_min_pa``, or above the highest supply seen plus
-        ``pressure_over_supply_pa``. Compiled (:func:`MK.bad_pressures`), once per Sensors frame."""
-        if s is self._bad_p_for:
-            return self._bad_p
-        p = self.params
-        hi = self._supply_ref(s) + p.pressure_over_supply_pa
-        self._bad_p_any = bool(MK.bad_pressures(_f64(s.p1_pa), _f64(s.p2_pa), _b(s.p1_clipped), _b(s.p2_clipped),
-                                                CLIP_TOP_MIN_PA, p.pressure_min_pa, hi, self._bad_p))
+        chamber reads the same), below ``pressure_min_pa``, or above the highest supply seen (a chamber
+        keeps its air when the supply falls, the supply-falls scenario) plus ``pressure_over_supply_pa``.
+        Compiled (:func:`MK.pressure_step`, which keeps the highest supply), once per Sensors frame."""
+        self._bad_p_any = MK.pressure_step(s.p1_pa, s.p2_pa, s.p1_clipped, s.p2_clipped, s.p_supply_pa, self._F)
         self._bad_p_for = s
         return self._bad_p
 
@@ -485,9 +533,10 @@ class Monitors:
         for (i, ch), val in self._p_est.items():
             if (i, ch) in chambers:
                 (p1 if ch == 1 else p2)[i] = val
+        good = self._p_good  # the last frame with no reading replaced
         for i, ch in chambers:
-            if (i, ch) not in self._p_est and self._p_good is not None:
-                (p1 if ch == 1 else p2)[i] = self._p_good[ch - 1][i]
+            if (i, ch) not in self._p_est and good is not None:
+                (p1 if ch == 1 else p2)[i] = (good.p1_pa if ch == 1 else good.p2_pa)[i]
         stroke = np.asarray(s.stroke_m, dtype=float)
         v = np.asarray(out.control.state.v_hat_mps, dtype=float)
         frs = [_force_rate_at_supply(m, stroke[sl], v[sl], p1[sl], p2[sl], float(s.p_supply_pa)) for m, sl in
@@ -526,6 +575,7 @@ class Monitors:
         return out
 
     # ------------------------------------------------------------------ monitors
+    # (check decides each one's common case inline; these run when it may warn or fire)
     def _sensor_stream(self, bridge, t_s, ss, ev) -> None:
         p = self.params
         if ss.lost_sensor_frames > self._lost_frames:
@@ -540,18 +590,18 @@ class Monitors:
             age = "never" if ss.sensors is None else f"{ss.age_s * 1e3:.0f} ms"
             ev.append(MonitorEvent("sensors_lost", f"no valid sensor frame for {age} (> {p.sensor_lost_s * 1e3:.0f} ms)", True))
 
-    def _bus_state(self, bridge, ev) -> None:
-        state = getattr(bridge.port.bus, "state", None)
+    def _bus_state(self, state, ev) -> None:
+        """``state``: the bridge's ``bus.state`` this tick (a BusState, or None without one)."""
         name = getattr(state, "name", None)
         if name == "ERROR":
             ev.append(MonitorEvent("can_bus_off", "the bridge's CAN controller is bus-off", True))
         elif name == "PASSIVE":
             ev.append(MonitorEvent("can_error_passive", "the bridge's CAN controller is error-passive"))
+        else:
+            self._bus_quiet = state  # the same state object next tick: nothing to do
 
-    def _joystick(self, bridge) -> None:
-        connected = getattr(bridge.pilot, "connected", None)
-        if connected is None:
-            return
+    def _joystick(self, bridge, connected) -> None:
+        """``connected``: the pilot input's (not None)."""
         if self._joystick_was and not connected:
             bridge.supervisor.warn("joystick_lost", "joystick disconnected: controls centred (virtual stick)")
         elif connected and not self._joystick_was:
@@ -569,19 +619,21 @@ class Monitors:
             self._node_bad = 0
 
     def _pressures(self, s, ev) -> None:
+        """This frame has an implausible reading (``_bad_p_any``): count it, fire after
+        ``pressure_bad_ticks`` frames in a row (check resets the count on a plausible frame)."""
         p = self.params
-        b2 = self._bad_pressures_now(s)
-        if self._bad_p_any:
-            p1, p2 = np.asarray(s.p1_pa), np.asarray(s.p2_pa)
-            bad = b2.any(axis=1)
-            self._pressure_bad += 1
-            if self._pressure_bad >= p.pressure_bad_ticks:
-                i = int(np.flatnonzero(bad)[0])
-                self.untrusted_pressures.update((int(j), int(c) + 1) for j, c in zip(*np.nonzero(b2)))
-                ev.append(MonitorEvent("pressure_sensor", f"cylinder {i}: p1 {p1[i] / 1e5:.2f} bar, p2 {p2[i] / 1e5:.2f} bar "
-                                       f"(supply {s.p_supply_pa / 1e5:.2f} bar, absolute) out of range or clipped"))
-        else:
+        b2 = self._bad_pressures_now(s) if s is not self._bad_p_for else self._bad_p
+        if not self._bad_p_any:
             self._pressure_bad = 0
+            return
+        p1, p2 = np.asarray(s.p1_pa), np.asarray(s.p2_pa)
+        bad = b2.any(axis=1)
+        self._pressure_bad += 1
+        if self._pressure_bad >= p.pressure_bad_ticks:
+            i = int(np.flatnonzero(bad)[0])
+            self.untrusted_pressures.update((int(j), int(c) + 1) for j, c in zip(*np.nonzero(b2)))
+            ev.append(MonitorEvent("pressure_sensor", f"cylinder {i}: p1 {p1[i] / 1e5:.2f} bar, p2 {p2[i] / 1e5:.2f} bar "
+                                   f"(supply {s.p_supply_pa / 1e5:.2f} bar, absolute) out of range or clipped"))
 
     def _supply(self, sup, s, ev) -> None:
         p = self.params
@@ -596,83 +648,92 @@ class Monitors:
         if self._supply_bad >= p.supply_low_ticks:
             ev.append(MonitorEvent("supply_low", f"supply {gauge / 1e5:.2f} bar gauge below {p.supply_low_gauge_pa / 1e5:.2f} bar"))
 
-    def _stroke_max(self, bridge) -> np.ndarray:
-        if getattr(self, "_stroke_max_m", None) is None:
-            self._stroke_max_m = np.ascontiguousarray(bridge.geom.stroke_m, dtype=np.float64)
-        return self._stroke_max_m
+    def _frame_step(self, bridge, s, out, mode: int) -> int:
+        """One compiled call (:func:`MK.frame_step`) for this frame's windows: ``MK.ENC`` the stuck-encoder
+        window, ``MK.VALVES`` the valve residual's (``MK.ENC | MK.VALVES``: both, what check does). The
+        controller's models and the end stops are packed from the first bridge seen."""
+        if mode & ~self._packed:
+            self._pack(bridge, mode)
+        if mode & MK.VALVES:
+            if s is not self._bad_p_for:  # the frame's pressures, kept by MK.pressure_step
+                self._bad_pressures_now(s)
+            ctl = out.control
+            ls = bridge._last_sup
+            flags = MK.frame_step(self._F, self._I, mode, s.stroke_m, out.references.length_d1, ctl.state.v_hat_mps,
+                                  ctl.force_n, s.cmd_echo, s.node_tick, ls is not None and ls.valves_enabled)
+            self._valve_for = s if mode & MK.ENC else None
+        else:
+            st = s.stroke_m
+            flags = MK.frame_step(self._F, self._I, mode, st, out.references.length_d1, st, st, 0, 0, False)
+        self._step_flags = flags
+        return flags
 
-    def _encoders(self, bridge, s, out, ev) -> None:
+    def _pack(self, bridge, mode: int) -> None:
+        if mode & MK.ENC and not self._packed & MK.ENC:
+            self._stroke_max_m[:] = np.asarray(bridge.geom.stroke_m, dtype=np.float64)
+            self._packed |= MK.ENC
+        if mode & MK.VALVES and not self._packed & MK.VALVES:
+            ctl = bridge.servo.controller
+            self._F[MK.F_C:MK.F_C + MK.N_CONST] = MK.pack_models(ctl.outer, ctl.middle)
+            self._packed |= MK.VALVES
+
+    def _encoders(self, bridge, s, out, ev, mode: int = MK.ENC) -> None:
+        """The ``encoder_stuck`` window for this frame (``mode``: check runs the valve window in the same
+        compiled call, :meth:`_frame_step`), then the candidates' model-based confirmation."""
+        if not self._frame_step(bridge, s, out, mode) & MK.STUCK:
+            return
         p = self.params
         stuck = self._enc_stuck
-        self._enc_frame += 1
-        any_stuck = MK.stuck_encoder_step(_f64(s.stroke_m), _f64(out.references.length_d1), self._enc_last,
-                                          self._enc_eq_run, self._enc_mov_run, self._stuck_n, p.stuck_min_rate_mps,
-                                          self._stroke_max(bridge), p.landed_stroke_m, stuck)
-        if any_stuck:
-            # model-based confirmation: the pose of the OTHER six lengths predicts this cylinder's length.
-            # A cylinder held by stiction or the tube delay really did not move: consistent, no fault
-            # (the full-aft pull of the latency test holds one for ~20 ms); a stuck encoder on a moving
-            # cylinder reads a length the platform no longer has
-            # (one six-length pose a frame at most, ~0.25 ms: candidates wait their turn; one found
-            # consistent is checked again only after another window, as the reading stays frozen)
-            lengths = np.asarray(s.stroke_m, dtype=float) + bridge.geom.retracted_length_m
-            checked = False
-            for j in np.flatnonzero(stuck):
-                due = self._enc_frame - self._enc_ok_frame[j] >= self._stuck_n
-                if checked or not due:
-                    stuck[j] = False
-                    continue
-                checked = True
-                fk = pose_from_lengths(bridge.geom, lengths, int(j), bridge.servo.pose_meas)
-                self.last_stuck_mismatch_m = None if fk is None else float(abs(fk[1][j] - lengths[j]))
-                if fk is not None and self.last_stuck_mismatch_m <= p.stuck_consistency_m:
-                    stuck[j] = False
-                    self._enc_ok_frame[j] = self._enc_frame
-            if not stuck.any():
-                return
-            i = int(np.flatnonzero(stuck)[0])
-            self.untrusted_encoders.update(int(j) for j in np.flatnonzero(stuck))
-            # one bad encoder of seven: the other six still give the pose (closed loop); more: open loop
-            ev.append(MonitorEvent("encoder_stuck", f"cylinder {i}: encoder reads {self._enc_last[i] * 1e3:.2f} mm for "
-                                   f"{self._stuck_n} ms while its reference moves > {p.stuck_min_rate_mps * 1e3:.0f} mm/s",
-                                   len(self.untrusted_encoders) > 1))
+        # model-based confirmation: the pose of the OTHER six lengths predicts this cylinder's length.
+        # A cylinder held by stiction or the tube delay really did not move: consistent, no fault
+        # (the full-aft pull of the latency test holds one for ~20 ms); a stuck encoder on a moving
+        # cylinder reads a length the platform no longer has
+        # (one six-length pose a frame at most, ~0.25 ms: candidates wait their turn; one found
+        # consistent is checked again only after another window, as the reading stays frozen)
+        lengths = np.asarray(s.stroke_m, dtype=float) + bridge.geom.retracted_length_m
+        enc_frame = int(self._I[MK.I_ENC_FRAME])
+        checked = False
+        for j in np.flatnonzero(stuck):
+            due = enc_frame - self._enc_ok_frame[j] >= self._stuck_n
+            if checked or not due:
+                stuck[j] = False
+                continue
+            checked = True
+            fk = pose_from_lengths(bridge.geom, lengths, int(j), bridge.servo.pose_meas)
+            self.last_stuck_mismatch_m = None if fk is None else float(abs(fk[1][j] - lengths[j]))
+            if fk is not None and self.last_stuck_mismatch_m <= p.stuck_consistency_m:
+                stuck[j] = False
+                self._enc_ok_frame[j] = enc_frame
+        if not stuck.any():
+            return
+        i = int(np.flatnonzero(stuck)[0])
+        self.untrusted_encoders.update(int(j) for j in np.flatnonzero(stuck))
+        # one bad encoder of seven: the other six still give the pose (closed loop); more: open loop
+        ev.append(MonitorEvent("encoder_stuck", f"cylinder {i}: encoder reads {self._enc_last[i] * 1e3:.2f} mm for "
+                               f"{self._stuck_n} ms while its reference moves > {p.stuck_min_rate_mps * 1e3:.0f} mm/s",
+                               len(self.untrusted_encoders) > 1))
 
     def _valves(self, bridge, s, out, ev) -> None:
-        """The force-rate residual (see the module docstring), compiled: :func:`MK.valve_residual_step`
-        evaluates ``_force_rate_at_supply`` for the seven cylinders and keeps the window's sums."""
-        p = self.params
-        if self._consts is None:
-            ctl = bridge.servo.controller
-            self._consts = MK.pack_models(ctl.outer, ctl.middle)
-        u = self._applied_command(s)  # the command the valve now follows (echoed by the node, delayed)
-        # the time this frame covers, on the node's clock (one tick unless frames were lost or bunched)
-        dt = self.dt_s
-        last, self._last_node_tick = self._last_node_tick, int(s.node_tick)
-        if last is not None:
-            dt = min(max((int(s.node_tick) - last) & 0xFFFFFFFF, 1), self._valve_n) * self.node_params.tick_s
-        full = MK.valve_residual_step(self._consts, _f64(s.stroke_m), _f64(out.control.state.v_hat_mps),
-                                      _f64(s.p1_pa), _f64(s.p2_pa), float(s.p_supply_pa), _f64(u),
-                                      _f64(out.control.force_n), self._valve_ring, self._force_ring, self._valve_k,
-                                      dt, p.valve_residual_max, p.valve_model_rel_error, self._terms,
-                                      self._r_scratch, self._allowed_scratch)
-        self._valve_k += 1
-        if not full or not bridge._last_sup.valves_enabled:
-            self._valve_bad[:] = 0
-            self._valve_bad_fast[:] = 0
+        """The force-rate residual (see the module docstring), compiled: :func:`MK.frame_step` evaluates
+        ``_force_rate_at_supply`` for the seven cylinders, keeps the window's sums and the persistence
+        counters (``_valve_bad``: beyond the allowance, ``_valve_bad_fast``: beyond
+        ``valve_residual_fast_ratio`` times it, a valve jammed open: a shorter persistence); the
+        residual and its allowance in :attr:`last_residual` / :attr:`last_residual_allowed`. Run with
+        the stuck-encoder window by check (:meth:`_encoders`), on its own otherwise."""
+        if self._valve_for is s:
+            self._valve_for = None
+            flags = self._step_flags
+        else:
+            flags = self._frame_step(bridge, s, out, MK.VALVES)
+        if not flags & MK.VALVE_HIT:
             return
-        r, allowed = self._r_scratch.copy(), self._allowed_scratch.copy()
-        self.last_residual = r
-        self.last_residual_allowed = allowed
-        bad = np.abs(r) > allowed
-        self._valve_bad = np.where(bad, self._valve_bad + 1, 0)
-        # far beyond the allowance (a valve jammed open: residual ~1.9 against ~0.8): a shorter persistence
-        self._valve_bad_fast = np.where(np.abs(r) > p.valve_residual_fast_ratio * allowed, self._valve_bad_fast + 1, 0)
+        p = self.params
+        r, allowed = self.last_residual, self.last_residual_allowed
         hit = (self._valve_bad >= p.valve_residual_ticks) | (self._valve_bad_fast >= p.valve_residual_fast_ticks)
-        if hit.any():
-            i = int(np.flatnonzero(hit)[0])
-            self.faulty_valves.update(int(j) for j in np.flatnonzero(hit))
-            ev.append(MonitorEvent("valve_residual", f"valve {i} not following its command: force-rate residual "
-                                   f"{r[i]:+.2f} of full opening (allowed {allowed[i]:.2f}) for {self._valve_bad[i]} ms"))
+        i = int(np.flatnonzero(hit)[0])
+        self.faulty_valves.update(int(j) for j in np.flatnonzero(hit))
+        ev.append(MonitorEvent("valve_residual", f"valve {i} not following its command: force-rate residual "
+                               f"{r[i]:+.2f} of full opening (allowed {allowed[i]:.2f}) for {self._valve_bad[i]} ms"))
 
     def _landing(self, bridge, t_s, s) -> None:
         p = self.params

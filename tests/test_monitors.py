@@ -409,16 +409,18 @@ def test_a_held_frame_is_not_a_new_reading():
     calls = []
     for name in ("_encoders", "_valves"):
         setattr(m, name, lambda *a, _n=name: calls.append(_n))
-    pressures = []
-    m._pressures = lambda s, ev: pressures.append(s)
-    s = _sensors()
+    low = np.full(7, 4e5)
+    low[2] = 1e4  # implausible: the pressure monitor counts its frames (pressure_bad_ticks = 3 in a row)
+    s = _sensors(p1_pa=low)
     m.check(b, 0.0, _ss(sensors=s, new=True))
-    assert calls == ["_encoders", "_valves"] and len(pressures) == 1
+    assert calls == ["_encoders", "_valves"] and m._pressure_bad == 1
     for k in range(1, 30):
-        m.check(b, k * 1e-3, _ss(sensors=s, new=False))
-    assert calls == ["_encoders", "_valves"] and len(pressures) == 1
-    m.check(b, 0.031, _ss(sensors=_sensors(), new=True))
-    assert calls == ["_encoders", "_valves"] * 2 and len(pressures) == 2
+        assert m.check(b, k * 1e-3, _ss(sensors=s, new=False)) == []
+    assert calls == ["_encoders", "_valves"] and m._pressure_bad == 1
+    m.check(b, 0.031, _ss(sensors=_sensors(p1_pa=low.copy()), new=True))
+    assert calls == ["_encoders", "_valves"] * 2 and m._pressure_bad == 2
+    m.check(b, 0.032, _ss(sensors=_sensors(), new=True))  # a plausible frame resets the count
+    assert calls == ["_encoders", "_valves"] * 3 and m._pressure_bad == 0
 
 
 def test_a_cylinder_held_still_is_not_a_stuck_encoder():
