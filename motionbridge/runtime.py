@@ -359,7 +359,7 @@ class Bridge:
             self._stale_ticks = 0
         s = self._sensors
         supply_gauge = None if s is None else s.p_supply_pa - 101325.0
-        sup = self.supervisor.step(t, (ref.x, ref.x_d1, ref.x_d2, ref.x_d3), faded_out, supply_gauge,
+        sup = self.supervisor.step(t, ref, faded_out, supply_gauge,
                                    sensors_ok=s is not None and not ss.stale)
         if self.params.extra_reference_delay_ticks:
             self._ref_delay.append(sup)

@@ -45,6 +45,7 @@ from enum import Enum
 import numpy as np
 
 from motionbridge.config import check_range
+from motionbridge.cueing.mca import PoseReference
 from motionbridge.platform.geometry import PlatformGeometry
 from motionbridge.platform.kinematics import cylinder_references
 from motionbridge.platform.trajectory import Hermite7, plan_stop_then_move
@@ -170,17 +171,6 @@ class SupervisorOutput:
     valves_enabled: bool
     motion_target: float  # 1 while motion should be faded in, else 0
     use_cueing: bool  # True when x.. is the cueing's output
-
-
-def _frozen_f64(a) -> bool:
-    """A float64 ndarray that cannot be written through (nor through its base): safe to share."""
-    return type(a) is np.ndarray and a.dtype == np.float64 and not a.flags.writeable and \
-        (a.base is None or (type(a.base) is np.ndarray and not a.base.flags.writeable))
-
-
-def _own(a: np.ndarray) -> np.ndarray:
-    """``a`` itself if nobody can change it, else a copy."""
-    return a if _frozen_f64(a) else a.copy()
 
 
 class Supervisor:
@@ -413,6 +403,9 @@ class Supervisor:
     # ------------------------------------------------------------------ the tick
     def step(self, t_s: float, cueing_ref=None, cueing_faded_out: bool = True,
              supply_gauge_pa: float | None = None, sensors_ok: bool = True) -> SupervisorOutput:
+        """One tick: the transitions due at ``t_s``, then the reference the controllers follow.
+        ``cueing_ref``: the cueing's :class:`PoseReference`, or any four (6,) arrays (pose and its
+        first three derivatives)."""
         p = self.params
         st = self.state
         if self.open_loop and self._open_loop_until is not None and t_s >= self._open_loop_until:
@@ -454,8 +447,13 @@ class Supervisor:
             self.log.append(Transition(t_s, "estop", "estop", "e-stop descent complete; reset to continue"))
         st = self.state
         use_cueing = st is State.ENGAGED or (st is State.PARKING and self._pending == "park")
+        shared = False
         if use_cueing and cueing_ref is not None:
-            ref = tuple(a if _frozen_f64(a) else np.asarray(a, dtype=float) for a in cueing_ref)
+            if type(cueing_ref) is PoseReference:  # its rows are read-only and its own: shared as they are
+                ref = (cueing_ref.x, cueing_ref.x_d1, cueing_ref.x_d2, cueing_ref.x_d3)
+                shared = True
+            else:
+                ref = tuple(np.asarray(a, dtype=float) for a in cueing_ref)
         elif self._move is not None:
             ref = self._move.sample(t_s)
         else:
@@ -463,12 +461,13 @@ class Supervisor:
         self._ref = ref
         enabled = st not in (State.OFF, State.PRESSURISING)
         target = 1.0 if st is State.ENGAGED else 0.0
-        # = SupervisorOutput(st, copies of ref..., ...), every tick: an array nobody can change (the
-        # cueing's read-only reference rows) is not copied; the frozen dataclass filled directly
+        # = SupervisorOutput(st, copies of ref..., ...), every tick: a PoseReference's rows (read-only,
+        # nobody can change them) are not copied; the frozen dataclass filled directly
+        if not shared:
+            ref = (ref[0].copy(), ref[1].copy(), ref[2].copy(), ref[3].copy())
         out = object.__new__(SupervisorOutput)
-        out.__dict__.update(state=st, x=_own(ref[0]), x_d1=_own(ref[1]), x_d2=_own(ref[2]), x_d3=_own(ref[3]),
-                            valves_enabled=enabled, motion_target=target,
-                            use_cueing=use_cueing and cueing_ref is not None)
+        out.__dict__.update(state=st, x=ref[0], x_d1=ref[1], x_d2=ref[2], x_d3=ref[3], valves_enabled=enabled,
+                            motion_target=target, use_cueing=use_cueing and cueing_ref is not None)
         return out
 
     # ------------------------------------------------------------------ views
