@@ -287,3 +287,28 @@ def test_the_bridge_port_objects_are_complete_dataclasses():
     finally:
         port.close()
         other.shutdown()
+
+
+def test_checked_messages_own_their_arrays_across_frames():
+    """The checker decodes into its own buffers where no message keeps them: every accepted message's
+    arrays stay as decoded after later frames, and a ValveCommand is exactly codec.decode_checked's."""
+    rng = np.random.default_rng(11)
+    accept = ("ValveCommand", "Sensors", "EStop", "BridgeHeartbeat", "NodeHeartbeat")
+    chk = FrameChecker(FAST, accept)
+    kept = []
+    for k, (fid, data, fd, ext) in enumerate(_stream(rng, 3000)):
+        a = chk.check(fid, data, k * 1e-3, is_fd=fd, is_extended=ext)
+        if a is not None:
+            m = a.message
+            arrays = {f.name: getattr(m, f.name) for f in dataclasses.fields(m)
+                      if isinstance(getattr(m, f.name), np.ndarray)}
+            kept.append((m, {n: v.copy() for n, v in arrays.items()}))
+            if isinstance(m, ValveCommand):
+                st, raws, num, flags = FAST.decode_fast(fid, data)
+                ref = FAST.decode_checked(FAST.vc, raws, num, flags)
+                _same_message(m, ref)
+                assert not m.u.flags.writeable
+    assert sum(isinstance(m, Sensors) for m, _ in kept) > 50 and sum(isinstance(m, ValveCommand) for m, _ in kept) > 50
+    for m, arrays in kept:
+        for n, v in arrays.items():
+            assert getattr(m, n).tobytes() == v.tobytes(), n

@@ -260,3 +260,72 @@ def test_ideal_turns_every_effect_off_and_reset_is_at_rest_in_equilibrium():
     dx, _ = K.rhs_eval(p.state_vector(), np.zeros(7), pk.P, pk.G, pk.base_B_m, pk.top_C_m, np.ones(7))
     assert np.abs(dx[K.IX_VEL:K.IX_VEL + 3]).max() < 1e-9 * G0_MPS2 * 1e3
     assert np.abs(dx[K.IX_OMEGA:K.IX_OMEGA + 3]).max() < 1e-9 * 1e3
+
+
+def _reference_step(p: Plant, u, tick_s: float, noise15: np.ndarray):
+    """Plant.step as it was before the double buffers and the fused kernel: copies of the state, rk4_tick,
+    then read_sensors with one standard_normal(15) * sigma: (state after, aux, readings' arrays)."""
+    n = int(round(tick_s / p.substep_s))
+    x, play, hist, tgt = p._x.copy(), p._u_play.copy(), p._u_hist.copy(), p._target_now.copy()
+    sat = np.empty(7, dtype=bool)
+    aux = np.empty((7, K.N_AUX))
+    pk = p.packed
+    ok = K.rk4_tick(x, np.asarray(u, dtype=float), play, p._hyst_width, sat, hist, p._delay_steps, n, p.substep_s,
+                    pk.P, pk.G, pk.base_B_m, pk.top_C_m, tgt, aux, p.isolation_target)
+    assert ok == K.RK4_OK
+    sn = p.params.sensors
+    s, p1, p2, fl = np.empty(7), np.empty(7), np.empty(7), np.empty(15, dtype=bool)
+    ps = K.read_sensors(x, aux, p._s_home, p._s_home_reading, sn.encoder_resolution_m, sn.quantise,
+                        noise15 * p._sigma_p, p._p_lo, p._p_hi, p._p_low, s, p1, p2, fl)
+    return x, aux, play, hist, tgt, (s, p1, p2, ps, fl, sat)
+
+
+def test_step_is_bit_identical_to_copies_rk4_tick_and_read_sensors():
+    """The double-buffered, fused step (K.plant_tick, noise drawn in blocks) = the plain sequence, bit for
+    bit, over more reads than a noise block, with an isolation switching and a reset in between."""
+    p = plant(seed=3)
+    rng = np.random.default_rng(3)  # the plant's draws, one standard_normal(15) per read
+    rng.standard_normal(15)  # the read of reset()
+    u_t = excitation_commands(300, 1e-3, seed=1, amplitude=0.6)
+    kept = []
+    for k in range(300):
+        if k == 120:
+            p.set_isolation([False, False, True, False, False, False, False])
+        if k == 200:
+            p.reset()
+            rng = np.random.default_rng(3)
+            rng.standard_normal(15)
+        if p._iso_pending:  # (what step does first)
+            p._iso_update()
+        x, aux, play, hist, tgt, (s, p1, p2, ps, fl, sat) = _reference_step(p, u_t[k], 1e-3, rng.standard_normal(15))
+        r = p.step(u_t[k], 1e-3)
+        kept.append((r, s.copy()))
+        for a, b in ((p._x, x), (p._aux_now, aux), (p._u_play, play), (p._u_hist, hist), (p._target_now, tgt),
+                     (r.stroke_m, s), (r.p1_pa, p1), (r.p2_pa, p2), (r.p1_clipped, fl[:7]), (r.p2_clipped, fl[7:14]),
+                     (r.command_saturated, sat)):
+            assert a.tobytes() == b.tobytes()
+        assert r.p_supply_pa == ps and r.supply_low == bool(fl[14])
+    # every reading owns its arrays: none changed by the later steps
+    assert all(r.stroke_m.tobytes() == s.tobytes() for r, s in kept)
+    assert len({id(r.stroke_m) for r, _ in kept}) == len(kept)
+
+
+def test_failed_step_keeps_the_state_and_the_noise():
+    p = plant()
+    for _ in range(3):
+        p.step(np.full(7, 0.2), 1e-3)
+    x0, aux0 = p.state_vector(), p._aux_now.copy()
+    with pytest.raises(ValueError, match="finite"):
+        p.step(np.array([0.0, np.nan, 0, 0, 0, 0, 0]), 1e-3)
+    p._x[K.IX_P1] = -1.0  # non-physical: the kernel fails part-way through the tick
+    x_bad = p.state_vector()
+    with pytest.raises(FloatingPointError, match="last state kept"):
+        p.step(np.zeros(7), 1e-3)
+    assert p.state_vector().tobytes() == x_bad.tobytes() and p._aux_now.tobytes() == aux0.tobytes()
+    # the noise: a fresh plant taken through the same good steps reads the same next values
+    q = plant()
+    for _ in range(3):
+        q.step(np.full(7, 0.2), 1e-3)
+    p._x[:] = x0
+    a, b = p.step(np.zeros(7), 1e-3), q.step(np.zeros(7), 1e-3)
+    assert a.p1_pa.tobytes() == b.p1_pa.tobytes() and a.stroke_m.tobytes() == b.stroke_m.tobytes()

@@ -484,6 +484,9 @@ class NodeState(enum.IntEnum):
 _NODE_STATES = {int(m): m for m in NodeState}
 
 
+_VALVE_MODES = {int(m): m for m in ValveMode}
+
+
 class SupervisorCode(enum.IntEnum):
     """``BH_State``: the supervisor's state as the bridge heartbeat carries it (DESIGN.md section 5)."""
 
@@ -517,6 +520,7 @@ def _vec7(name: str, v, dtype=float) -> np.ndarray:
 
 _NO_ISOLATION = np.zeros(N_VALVES, dtype=bool)
 _NO_ISOLATION.setflags(write=False)
+_SHAPE7 = (N_VALVES,)
 
 
 def isolation_mask(bits) -> int:
@@ -812,22 +816,21 @@ class Codec:
         frame); any bad input goes through the reference and raises its error. ``isolated`` (7 bool,
         default none): the valves whose isolation the node latched."""
         sn = self.sn
-        f64, b1 = np.float64, np.bool_
-        st = np.asarray(stroke_m, dtype=f64)
-        a1 = np.asarray(p1_pa, dtype=f64)
-        a2 = np.asarray(p2_pa, dtype=f64)
-        c1 = np.asarray(p1_clipped, dtype=b1)
-        c2 = np.asarray(p2_clipped, dtype=b1)
-        sa = np.asarray(saturated, dtype=b1)
-        sf = np.asarray(safe, dtype=b1)
-        iso = _NO_ISOLATION if isolated is None else np.asarray(isolated, dtype=b1)
-        shape = (N_VALVES,)
-        if (self._fast and 0 <= counter <= 255 and st.shape == shape and a1.shape == shape and a2.shape == shape
-                and c1.shape == shape and c2.shape == shape and sa.shape == shape and sf.shape == shape
-                and iso.shape == shape):
+        asarray, f64, b1 = np.asarray, np.float64, np.bool_
+        st = asarray(stroke_m, dtype=f64)
+        a1 = asarray(p1_pa, dtype=f64)
+        a2 = asarray(p2_pa, dtype=f64)
+        c1 = asarray(p1_clipped, dtype=b1)
+        c2 = asarray(p2_clipped, dtype=b1)
+        sa = asarray(saturated, dtype=b1)
+        sf = asarray(safe, dtype=b1)
+        iso = _NO_ISOLATION if isolated is None else asarray(isolated, dtype=b1)
+        if (self._fast and 0 <= counter <= 255 and st.shape == a1.shape == a2.shape == c1.shape == c2.shape
+                == sa.shape == sf.shape == iso.shape == _SHAPE7):
             out = bytearray(sn.length)
+            state = int(node_state) if type(node_state) is NodeState else int(NodeState(node_state))
             if _k_encode_sensors(st, a1, a2, float(p_supply_pa), c1, c2, sa, sf, iso, self._sn_bounds, counter,
-                                 int(cmd_echo) & 0xFF, int(NodeState(node_state)), int(bool(supply_low)),
+                                 int(cmd_echo) & 0xFF, state, int(bool(supply_low)),
                                  int(node_tick) & 0xFFFFFFFF, self._sn_ints_idx, self._sn_gidx,
                                  self._sn_num_inv_scale, sn._np, sn.frame_id, out) == _FAST_OK:
                 return sn.frame_id, out
@@ -1041,6 +1044,17 @@ class FrameChecker:
         self._last_t: dict[int, float | None] = {fid: None for fid in self._accept}
         self._timed_out: dict[int, bool] = {fid: False for fid in self._accept}
         self.accepted = 0
+        # per accepted id, the compiled decode's inputs (= Codec.decode_fast's, from codec._dec) and the
+        # buffers that never leave check(): the raw values (only read here) and, where the typed message
+        # keeps none of them, the numeric values and flags; the typed decode as Codec.decode_checked's
+        vc, sn = codec.vc, codec.sn
+        self._dec = {}
+        for fid, lay in self._accept.items():
+            dlay, gidx, gscale, n_flags = codec._dec[fid]
+            keeps = dlay is vc or dlay is sn  # its message holds num (and, Sensors, the flags' slices)
+            self._dec[fid] = (dlay._np, gidx, gscale, n_flags, np.empty(len(dlay.signals), dtype=np.int64),
+                              None if keeps else np.empty(gscale.shape[0]),
+                              None if dlay is sn else np.empty(n_flags, dtype=np.bool_), dlay is vc)
 
     # -------------------------------------------------------------- counts
     def _drop(self, reason: DropReason, n: int = 1) -> None:
@@ -1071,7 +1085,7 @@ class FrameChecker:
         out = []
         for fid, tmo in self.timeouts_s.items():
             last = self._last_t[fid]
-            if last is not None and not self._timed_out[fid] and t_s - last > tmo:
+            if last is not None and t_s - last > tmo and not self._timed_out[fid]:
                 self._timed_out[fid] = True
                 self._last_counter[fid] = None
                 self._drop(DropReason.TIMEOUTS)
@@ -1091,9 +1105,18 @@ class FrameChecker:
         if len(data) != layout.length or bool(is_fd) != layout.is_fd:
             self._drop(DropReason.BAD_FORMAT)
             return None
-        fast = self.codec._fast
+        codec = self.codec
+        fast = codec._fast
         if fast:  # CRC, unpack, ranges and the typed gather in one compiled call; decisions in order below
-            status, raws_np, num, flags = self.codec.decode_fast(frame_id, data)
+            # = codec.decode_fast(frame_id, data), into this checker's buffers where nothing keeps them
+            lay_np, gidx, gscale, n_flags, raws_np, num, flags, is_vc = self._dec[frame_id]
+            if num is None:
+                num = np.empty(gscale.shape[0])
+                if flags is None:
+                    flags = np.empty(n_flags, dtype=np.bool_)
+            if type(data) is not bytearray and not isinstance(data, (bytes, bytearray)):
+                data = bytes(data)
+            status = _k_decode(data, frame_id, lay_np, gidx, gscale, raws_np, num, flags)
             if status == _FAST_BAD_CRC:
                 self._drop(DropReason.BAD_CRC)
                 return None
@@ -1116,7 +1139,15 @@ class FrameChecker:
             if status != _FAST_OK:
                 self._drop(DropReason.OUT_OF_RANGE)
                 return None
-            msg = self.codec.decode_checked(layout, raws_np, num, flags)
+            if is_vc:  # = codec.decode_checked(layout, raws_np, num, flags) of a ValveCommand
+                item = raws_np.item
+                mode = _VALVE_MODES.get(item(codec._vc_mode))
+                if mode is None:  # a raw value the DBC allows but the enum does not: raise as the codec
+                    mode = ValveMode(item(codec._vc_mode))
+                msg = ValveCommand._from_checked(num, mode, isolation_bits(item(codec._vc_iso)),
+                                                 bool(item(codec._vc_reset)))
+            else:
+                msg = codec.decode_checked(layout, raws_np, num, flags)
         else:
             raws = layout.unpack_checked(data)
             if raws is None:

@@ -52,6 +52,7 @@ States (:class:`~motionbridge.io.messages.NodeState`):
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping
@@ -59,6 +60,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from motionbridge.config import check_range, from_table, require, section
+from motionbridge.io.buses import fd_frame
 from motionbridge.io.messages import (
     _NO_ISOLATION,
     N_VALVES,
@@ -73,6 +75,16 @@ from motionbridge.io.messages import (
     ValveMode,
 )
 from motionbridge.pacing import wait_until
+
+
+# the states and the valve mode as module constants (no class attribute lookups in the per-tick path)
+_INIT, _SAFE, _ACTIVE, _TIMEOUT, _ESTOP = (NodeState.INIT, NodeState.SAFE, NodeState.ACTIVE, NodeState.TIMEOUT,
+                                           NodeState.ESTOP)
+_RESUMABLE = (_INIT, _SAFE, _TIMEOUT)  # the states an enable stream takes to ACTIVE
+_UNSUPERVISED = (_ESTOP, _INIT)  # the states the stream timeouts do not touch
+_MODE_SAFE = ValveMode.SAFE
+_INF = math.inf
+_new = object.__new__
 
 
 @dataclass(frozen=True)
@@ -378,7 +390,11 @@ class PlantNode:
         self._zero = np.zeros(N_VALVES)
         self._safe_yes = np.ones(N_VALVES, dtype=bool)  # every valve's Safe bit (constants, never handed out)
         self._safe_no = np.zeros(N_VALVES, dtype=bool)
-        self._tx_counter = {"Sensors": 0, "NodeHeartbeat": 0}
+        self._tx_counter = {"Sensors": 0, "NodeHeartbeat": 0}  # (Sensors' counter: _sn_counter, every tick)
+        self._sn_counter = 0
+        ms = self.codec.message_set
+        self._fid_vc = ms["ValveCommand"].frame_id
+        self._fid_hb = ms["BridgeHeartbeat"].frame_id
         self._timeout_since: float | None = None
         cyl = plant.cylinders
         self.descent = LocalDescent(landed_strokes_m(plant.geometry, p.descent_clearance_m), p,
@@ -408,12 +424,17 @@ class PlantNode:
         c = self._tx_counter[name]
         fid, data = self.codec.encode(msg, c)
         self._tx_counter[name] = (c + 1) & 0xFF
-        self.bus.send(self._can.Message(arbitration_id=fid, data=data, is_fd=True, bitrate_switch=True,
-                                        is_extended_id=False))
+        self.bus.send(self._frame(fid, data))
         self.frames_sent += 1
 
+    def _frame(self, fid: int, data):
+        """``can.Message(arbitration_id=fid, data=data, is_fd=True, bitrate_switch=True, is_extended_id=False)``."""
+        return fd_frame(fid, data if type(data) is bytearray else bytearray(data))
+
     def _hb_live(self, t: float) -> bool:
-        return self.checker.age_s("BridgeHeartbeat", t) <= self.params.heartbeat_timeout_s
+        # = checker.age_s("BridgeHeartbeat", t) <= heartbeat_timeout_s (inf for none yet), by frame id
+        last = self.checker._last_t[self._fid_hb]
+        return last is not None and t - last <= self.params.heartbeat_timeout_s
 
     def _stroke_rate(self) -> np.ndarray:
         """The stroke rates from the encoders: least-squares slope over ``descent_velocity_window_s``
@@ -470,14 +491,14 @@ class PlantNode:
                 self._isolate(iso, t)
             if m.iso_reset:
                 self._clear_isolation(t, "VC_IsoReset")
-            if m.mode == ValveMode.SAFE:
+            if m.mode == _MODE_SAFE:
                 self._enable_run = 0
                 if self.state != NodeState.ESTOP and not (self.state == NodeState.TIMEOUT and self.isolated.any()):
                     self._set_state(NodeState.SAFE)
                 return
             self._enable_run = self._enable_run + 1 if acc.lost == 0 else 1
             self._u_cmd = m.u
-            if (self.state in (NodeState.INIT, NodeState.SAFE, NodeState.TIMEOUT) and not self.isolated.any()
+            if (self.state in _RESUMABLE and not self.isolated.any()
                     and self._enable_run >= self.params.resume_frames and self._hb_live(t)):
                 self._set_state(NodeState.ACTIVE)
         elif isinstance(m, EStop):
@@ -494,17 +515,19 @@ class PlantNode:
     def _read_bus(self, t: float) -> tuple[int, int]:
         n = acc_n = 0
         recv = self.bus.recv
+        msg = recv(0.0)
+        if msg is None:  # (most ticks of a quiet bus; one frame or two otherwise)
+            return 0, 0
         check = self.checker.check  # (frame_id, data, t_s, is_fd, is_extended, is_remote, is_error)
-        while True:
-            msg = recv(0.0)
-            if msg is None:
-                break
+        handle = self._handle
+        while msg is not None:
             n += 1
             acc = check(msg.arbitration_id, msg.data, t, msg.is_fd, msg.is_extended_id, msg.is_remote_frame,
                         msg.is_error_frame)
             if acc is not None:
                 acc_n += 1
-                self._handle(acc, t)
+                handle(acc, t)
+            msg = recv(0.0)
         self.frames_read += n
         return n, acc_n
 
@@ -512,18 +535,25 @@ class PlantNode:
     def tick(self) -> NodeTick:
         """Read the bus, update the state, step the plant one tick, send Sensors (and the heartbeat)."""
         p = self.params
-        t = self.t_s
+        tick_s = p.tick_s
+        t = self.tick_count * tick_s  # = self.t_s
         n, acc_n = self._read_bus(t)
-        timed_out = self.checker.poll_timeouts(t)
-        if self.state not in (NodeState.ESTOP, NodeState.INIT):
-            cmd_age = self.checker.age_s("ValveCommand", t)
-            if timed_out or cmd_age > p.command_timeout_s or not self._hb_live(t):
-                if self.state != NodeState.TIMEOUT:
-                    self._set_state(NodeState.TIMEOUT)
+        checker = self.checker
+        timed_out = checker.poll_timeouts(t)
+        if self.state not in _UNSUPERVISED:
+            last_t = checker._last_t
+            last = last_t[self._fid_vc]  # = checker.age_s("ValveCommand", t)
+            cmd_age = _INF if last is None else t - last
+            hb = last_t[self._fid_hb]  # = self._hb_live(t)
+            if (timed_out or cmd_age > p.command_timeout_s
+                    or not (hb is not None and t - hb <= p.heartbeat_timeout_s)):
+                if self.state != _TIMEOUT:
+                    self._set_state(_TIMEOUT)
                 self._enable_run = 0
-        active = self.state == NodeState.ACTIVE
+        state = self.state
+        active = state == _ACTIVE
         u = self._u_cmd if active else self._zero
-        if self.state == NodeState.TIMEOUT:
+        if state == _TIMEOUT:
             if self._timeout_since is None:
                 self._timeout_since = t
             if t - self._timeout_since >= p.timeout_hold_s - 1e-12:
@@ -543,27 +573,37 @@ class PlantNode:
             self._timeout_since = None
             if self.descent.active:
                 self.descent.stop()
-        r = self.plant.step(u, p.tick_s)
+        r = self.plant.step(u, tick_s)
         self.readings = r
-        self._stroke_hist.append(np.asarray(r.stroke_m, dtype=float))
-        if len(self._stroke_hist) > self._vel_n:
-            del self._stroke_hist[0]
-        self.tick_count += 1
+        hist = self._stroke_hist
+        hist.append(np.asarray(r.stroke_m, dtype=float))
+        if len(hist) > self._vel_n:
+            del hist[0]
+        k = self.tick_count = self.tick_count + 1
         # = codec.encode(codec.sensors_from_si(...)), compiled, as the bytearray python-can keeps as is
-        c = self._tx_counter["Sensors"]
+        c = self._sn_counter
         fid, data = self.codec.encode_sensors_si(
             r.stroke_m, r.p1_pa, r.p2_pa, r.p_supply_pa, r.p1_clipped, r.p2_clipped, r.command_saturated,
-            self._safe_no if active else self._safe_yes, self._cmd_echo, self.state, r.supply_low, self.tick_count, c,
+            self._safe_no if active else self._safe_yes, self._cmd_echo, state, r.supply_low, k, c,
             self.isolated)
-        self._tx_counter["Sensors"] = (c + 1) & 0xFF
-        self.bus.send(self._can.Message(arbitration_id=fid, data=data, is_fd=True, bitrate_switch=True,
-                                        is_extended_id=False))
+        self._sn_counter = (c + 1) & 0xFF
+        self.bus.send(self._frame(fid, data))  # (a bytearray from the compiled encoder: kept as it is)
         self.frames_sent += 1
-        if self.tick_count % self._hb_every == 0:
-            d = [min(c, 0xFFFF) for c in self.checker.drops.as_list()]
-            self._send("NodeHeartbeat", NodeHeartbeat(self.state, bool(r.supply_low), self.tick_count & 0xFFFFFFFF,
+        if k % self._hb_every == 0:
+            d = [min(c, 0xFFFF) for c in checker.drops.as_list()]
+            self._send("NodeHeartbeat", NodeHeartbeat(state, bool(r.supply_low), k & 0xFFFFFFFF,
                                                       DropCounts.from_list(d)))
-        return NodeTick(self.tick_count, self.t_s, self.state, np.array(u), r, n, acc_n)
+        # = NodeTick(k, self.t_s, state, np.array(u), r, n, acc_n), without the frozen dataclass' setattr
+        nt = _new(NodeTick)
+        dd = nt.__dict__
+        dd["tick"] = k
+        dd["t_s"] = k * tick_s
+        dd["state"] = state
+        dd["u_applied"] = np.array(u)
+        dd["readings"] = r
+        dd["frames_read"] = n
+        dd["frames_accepted"] = acc_n
+        return nt
 
     # ------------------------------------------------------------------ paced
     def run(self, duration_s: float | None, status: Callable[["PlantNode"], None] | None = None,

@@ -593,3 +593,44 @@ def read_sensors(x, aux, s_home, s_home_reading, res, quantise, noise, lo, hi, p
     ps = x[IX_PMAN] + noise[2 * N_CYL]
     flags[2 * N_CYL] = ps < p_low
     return min(max(ps, lo), hi)
+
+
+# Plant.step's constants block (``plant_tick``'s ``C``): the backlash widths, the encoders' homing
+# reference (true strokes, readings), then h_s, the encoder resolution, quantise (0/1), the pressure
+# sensors' lower and upper bounds and the supply-low threshold
+PT_WIDTH, PT_SHOME, PT_SHOMER = 0, N_CYL, 2 * N_CYL
+PT_H, PT_RES, PT_QUANT, PT_LO, PT_HI, PT_PLOW = 3 * N_CYL, 3 * N_CYL + 1, 3 * N_CYL + 2, 3 * N_CYL + 3, \
+    3 * N_CYL + 4, 3 * N_CYL + 5
+PT_N = 3 * N_CYL + 6
+
+
+@njit(cache=True)
+def plant_tick(src, dst, u_cmd, sat, C, delay, n, P, G, base, top, iso_target, noise, stroke, p1, p2, flags):
+    """One Plant.step in one call (the per-call cost of a compiled function grows with its arguments):
+    copy the state part of the bank ``src`` into the bank ``dst``, :func:`rk4_tick` on ``dst``'s arrays,
+    then, if it succeeded, :func:`read_sensors` into ``stroke``, ``p1``, ``p2``, ``flags``.
+
+    A bank is one flat float64 array: x (N_STATE), the backlash play (7), the command history (d x 7),
+    the last targets (7), then aux (7 x N_AUX), which is not copied (rk4_tick writes it). ``C``: the
+    constants (``PT_*``). The arrays handed to the two kernels have the types (and the values) of
+    separate arrays. Returns (rk4_tick's status, the supply reading: 0.0 unless RK4_OK).
+    """
+    ns = N_STATE
+    d = (src.shape[0] - ns - 2 * N_CYL - N_CYL * N_AUX) // N_CYL
+    o_hist = ns + N_CYL
+    o_tgt = o_hist + d * N_CYL
+    o_aux = o_tgt + N_CYL
+    for j in range(o_aux):
+        dst[j] = src[j]
+    x = dst[:ns]
+    play = dst[ns:o_hist]
+    hist = dst[o_hist:o_tgt].reshape((d, N_CYL))
+    target = dst[o_tgt:o_aux]
+    aux = dst[o_aux:].reshape((N_CYL, N_AUX))
+    ok = rk4_tick(x, u_cmd, play, C[PT_WIDTH:PT_WIDTH + N_CYL], sat, hist, delay, n, C[PT_H], P, G, base, top,
+                  target, aux, iso_target)
+    if ok != RK4_OK:
+        return ok, 0.0
+    ps = read_sensors(x, aux, C[PT_SHOME:PT_SHOME + N_CYL], C[PT_SHOMER:PT_SHOMER + N_CYL], C[PT_RES],
+                      C[PT_QUANT] != 0.0, noise, C[PT_LO], C[PT_HI], C[PT_PLOW], stroke, p1, p2, flags)
+    return ok, ps

@@ -55,6 +55,29 @@ from motionbridge.platform.pneumatics import (
 )
 
 N_CYL = K.N_CYL
+_SHAPE7 = (N_CYL,)
+_N2 = 2 * N_CYL
+_plant_tick, _read_sensors = K.plant_tick, K.read_sensors
+_RK4_OK, _RK4_BAD_COMMAND = K.RK4_OK, K.RK4_BAD_COMMAND
+_new = object.__new__
+_NOISE_BATCH = 64  # sensor reads per block of noise draws (Plant._read)
+
+
+def _readings(t_s, stroke, p1, p2, p_supply, flags, saturated) -> "SensorReadings":
+    """``SensorReadings(t_s=..., ...)`` from the sensor kernel's outputs, without the frozen dataclass'
+    per-field setattr (every tick)."""
+    r = _new(SensorReadings)
+    d = r.__dict__
+    d["t_s"] = t_s
+    d["stroke_m"] = stroke
+    d["p1_pa"] = p1
+    d["p2_pa"] = p2
+    d["p_supply_pa"] = float(p_supply)
+    d["p1_clipped"] = flags[:N_CYL]
+    d["p2_clipped"] = flags[N_CYL:_N2]
+    d["supply_low"] = bool(flags[_N2])
+    d["command_saturated"] = saturated
+    return r
 
 
 # ====================================================================== parameters
@@ -527,6 +550,20 @@ class Plant:
         self._sigma_p = sn.pressure_noise_pa if sn.noise else 0.0
         self._p_lo, self._p_hi = p0 + sn.pressure_range_gauge_pa[0], p0 + sn.pressure_range_gauge_pa[1]
         self._p_low = p0 + params.supply.supply_low_gauge_pa
+        self._sn_res_q = (sn.encoder_resolution_m, sn.quantise)
+        # the sensors' noise, drawn _NOISE_BATCH reads at a time: row k of the block = the 15 draws of the
+        # k-th read (Generator.standard_normal fills in order: the same draws in the same order as one
+        # standard_normal(15) per read; only this plant's _read draws from its generator), times sigma
+        self._noise_block = np.empty((_NOISE_BATCH, 2 * N_CYL + 1))
+        self._noise_rows = list(self._noise_block)
+        self._noise_i = _NOISE_BATCH
+        pk = self._packed
+        self._kparams = (pk.P, pk.G, pk.base_B_m, pk.top_C_m)
+        c = np.zeros(K.PT_N)  # K.plant_tick's constants (the homing reference: set at reset)
+        c[K.PT_WIDTH:K.PT_WIDTH + N_CYL] = self._hyst_width
+        c[K.PT_H], c[K.PT_RES], c[K.PT_QUANT] = self._h, sn.encoder_resolution_m, 1.0 if sn.quantise else 0.0
+        c[K.PT_LO], c[K.PT_HI], c[K.PT_PLOW] = self._p_lo, self._p_hi, self._p_low
+        self._kconst = c
         self._x = np.zeros(K.N_STATE)
         self.reset()
 
@@ -646,13 +683,47 @@ class Plant:
         x[K.IX_PBR:K.IX_PBR + N_CYL] = p0 + ps_g
         x[K.IX_ISO:K.IX_ISO + N_CYL] = 1.0
         self._aux_now = self._aux_eval()
+        self._bank_install()
         self._rng = np.random.default_rng(self.seed)
+        self._noise_i = _NOISE_BATCH  # (the next read draws a new block from the new generator)
         self._s_home = s.copy()
         res = self.params.sensors.encoder_resolution_m
         self._s_home_reading = np.round(s / res) * res if self.params.sensors.quantise else s.copy()
+        self._kconst[K.PT_SHOME:K.PT_SHOME + N_CYL] = self._s_home
+        self._kconst[K.PT_SHOMER:K.PT_SHOMER + N_CYL] = self._s_home_reading
         self._m0 = self._chamber_masses()
         self._last_sat = np.zeros(N_CYL, dtype=bool)
         return self._read()
+
+    # ------------------------------------------------------------------ double buffers
+    def _bank_install(self) -> None:
+        """Put the present state (``_x``, ``_u_play``, ``_u_hist``, ``_target_now``, ``_aux_now``) into
+        one of two preallocated banks, each one float block with those five arrays as views, and make
+        the views the plant's state. :meth:`step` has the kernel (``K.plant_tick``) copy the current
+        bank's state part into the other bank (instead of four copies and an allocation here) and
+        advance it there (in place: it may be left half-done on failure); the banks swap on success
+        only, so the old state stays intact on failure, as with the copies."""
+        ns, d = K.N_STATE, self._u_hist.shape[0]
+        o_play, o_hist = ns, ns + N_CYL
+        o_tgt = o_hist + d * N_CYL
+        o_aux = o_tgt + N_CYL
+        total = o_aux + N_CYL * K.N_AUX
+        banks = []
+        for _ in range(2):
+            blk = np.zeros(total)
+            views = (blk[:ns], blk[o_play:o_hist], blk[o_hist:o_tgt].reshape(d, N_CYL), blk[o_tgt:o_aux],
+                     blk[o_aux:].reshape(N_CYL, K.N_AUX))
+            banks.append((blk, views))  # (the bank as K.plant_tick takes it, the five views)
+        cur = banks[0][1]
+        for dst, src in zip(cur, (self._x, self._u_play, self._u_hist, self._target_now, self._aux_now)):
+            dst[...] = src
+        self._banks = banks
+        self._bank = 0
+        self._x, self._u_play, self._u_hist, self._target_now, self._aux_now = cur
+
+    def _bank_sync(self) -> None:
+        """Someone replaced a state array (not only wrote into it): take the arrays as they are now."""
+        self._bank_install()
 
     # ------------------------------------------------------------------ supply shut-offs
     def set_isolation(self, mask) -> None:
@@ -692,7 +763,7 @@ class Plant:
     def step(self, u_cmd, dt_s: float) -> SensorReadings:
         """Hold the valve commands ``u_cmd`` (7) for ``dt_s`` (a whole number of substeps); read the sensors."""
         u = np.asarray(u_cmd, dtype=float)
-        if u.shape != (N_CYL,):
+        if u.shape != _SHAPE7:
             raise ValueError(f"u_cmd must have {N_CYL} entries, got shape {u.shape}")
         if dt_s == self._dt_last:  # the same tick as before (every call of a control loop)
             n = self._n_last
@@ -701,53 +772,65 @@ class Plant:
             if n < 1 or abs(n * self._h - dt_s) > 1e-9 * max(1.0, dt_s) + 1e-12:
                 raise ValueError(f"dt_s must be a positive multiple of the substep {self._h} s, got {dt_s!r}")
             self._dt_last, self._n_last = dt_s, n
-        x = self._x.copy()
-        play = self._u_play.copy()
-        hist = self._u_hist.copy()
-        target = self._target_now.copy()
+        banks = self._banks
+        k = self._bank
+        cur = banks[k][1]
+        if (self._x is not cur[0] or self._u_play is not cur[1] or self._u_hist is not cur[2]
+                or self._target_now is not cur[3] or self._aux_now is not cur[4]):
+            self._bank_sync()  # a state array was replaced: start from it
+            banks, k = self._banks, self._bank
+        src = banks[k][0]
+        k ^= 1
+        dst, nxt = banks[k]
         if self._iso_pending:
             self._iso_update()
+        i = self._noise_i
+        if i == _NOISE_BATCH:  # (see _read: the same draws, in the same order)
+            blk = self._noise_block
+            self._rng.standard_normal(out=blk)
+            blk *= self._sigma_p
+            i = self._noise_i = 0
         sat = np.empty(N_CYL, dtype=np.bool_)
-        aux = np.empty((N_CYL, K.N_AUX))
-        pk = self._packed
-        ok = K.rk4_tick(x, u, play, self._hyst_width, sat, hist, self._delay_steps, n, self._h, pk.P, pk.G,
-                        pk.base_B_m, pk.top_C_m, target, aux, self._iso_target)
-        if ok == K.RK4_BAD_COMMAND:  # checked by the kernel before it touched anything
-            raise ValueError(f"u_cmd must be finite, got {u.tolist()}")
-        if ok != K.RK4_OK:
+        stroke = np.empty(N_CYL)
+        p1 = np.empty(N_CYL)
+        p2 = np.empty(N_CYL)
+        flags = np.empty(_N2 + 1, dtype=np.bool_)
+        P, G, base, top = self._kparams
+        # = x, play, hist, target copied, K.rk4_tick on the copies, then (on success) self._read()
+        ok, ps = _plant_tick(src, dst, u, sat, self._kconst, self._delay_steps, n, P, G, base, top, self._iso_target,
+                             self._noise_rows[i], stroke, p1, p2, flags)
+        if ok != _RK4_OK:
+            if ok == _RK4_BAD_COMMAND:  # checked by the kernel before it touched anything
+                raise ValueError(f"u_cmd must be finite, got {u.tolist()}")
             raise FloatingPointError(
                 f"plant state became non-physical (non-finite or non-positive pressure/temperature) "
                 f"between t = {self._t:.4f} s and {self._t + n * self._h:.4f} s; last state kept")
-        self._x, self._u_play, self._u_hist, self._target_now, self._aux_now = x, play, hist, target, aux
+        self._noise_i = i + 1
+        self._bank = k
+        self._x, self._u_play, self._u_hist, self._target_now, self._aux_now = nxt
         self._n_sub += n
-        self._t = self._n_sub * self._h
+        t = self._t = self._n_sub * self._h
         self._last_sat = sat
-        return self._read()
+        return _readings(t, stroke, p1, p2, ps, flags, sat)  # = self._read()
 
     # ------------------------------------------------------------------ sensors
     def _read(self) -> SensorReadings:
-        sn = self.params.sensors
-        noise = self._rng.standard_normal(2 * N_CYL + 1)
-        noise *= self._sigma_p
+        i = self._noise_i
+        if i == _NOISE_BATCH:
+            blk = self._noise_block
+            self._rng.standard_normal(out=blk)
+            blk *= self._sigma_p  # = standard_normal(2 * N_CYL + 1) * sigma, read by read
+            i = 0
+        noise = self._noise_rows[i]
+        self._noise_i = i + 1
         stroke = np.empty(N_CYL)
         p1 = np.empty(N_CYL)
         p2 = np.empty(N_CYL)
         flags = np.empty(2 * N_CYL + 1, dtype=np.bool_)
-        ps = K.read_sensors(self._x, self._aux_now, self._s_home, self._s_home_reading, sn.encoder_resolution_m,
-                            sn.quantise, noise, self._p_lo, self._p_hi, self._p_low, stroke, p1, p2, flags)
-        # = SensorReadings(t_s=..., ...), without the frozen dataclass' per-field setattr (every tick)
-        r = object.__new__(SensorReadings)
-        d = r.__dict__
-        d["t_s"] = self._t
-        d["stroke_m"] = stroke
-        d["p1_pa"] = p1
-        d["p2_pa"] = p2
-        d["p_supply_pa"] = float(ps)
-        d["p1_clipped"] = flags[:N_CYL]
-        d["p2_clipped"] = flags[N_CYL:2 * N_CYL]
-        d["supply_low"] = bool(flags[-1])
-        d["command_saturated"] = self._last_sat
-        return r
+        res, quantise = self._sn_res_q
+        ps = _read_sensors(self._x, self._aux_now, self._s_home, self._s_home_reading, res, quantise, noise,
+                           self._p_lo, self._p_hi, self._p_low, stroke, p1, p2, flags)
+        return _readings(self._t, stroke, p1, p2, ps, flags, self._last_sat)
 
     # ------------------------------------------------------------------ truth
     def _aux_eval(self) -> np.ndarray:
