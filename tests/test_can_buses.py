@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import can
 import pytest
@@ -118,6 +119,23 @@ def test_the_in_process_bus_copies_as_python_can_does():
     finally:
         for bus in (a, b, plain):
             bus.shutdown()
+
+
+def test_a_blocked_reader_in_another_thread_is_woken_by_a_send():
+    import threading
+
+    a, b = open_bus("virtual", "test-wake"), open_bus("virtual", "test-wake")
+    got = []
+    try:
+        reader = threading.Thread(target=lambda: got.append(b.recv(5.0)))
+        reader.start()
+        time.sleep(0.05)  # the reader waits on the queue's condition
+        a.send(fd_frame(0x50, bytearray(b"\x07")))
+        reader.join(5.0)
+        assert not reader.is_alive() and got and got[0].arbitration_id == 0x50 and bytes(got[0].data) == b"\x07"
+    finally:
+        a.shutdown()
+        b.shutdown()
 
 
 def test_the_non_blocking_poll_keeps_filters_and_refuses_a_closed_bus():

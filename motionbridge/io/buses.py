@@ -346,6 +346,12 @@ def _fast_virtual_bus_class():
                 if bus_queue is self.queue and not self.receive_own_messages:
                     continue
                 copy = _copy_frame(msg, timestamp, self.channel_id, bus_queue is not self.queue)
+                if bus_queue.maxsize <= 0:  # unbounded (python-can's default): queue.Queue.put's own
+                    with bus_queue.mutex:  # steps, without its method layers
+                        bus_queue.queue.append(copy)
+                        bus_queue.unfinished_tasks += 1
+                        bus_queue.not_empty.notify()
+                    continue
                 try:
                     bus_queue.put(copy, block=True, timeout=timeout)
                 except queue.Full:
@@ -356,16 +362,20 @@ def _fast_virtual_bus_class():
         def recv(self, timeout=None):
             """python-can's ``recv``; the non-blocking poll of the 1 kHz loops (``timeout`` 0, no
             filters) is answered without ``BusABC.recv``'s timing loop and without the ``queue.Empty``
-            exception that ends every poll: an empty queue returns None at once."""
+            exception that ends every poll: an empty queue returns None at once. ``send`` and this
+            poll take the ``queue.Queue``'s own lock and conditions, as its ``put``/``get`` do, so
+            python-can's blocking readers and writers on the same channel work unchanged."""
             if timeout == 0.0 and self._filters is None:
                 self._check_if_open()
                 q = self.queue
                 if not q.queue:  # the deque behind the queue.Queue: nothing waiting
                     return None
-                try:
-                    return q.get_nowait()
-                except queue.Empty:  # taken by another reader of this bus object in between
-                    return None
+                with q.mutex:  # = q.get_nowait(): queue.Queue.get's own steps, without its layers
+                    if not q.queue:  # taken by another reader of this bus object in between
+                        return None
+                    msg = q.queue.popleft()
+                    q.not_full.notify()
+                    return msg
             return super().recv(timeout)
 
     _FAST_VIRTUAL = FastVirtualBus
