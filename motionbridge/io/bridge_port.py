@@ -12,6 +12,7 @@ staleness are measured on it. Counters per message are kept here (modulo 256).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Any, Mapping
@@ -89,6 +90,9 @@ class SensorSet:
     lost_sensor_frames: int
 
 
+_INF = math.inf
+
+
 class BridgeCanPort:
     """Bridge side of the link: ``send_commands(u, enable, t_s, ...)``, ``receive(t_s) -> SensorSet``."""
 
@@ -100,6 +104,8 @@ class BridgeCanPort:
         self.params = params or BridgePortParams()
         self.codec = codec or Codec()
         self.checker = FrameChecker(self.codec, ("Sensors", "NodeHeartbeat"))
+        ms = self.codec.message_set
+        self._fid_sn, self._fid_nh = ms["Sensors"].frame_id, ms["NodeHeartbeat"].frame_id
         self._counter = {"ValveCommand": 0, "BridgeHeartbeat": 0, "EStop": 0}
         self._sent_ns = [0] * 256  # send stamp per ValveCommand counter
         self._sent_valid = [False] * 256
@@ -207,8 +213,12 @@ class BridgeCanPort:
                     self._sent_valid[e] = False
             elif isinstance(m, NodeHeartbeat):
                 self._node = m
-        age = self.checker.age_s("Sensors", t_s)
-        node_age = self.checker.age_s("NodeHeartbeat", t_s)
+        # = checker.age_s("Sensors", t_s), checker.age_s("NodeHeartbeat", t_s), by frame id (every tick)
+        last_t = self.checker._last_t
+        last = last_t[self._fid_sn]
+        age = _INF if last is None else t_s - last
+        last = last_t[self._fid_nh]
+        node_age = _INF if last is None else t_s - last
         # = SensorSet(sensors=..., new=..., ...), without the frozen dataclass' per-field setattr (every tick)
         out = object.__new__(SensorSet)
         d = out.__dict__
