@@ -48,7 +48,15 @@ def test_user_mistakes_are_one_line_without_traceback(tmp_path):
 
 
 def test_bench_quick_json(capsys):
-    assert main(["bench", "--quick", "--json"]) == 0
+    assert main(["bench", "--quick", "--json", "--stages"]) == 0
     data = json.loads(capsys.readouterr().out)
     for key in ("references_us_median", "references_us_p99", "forward_kinematics_us_median"):
         assert data[key] > 0
+    assert data["closed_loop_state"] == "engaged"
+    st = data["stage_us"]
+    top = ("operator_commands", "flight_model", "cueing_input", "cueing", "receive", "supervisor", "trusted_readings",
+           "servo", "monitors", "valve_override", "send", "node", "snapshot")
+    assert all(st[k]["per_tick"] > 0 and st[k]["p50"] > 0 for k in top + ("node_read_bus", "plant", "tick"))
+    # the stages are disjoint parts of the tick (the plant and the node's bus reading inside the node)
+    assert sum(st[k]["per_tick"] for k in top) <= st["tick"]["per_tick"]
+    assert st["plant"]["per_tick"] + st["node_read_bus"]["per_tick"] <= st["node"]["per_tick"]

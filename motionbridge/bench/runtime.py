@@ -11,6 +11,7 @@ over the virtual bus and the simulated plant (the valve node, in-process).
   JSBSim frame (every 8 or 9 ticks at 120 Hz) too: it is ``flightmodel_step_us_*`` and counts in
   ``closed_loop_rtf``. ``tick_with_fm_us_p99``: the same with the flight-model frames left in.
 * ``closed_loop_rtf``: simulated seconds per wall second of all of it (bridge, node, plant, JSBSim).
+* ``--stages``: ``stage_us``, each stage's p50 per call and mean per tick in another engaged run.
 * ``--live SECONDS``: the same bridge paced to the wall clock (``Bridge.run_live``): overruns and the
   p99 lateness of a tick's start against its deadline.
 """
@@ -50,6 +51,68 @@ def _doublets(b, trim, t_rel: float) -> None:
         b.virtual_stick.set(pitch=trim.pitch, roll=min(1.0, max(-1.0, trim.roll + 0.15 * sign)))
 
 
+# (label, owner of the method, method name) of the stages ``--stages`` times, in the tick's order
+_STAGES = (
+    ("operator_commands", "bridge", "_apply_commands"),
+    ("flight_model", "bridge", "_flight_model"),
+    ("cueing_input", "bridge", "_cueing_block"),
+    ("cueing", "cueing", "step_block"),
+    ("receive", "port", "receive"),
+    ("supervisor", "supervisor", "step"),
+    ("trusted_readings", "monitors", "trusted_readings"),
+    ("servo", "servo", "step"),
+    ("monitors", "monitors", "check"),
+    ("valve_override", "monitors", "valve_override"),
+    ("send", "port", "send_commands"),
+    ("node", "node", "tick"),
+    ("node_read_bus", "node", "_read_bus"),
+    ("plant", "plant", "step"),
+    ("snapshot", "bridge", "snapshot"),
+)
+
+
+def _stage_costs(b, trim, n: int) -> dict:
+    """Each stage's cost per call (p50) and per tick (mean over the ticks: a stage called every few
+    ticks, as the flight model at 120 Hz, counts at its share), timed by wrapping the stage's method
+    on the instance for another ``n`` engaged ticks (the wrappers add ~0.2 us a call; ``tick`` is the
+    whole tick with them)."""
+    owners = {"bridge": b, "cueing": b.cueing, "port": b.port, "supervisor": b.supervisor, "monitors": b.monitors,
+              "servo": b.servo, "node": b.node, "plant": b.node.plant if b.node is not None else None}
+    acc: dict[str, list] = {}
+    clock = time.perf_counter_ns
+
+    def wrap(obj, name, label):
+        f = getattr(obj, name)
+        rec = acc.setdefault(label, [])
+
+        def timed(*a, **k):
+            t0 = clock()
+            r = f(*a, **k)
+            rec.append(clock() - t0)
+            return r
+        setattr(obj, name, timed)
+
+    for label, owner, name in _STAGES:
+        if owners[owner] is not None:
+            wrap(owners[owner], name, label)
+    wrap(b, "tick", "tick")
+    try:
+        for i in range(n):
+            if i % 100 == 0:
+                _doublets(b, trim, i * b.dt_s)
+            b.tick()
+    finally:
+        for label, owner, name in _STAGES + (("tick", "bridge", "tick"),):
+            if owners[owner] is not None:
+                owners[owner].__dict__.pop(name, None)
+    out = {}
+    for label, v in acc.items():
+        us = np.asarray(v, dtype=float) * 1e-3
+        out[label] = {"p50": round(float(np.median(us)), 2) if len(us) else 0.0,
+                      "per_tick": round(float(us.sum() / n), 2)}
+    return out
+
+
 def run(args) -> dict:
     from motionbridge.runtime import Bridge
 
@@ -79,6 +142,8 @@ def run(args) -> dict:
             "closed_loop_rtf": seconds / wall,
             "closed_loop_state": b.supervisor.state.value,
         }
+        if getattr(args, "stages", False):
+            out["stage_us"] = _stage_costs(b, trim, n)
         live = getattr(args, "live", None)
         if live:
             b.overruns = 0

@@ -16,6 +16,8 @@ def register(sub) -> None:
     p.add_argument("--quick", action="store_true", help="fewer repetitions (a rough figure)")
     p.add_argument("--live", type=float, metavar="SECONDS", default=None,
                    help="also run the live loop this long and report overruns")
+    p.add_argument("--stages", action="store_true",
+                   help="also time each stage of the engaged closed-loop tick (stage_us: p50 and mean per tick)")
     p.set_defaults(func=run)
 
 
