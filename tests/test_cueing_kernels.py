@@ -308,3 +308,55 @@ def test_blend_equals_the_numpy_first_order_hold(a, seed):
     out = np.empty((4, 3))
     K.blend(b0, b1, a, out)
     assert np.array_equal(out, (1.0 - a) * b0 + a * b1)
+
+
+@pytest.mark.parametrize("algorithm", ["c3", "classical"])
+def test_filter_input_products_are_one_term_per_entry_and_exact(algorithm):
+    """Bd u and D u are written out (K.input_columns: one nonzero per row), which equals the dense
+    product bit for bit; a row with two nonzeros falls back to the dense BLAS product."""
+    c, _ = _pair(replace(PARAMS, algorithm=algorithm))
+    f = c.filters
+    cols = K.input_columns(f.Bd, f.D)
+    n = f.Ad.shape[0]
+    assert cols.shape == (n + f.D.shape[0],)
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        u = rng.normal(0, rng.uniform(1e-3, 1e3), 8)
+        for M, c0 in ((f.Bd, 0), (f.D, n)):
+            out = np.empty(M.shape[0])
+            K._one_term_product(M, cols, c0, u, out)
+            assert np.array_equal(out, M @ u)
+    two = f.Bd.copy()
+    two[0, 1] = 1.0
+    assert K.input_columns(two, f.D).shape == (0,)
+
+
+def test_compiled_tick_equals_the_reference_bit_for_bit():
+    """The kernel's remaining dense products are BLAS as the reference's @ (np.dot into scratch), the
+    others are exact: on this machine the two paths agree to the bit, not only to 1e-12 (the
+    limiter's bisection turns a last-bit difference into ~1e-10 of jerk now and then)."""
+    c, r = _pair()
+    f, w, w1, e = _aggressive(3, 1500, 60.0, 20)
+    for k in range(len(f)):
+        kw = dict(f_pilot_B_mps2=f[k], omega_B_radps=w[k], omega_d1_B_radps2=w1[k], euler_rad=e[k])
+        a, b = c.step(**kw), r.step(**kw)
+        for n in FIELDS:
+            assert np.array_equal(getattr(a, n), getattr(b, n)), (k, n)
+    assert np.array_equal(c.filters.z, r.filters.z)
+
+
+def test_packed_kernel_arrays_are_views_of_the_pipeline_parameters():
+    c, _ = _pair()
+    k, f = c._k, c.filters
+    n = f.Ad.shape[0]
+    assert k.kp.shape == (K.kp_size(n),) and k.ks.shape == (K.KS_N,)
+    for view, base in ((k.neutral, k.kp), (k.scaling, k.kp), (k.lim_p, k.kp), (k.guard, k.kp), (k.fact, k.kp),
+                       (k.lim_s, k.ks), (k.box, k.ks), (k.wk, k.ks)):
+        assert np.shares_memory(view, base)
+    assert np.array_equal(k.neutral, GEOM.neutral_pose) and np.array_equal(k.fact, K.factorial_table())
+    o = K.KP_MAT
+    for M in (f.Ad, f.Bd, f.C, f.D):
+        assert np.array_equal(k.kp[o:o + M.size].reshape(M.shape), M)
+        o += M.size
+    assert o == k.kp.size
+    assert np.array_equal(k.kp[K.KP_GTOP:K.KP_GTOP + 21].reshape(7, 3), k.guard[:, 3:6])

@@ -357,3 +357,38 @@ def test_fused_servo_takes_lists_and_readonly_arrays():
         ob = b.step(*[list(v) for v in inputs])
         np.testing.assert_array_equal(oa.u, ob.u)
     assert len(K.servo_tick.signatures) == 1
+
+
+def test_servo_tick_packs_its_parameters_and_repacks_for_a_new_tick():
+    servo = PlatformServo(GEOM, CONTROLLER)
+    inputs = next(_sensor_walk(1, 13))
+    servo.step(*inputs)
+    par, tk = servo._par, servo.tick
+    assert par.shape == (K.N_PAR, 7, K.PAR_W) and not par.flags.writeable
+    for k, a in ((K.PAR_BASE, tk._base7), (K.PAR_TOP, tk._top7), (K.PAR_IO, tk._I_O), (K.PAR_LIM, tk._lim),
+                 (K.PAR_P, servo._P), (K.PAR_M, servo._M)):
+        np.testing.assert_array_equal(par[k, :a.shape[0], :a.shape[1]], a)
+    for k, a in ((K.PAR_CG, tk._cg), (K.PAR_SC, tk._sc), (K.PAR_G, servo._G)):
+        np.testing.assert_array_equal(par[k, 0, :a.size], a)
+    servo.step(*inputs)
+    assert servo._par is par  # packed once per tick object
+    servo.tick = PlatformTick(GEOM, cond_max=5e3)
+    servo.step(*inputs)
+    assert servo._par is not par and servo._par[K.PAR_SC, 0, K.S_COND] == 5e3
+    with pytest.raises(ValueError, match="does not fit"):
+        K.pack_params(np.zeros((8, 3)), tk._top7, tk._cg, tk._I_O, tk._lim, tk._sc, servo._P, servo._M, servo._G)
+
+
+def test_servo_tick_refuses_scratch_or_parameters_of_the_wrong_size():
+    servo = PlatformServo(GEOM, CONTROLLER)
+    stroke, p1, p2, x, v1, v2, v3 = next(_sensor_walk(1, 13))
+    st = servo.state
+    par = servo._pack()
+    o7, o6, fl = np.empty((K.N_R7, 7)), np.empty((K.N_R6, 6)), np.empty((2, 7), dtype=np.bool_)
+    args = (stroke, p1, p2, x, v1, v2, v3, servo.pose_meas, st.theta_n, st.s_hat_m, st.v_hat_mps,
+            st.force_integral_n_s, st.initialised)
+    assert K.servo_tick(*args, par, o7, o6, fl, servo._wk, servo._piv) == K.SERVO_OK
+    assert K.servo_tick(*args, par, o7, o6, fl, np.zeros(K.N_WK), servo._piv) == K.SERVO_SLOW
+    small = np.zeros((K.N_PAR - 1, 7, K.PAR_W))
+    small.setflags(write=False)
+    assert K.servo_tick(*args, small, o7, o6, fl, servo._wk, servo._piv) == K.SERVO_SLOW

@@ -5,8 +5,10 @@ filters, fade, tilt limiter, workspace limiter and stroke guard), :mod:`motionbr
 (:class:`AxisLimiter`, the braking manoeuvre, viability, :class:`StrokeGuard`),
 :mod:`motionbridge.cueing.fade` and :mod:`motionbridge.cueing.scaling`. This module is a line-by-line
 port of that code to scalar loops over flat float64 arrays (same formulas, same order of the
-operations, same branches; its matrix-vector products are ``np.dot``, numpy's BLAS, as the reference's
-``@``), so that one tick costs no Python objects; ``tests/test_cueing_kernels.py``
+operations, same branches; its dense matrix-vector products are ``np.dot``, numpy's BLAS, as the
+reference's ``@``, into scratch; the products with one term per entry, Bd u, D u and R^T g, are
+written out, which is exact), so that one tick costs no Python objects and allocates no array (equal
+to the bit here); ``tests/test_cueing_kernels.py``
 checks the two against each other on long random, aggressive, fading and stroke-braking input
 sequences (outputs equal to ~1e-12, counters equal). Nothing here is new mathematics: every
 docstring names the reference function it follows, whose docstring cites the paper.
@@ -18,7 +20,10 @@ Flat layouts (built by ``mca._CompiledState`` from the pipeline's own objects):
 * ``lim_s`` (8, LS_N): per limiter the error state and the scratch values that
   :meth:`AxisLimiter.propose` keeps for :meth:`AxisLimiter.commit`;
 * ``counts`` (C_N,) int64: the safeguards' counters (see the ``C_*`` offsets);
-* ``guard`` (7, 9): per cylinder base joint (B), top joint (C), |top joint|, usable length range.
+* ``guard`` (7, 9): per cylinder base joint (B), top joint (C), |top joint|, usable length range;
+* ``kp`` (KP_*): the parameters in one array (neutral, scaling, ``lim_p``, ``guard``, its top joints
+  C-contiguous, n!, the filter's Ad, Bd, C, D); ``ks`` (KS_*): ``lim_s``, the box, the scratch (WK_*).
+  One array each because numba's dispatch costs ~60 ns per array argument.
 """
 
 from __future__ import annotations
@@ -262,34 +267,44 @@ def commit(lp, ls, counts, k, j, acted, feasible):
 
 
 @njit(cache=True)
-def box_margin(guard, neutral, lo, hi):
-    """StrokeGuard.box_margin_m of the box [neutral + lo, neutral + hi]. ``guard`` (7, 9): base joint,
-    top joint, |top joint|, shortest and longest usable length per cylinder."""
-    c = np.empty(6)
-    w = np.empty(6)
+def _box_margin(guard, top, neutral, lo, hi, R, tr):
+    """:func:`box_margin` on caller-owned scratch: ``top`` (7, 3) C-contiguous copy of the top joints
+    (``guard[:, 3:6]``), R (3, 3) and tr (7, 3)."""
+    c0 = 0.5 * ((neutral[0] + lo[0]) + (neutral[0] + hi[0]))
+    c1 = 0.5 * ((neutral[1] + lo[1]) + (neutral[1] + hi[1]))
+    c2 = 0.5 * ((neutral[2] + lo[2]) + (neutral[2] + hi[2]))
+    wt = 0.0  # w[0] + w[1] + w[2], w the half widths (0 + w0 = w0 exactly)
+    wr = 0.0
     for i in range(6):
-        a = neutral[i] + lo[i]
-        b = neutral[i] + hi[i]
-        c[i] = 0.5 * (a + b)
-        w[i] = 0.5 * (b - a)
-    R = np.empty((3, 3))
-    euler_R(c[3], c[4], c[5], R)
+        w = 0.5 * ((neutral[i] + hi[i]) - (neutral[i] + lo[i]))
+        if i < 3:
+            wt += w
+        else:
+            wr += w
+    euler_R(0.5 * ((neutral[3] + lo[3]) + (neutral[3] + hi[3])), 0.5 * ((neutral[4] + lo[4]) + (neutral[4] + hi[4])),
+            0.5 * ((neutral[5] + lo[5]) + (neutral[5] + hi[5])), R)
     # StrokeGuard.lengths: l = x[:3] + top @ R.T - base (BLAS, as the reference), |l| per row
-    tr = np.dot(np.ascontiguousarray(guard[:, 3:6]), R.T)
-    wt = w[0] + w[1] + w[2]
-    wr = w[3] + w[4] + w[5]
+    np.dot(top, R.T, tr)
     m_lo = math.inf
     m_hi = math.inf
     for i in range(7):
-        l0 = (c[0] + tr[i, 0]) - guard[i, 0]
-        l1 = (c[1] + tr[i, 1]) - guard[i, 1]
-        l2 = (c[2] + tr[i, 2]) - guard[i, 2]
+        l0 = (c0 + tr[i, 0]) - guard[i, 0]
+        l1 = (c1 + tr[i, 1]) - guard[i, 1]
+        l2 = (c2 + tr[i, 2]) - guard[i, 2]
         # the summation order of numpy's einsum("ij,ij->i") over three columns: (0 + 2) + 1
         L = math.sqrt((l0 * l0 + l2 * l2) + l1 * l1)
         bound = wt + guard[i, 6] * wr
         m_lo = _pmin(m_lo, L - bound - guard[i, 7])
         m_hi = _pmin(m_hi, guard[i, 8] - L - bound)
     return _pmin(m_lo, m_hi)
+
+
+@njit(cache=True)
+def box_margin(guard, neutral, lo, hi):
+    """StrokeGuard.box_margin_m of the box [neutral + lo, neutral + hi]. ``guard`` (7, 9): base joint,
+    top joint, |top joint|, shortest and longest usable length per cylinder."""
+    return _box_margin(guard, np.ascontiguousarray(guard[:, 3:6]), neutral, lo, hi, np.empty((3, 3)),
+                       np.empty((7, 3)))
 
 
 @njit(cache=True)
@@ -312,24 +327,23 @@ def fade_state(coef, fact, t0, T, target, t, g):
 
 # ---------------------------------------------------------------- one tick
 @njit(cache=True)
-def filter_inputs(f, w, w1, beta_A, neutral, ref_s, sc, euler_transform, u):
+def filter_inputs(f, w, w1, beta_A, neutral, ref_s, sc, euler_transform, u, wk):
     """MotionCueing.inputs: the eight filter inputs (6 axes, 2 tilt) into ``u``; status OK or
     SINGULAR_PITCH (the Euler-rate transform at the platform's attitude, as conventions._check_pitch).
-    The matrix-vector products are ``np.dot`` (BLAS), as the reference's ``@``."""
-    R = np.empty((3, 3))
+    The dense matrix-vector products are ``np.dot`` (BLAS), as the reference's ``@``, into the scratch
+    ``wk`` (WK_FI_N,); R^T g with g = (0, 0, g0) has one term per entry and is written out (exact)."""
+    R = wk[0:9].reshape((3, 3))
     euler_R(beta_A[0], beta_A[1], beta_A[2], R)
-    g = np.zeros(3)
-    g[2] = _G0
-    a_B = f + np.dot(R.T, g)
-    a_sc = np.empty(3)
+    a_sc = wk[9:12]
     for i in range(3):
-        a_sc[i] = scale(sc, i, a_B[i])
+        a_sc[i] = scale(sc, i, f[i] + R[2, i] * _G0)
     phi = neutral[3] + ref_s[0, 3]
     theta = neutral[4] + ref_s[0, 4]
     psi = neutral[5] + ref_s[0, 5]
-    RS = np.empty((3, 3))
+    RS = wk[12:21].reshape((3, 3))
     euler_R(phi, theta, psi, RS)
-    a_I = np.dot(RS, a_sc)
+    a_I = wk[21:24]
+    np.dot(RS, a_sc, a_I)
     if euler_transform:
         if not math.isfinite(theta) or abs(math.cos(theta)) < 1e-6:
             return SINGULAR_PITCH
@@ -337,23 +351,31 @@ def filter_inputs(f, w, w1, beta_A, neutral, ref_s, sc, euler_transform, u):
         cf, sf = math.cos(phi), math.sin(phi)
         ct, st, tt = math.cos(theta), math.sin(theta), math.tan(theta)
         sec2 = 1.0 + tt * tt
-        Td1 = np.zeros((3, 3))  # conventions.T_euler_d1
+        Td1 = wk[24:33].reshape((3, 3))  # conventions.T_euler_d1
+        Td1[0, 0] = 0.0
         Td1[0, 1] = sf * sec2 * dtheta + cf * tt * dphi
         Td1[0, 2] = cf * sec2 * dtheta - sf * tt * dphi
+        Td1[1, 0] = 0.0
         Td1[1, 1] = -sf * dphi
         Td1[1, 2] = -cf * dphi
+        Td1[2, 0] = 0.0
         Td1[2, 1] = cf * dphi / ct + sf * st * dtheta / ct**2
         Td1[2, 2] = cf * st * dtheta / ct**2 - sf * dphi / ct
-        T = np.zeros((3, 3))  # conventions.T_euler
+        T = wk[33:42].reshape((3, 3))  # conventions.T_euler
         T[0, 0] = 1.0
         T[0, 1] = sf * tt
         T[0, 2] = cf * tt
+        T[1, 0] = 0.0
         T[1, 1] = cf
         T[1, 2] = -sf
+        T[2, 0] = 0.0
         T[2, 1] = sf / ct
         T[2, 2] = cf / ct
-        beta_dd = np.dot(Td1, w) + np.dot(T, w1)
-        bd0, bd1, bd2 = beta_dd[0], beta_dd[1], beta_dd[2]
+        p = wk[42:45]
+        q = wk[45:48]
+        np.dot(Td1, w, p)
+        np.dot(T, w1, q)
+        bd0, bd1, bd2 = p[0] + q[0], p[1] + q[1], p[2] + q[2]
     else:
         bd0, bd1, bd2 = w1[0], w1[1], w1[2]
     for i in range(3):
@@ -364,6 +386,66 @@ def filter_inputs(f, w, w1, beta_A, neutral, ref_s, sc, euler_transform, u):
     u[6] = -scale(sc, 1, f[1])
     u[7] = scale(sc, 0, f[0])
     return OK
+
+
+def input_columns(Bd, D):
+    """For each row of Bd, then of D, the column of its one nonzero entry (-1: an all-zero row), or
+    an empty array if some row has more than one (``cueing_step`` then multiplies densely). The
+    stacked filters of :class:`motionbridge.cueing.mca._Filters` feed each chain from one input, so
+    their Bd u and D u are one product per entry: written out they are exact (BLAS's result too),
+    and the dense BLAS calls are left for Ad z and C z."""
+    cols = []
+    for M in (Bd, D):
+        for row in np.asarray(M, dtype=float):
+            nz = np.flatnonzero(row)
+            if nz.size > 1:
+                return np.zeros(0, dtype=np.int64)
+            cols.append(int(nz[0]) if nz.size else -1)
+    return np.array(cols, dtype=np.int64)
+
+
+@njit(cache=True)
+def _one_term_product(M, cols, c0, u, out):
+    """out[i] = M[i, cols[c0 + i]] u[cols[c0 + i]] (M u for a matrix with at most one nonzero per row)."""
+    for i in range(M.shape[0]):
+        c = cols[c0 + i]
+        out[i] = M[i, c] * u[c] if c >= 0 else 0.0
+
+
+# scratch ``wk`` of cueing_step (float64, WK_N): offsets
+WK_U = 0  # u (8,)
+WK_FI = 8  # filter_inputs' scratch (48,)
+WK_ZN = 56  # Ad z (up to 64), then z_new
+WK_BU = 120  # Bd u (up to 64)
+WK_DU = 184  # D u (32,)
+WK_NOW = 216  # now (4 rows per input, as C's rows) (32,)
+WK_NXT = 248  # next, the same layout (32,)
+WK_BR = 280  # the stroke guard's R (3, 3) and R top (7, 3) (30,)
+WK_GN, WK_GX = 320, 324  # fade state now, next
+WK_TMP = 328  # propose's next state (3,)
+WK_TN = 332  # tilt next (3, 2) row-major
+WK_TJ = 338  # tilt jerk (2,)
+WK_DN = 340  # d_next (3, 6) row-major
+WK_DJ = 358  # d_jerk (6,)
+WK_DA = 364  # d_now_a (6,)
+WK_NEW = 370  # new (3, 6) row-major
+WK_JS = 388  # js (6,)
+WK_ACT = 394  # acts (6,) as 0/1
+WK_OK = 400  # oks (6,) as 0/1
+WK_LO = 406  # lo (6,)
+WK_HI = 412  # hi (6,)
+WK_N = 418
+MAX_N = 64  # largest filter order the scratch holds
+# kp (parameters) and ks (state and scratch) of cueing_step: offsets
+KP_NEUTRAL, KP_SC, KP_LIMP, KP_GUARD, KP_GTOP, KP_FACT, KP_MAT = 0, 6, 36, 36 + 8 * LP_N, 156 + 63, 219 + 21, 248
+KS_LIMS, KS_BOX, KS_WK = 0, 8 * LS_N, 8 * LS_N + 12
+KS_N = KS_WK + WK_N
+
+
+@njit(cache=True)
+def kp_size(n):
+    """len(kp) for a stacked filter of order n and 8 inputs."""
+    return KP_MAT + n * n + 8 * n + 32 * n + 32 * 8
 
 
 @njit(cache=True)
@@ -383,158 +465,195 @@ def _finite3(a):
 
 
 @njit(cache=True)
-def cueing_step(inp, neutral, sc, euler_transform,
-                Ad, Bd, C, D, z,
-                coef, fact, fade_t0, fade_T, fade_target, t_now, t_next,
-                lim_p, lim_s, ref_s, tilt_s, box, guard, has_guard, counts, out):
+def cueing_step(inp, kp, ks, ucols, z, euler_transform, has_guard, coef, fade_t0, fade_T, fade_target,
+                t_now, t_next, ref_s, tilt_s, counts, out):
     """One MotionCueing.step (reference: ``MotionCueing._step_reference``).
 
-    Input ``inp`` (4, 3): rows f_pilot_B_mps2, omega_B_radps, omega_d1_B_radps2, euler_rad; parameters
-    neutral (6,), scaling ``sc`` (6, 5), the stacked filter
-    (Ad, Bd, C, D), fade polynomial ``coef`` (8,) and its timing, ``lim_p``, ``guard``; state (updated
-    in place) the filter state ``z``, ``lim_s``, the reference offsets ``ref_s`` (3, 6), the rate-limited
-    tilt ``tilt_s`` (3, 2), the stroke guard's box (2, 6) and ``counts``. ``out`` (4, 6) receives the
-    reference of this tick (absolute pose, x', x'', tick-mean jerk). Returns a status: OK, BAD_INPUT
-    (non-finite input; nothing changed), SINGULAR_PITCH (nothing changed), BAD_OUTPUT (a non-finite
-    reference; the filter and limiter state advanced, the reference state did not, as in the reference
-    path, whose PoseReference refuses it).
+    Input ``inp`` (4, 3): rows f_pilot_B_mps2, omega_B_radps, omega_d1_B_radps2, euler_rad. Parameters
+    in ``kp`` (layout KP_*: neutral (6,), scaling (6, 5), ``lim_p``, ``guard`` and its columns 3-5,
+    n!, then the stacked filter's Ad, Bd, C, D, each C-ordered), ``ucols`` (:func:`input_columns`),
+    the fade polynomial ``coef`` (8,) and its timing; state (updated in place) the filter state ``z``,
+    ``ks`` (layout KS_*: ``lim_s``, the stroke guard's box (2, 6), then the scratch wk (WK_N,)), the
+    reference offsets ``ref_s`` (3, 6), the rate-limited tilt ``tilt_s`` (3, 2) and ``counts``. Packed
+    so that a call passes 17 arguments (numba's dispatch costs ~60 ns per array); the kernel
+    allocates nothing. ``out`` (4, 6) receives the reference of this tick (absolute pose, x', x'',
+    tick-mean jerk). Returns a status: OK, BAD_INPUT (non-finite input, or arrays that do not fit the
+    layouts; nothing changed), SINGULAR_PITCH (nothing changed), BAD_OUTPUT (a non-finite reference;
+    the filter and limiter state advanced, the reference state did not, as in the reference path,
+    whose PoseReference refuses it).
     """
     if inp.shape[0] != 4 or inp.shape[1] != 3:
         return BAD_INPUT
     f, w, w1, beta_A = inp[0], inp[1], inp[2], inp[3]
     if not (_finite3(f) and _finite3(w) and _finite3(w1) and _finite3(beta_A)):
         return BAD_INPUT
-    m = Bd.shape[1]
-    n = Ad.shape[0]
-    u = np.empty(m)
-    st = filter_inputs(f, w, w1, beta_A, neutral, ref_s, sc, euler_transform, u)
+    n = z.shape[0]
+    m = 8
+    if n > MAX_N or kp.shape[0] != kp_size(n) or ks.shape[0] != KS_N:
+        return BAD_INPUT
+    neutral = kp[KP_NEUTRAL:KP_NEUTRAL + 6]
+    sc = kp[KP_SC:KP_SC + 30].reshape((6, 5))
+    guard = kp[KP_GUARD:KP_GUARD + 63].reshape((7, 9))
+    guard_top = kp[KP_GTOP:KP_GTOP + 21].reshape((7, 3))
+    fact = kp[KP_FACT:KP_FACT + 8]
+    o = KP_MAT
+    Ad = kp[o:o + n * n].reshape((n, n))
+    o += n * n
+    Bd = kp[o:o + n * m].reshape((n, m))
+    o += n * m
+    C = kp[o:o + 4 * m * n].reshape((4 * m, n))
+    o += 4 * m * n
+    D = kp[o:o + 4 * m * m].reshape((4 * m, m))
+    box = ks[KS_BOX:KS_BOX + 12]  # [0, k] lo, [1, k] hi -> box[k], box[6 + k]
+    wk = ks[KS_WK:KS_N]
+    u = wk[WK_U:WK_U + m]
+    st = filter_inputs(f, w, w1, beta_A, neutral, ref_s, sc, euler_transform, u, wk[WK_FI:WK_FI + 48])
     if st != OK:
         return st
     # ---- stacked filters (_Filters.step): now = C z + D u; z <- Ad z + Bd u; next = C z + D u
-    Du = np.dot(D, u)
-    now_flat = np.dot(C, z) + Du
-    z_new = np.dot(Ad, z) + np.dot(Bd, u)
+    # (C z and Ad z by BLAS as the reference's @; D u and Bd u one term per entry: exact)
+    Du = wk[WK_DU:WK_DU + 4 * m]
+    Bu = wk[WK_BU:WK_BU + n]
+    if ucols.shape[0] == n + 4 * m:
+        _one_term_product(D, ucols, n, u, Du)
+        _one_term_product(Bd, ucols, 0, u, Bu)
+    else:
+        np.dot(D, u, Du)
+        np.dot(Bd, u, Bu)
+    now = wk[WK_NOW:WK_NOW + 4 * m]  # now[4 k + r]: derivative r of input k
+    nxt = wk[WK_NXT:WK_NXT + 4 * m]
+    np.dot(C, z, now)
+    for i in range(4 * m):
+        now[i] += Du[i]
+    zn = wk[WK_ZN:WK_ZN + n]
+    np.dot(Ad, z, zn)
     for i in range(n):
-        z[i] = z_new[i]
-    nxt_flat = np.dot(C, z) + Du
-    now = np.empty((4, m))
-    nxt = np.empty((3, m))
-    for k in range(m):
-        for r in range(4):
-            now[r, k] = now_flat[4 * k + r]
-        for r in range(3):
-            nxt[r, k] = nxt_flat[4 * k + r]
+        z[i] = zn[i] + Bu[i]
+    np.dot(C, z, nxt)
+    for i in range(4 * m):
+        nxt[i] += Du[i]
     # ---- fade (product rule, fade.faded), only while the gain is not exactly 1
-    gn = np.empty(4)
-    gx = np.empty(4)
+    gn = wk[WK_GN:WK_GN + 4]
+    gx = wk[WK_GX:WK_GX + 4]
     fade_state(coef, fact, fade_t0, fade_T, fade_target, t_now, gn)
     fade_state(coef, fact, fade_t0, fade_T, fade_target, t_next, gx)
     if (gn[0] != 1.0 or gx[0] != 1.0 or gn[1] != 0.0 or gn[2] != 0.0 or gn[3] != 0.0
             or gx[1] != 0.0 or gx[2] != 0.0 or gx[3] != 0.0):
         for k in range(m):
-            d0, d1, d2, d3 = now[0, k], now[1, k], now[2, k], now[3, k]
-            now[0, k] = gn[0] * d0
-            now[1, k] = gn[1] * d0 + gn[0] * d1
-            now[2, k] = gn[2] * d0 + 2.0 * gn[1] * d1 + gn[0] * d2
-            now[3, k] = gn[3] * d0 + 3.0 * gn[2] * d1 + 3.0 * gn[1] * d2 + gn[0] * d3
-            d0, d1, d2 = nxt[0, k], nxt[1, k], nxt[2, k]
-            nxt[0, k] = gx[0] * d0
-            nxt[1, k] = gx[1] * d0 + gx[0] * d1
-            nxt[2, k] = gx[2] * d0 + 2.0 * gx[1] * d1 + gx[0] * d2
+            o = 4 * k
+            d0, d1, d2, d3 = now[o], now[o + 1], now[o + 2], now[o + 3]
+            now[o] = gn[0] * d0
+            now[o + 1] = gn[1] * d0 + gn[0] * d1
+            now[o + 2] = gn[2] * d0 + 2.0 * gn[1] * d1 + gn[0] * d2
+            now[o + 3] = gn[3] * d0 + 3.0 * gn[2] * d1 + 3.0 * gn[1] * d2 + gn[0] * d3
+            d0, d1, d2 = nxt[o], nxt[o + 1], nxt[o + 2]
+            nxt[o] = gx[0] * d0
+            nxt[o + 1] = gx[1] * d0 + gx[0] * d1
+            nxt[o + 2] = gx[2] * d0 + 2.0 * gx[1] * d1 + gx[0] * d2
     # ---- tilt rate limit (limiters 6, 7), then tilt joins roll (axis 3) and pitch (axis 4)
-    tilt_next = np.empty((3, 2))
-    tilt_jerk = np.empty(2)
-    tmp = np.empty(3)
+    tmp = wk[WK_TMP:WK_TMP + 3]
+    tilt_next = wk[WK_TN:WK_TN + 6]  # [r * 2 + k]
+    tilt_jerk = wk[WK_TJ:WK_TJ + 2]
     for k in range(2):
         c = 6 + k
-        lp = lim_p[c]
-        ls = lim_s[c]
-        j, acted, ok = propose(lp, ls, nxt[0, c], nxt[1, c], nxt[2, c], now[3, c], False, 0.0, 0.0,
-                               now[2, c], tmp)
-        tilt_jerk[k] = tick_jerk(lp, ls, j, nxt[2, c])
+        o = 4 * c
+        lp = kp[KP_LIMP + LP_N * c:KP_LIMP + LP_N * (c + 1)]
+        ls = ks[KS_LIMS + LS_N * c:KS_LIMS + LS_N * (c + 1)]
+        j, acted, ok = propose(lp, ls, nxt[o], nxt[o + 1], nxt[o + 2], now[o + 3], False, 0.0, 0.0,
+                               now[o + 2], tmp)
+        tilt_jerk[k] = tick_jerk(lp, ls, j, nxt[o + 2])
         commit(lp, ls, counts, c, j, acted, ok)
         if acted:
             counts[C_TILT + k] += 1
-        tilt_next[0, k] = tmp[0]
-        tilt_next[1, k] = tmp[1]
-        tilt_next[2, k] = tmp[2]
-    d_next = np.empty((3, 6))
-    for r in range(3):
-        for k in range(6):
-            d_next[r, k] = nxt[r, k]
-    d_jerk = np.empty(6)
-    d_now_a = np.empty(6)
+        tilt_next[k] = tmp[0]
+        tilt_next[2 + k] = tmp[1]
+        tilt_next[4 + k] = tmp[2]
+    d_next = wk[WK_DN:WK_DN + 18]  # [r * 6 + k]
+    d_jerk = wk[WK_DJ:WK_DJ + 6]
+    d_now_a = wk[WK_DA:WK_DA + 6]
     for k in range(6):
-        d_jerk[k] = now[3, k]
-        d_now_a[k] = now[2, k]
+        for r in range(3):
+            d_next[r * 6 + k] = nxt[4 * k + r]
+        d_jerk[k] = now[4 * k + 3]
+        d_now_a[k] = now[4 * k + 2]
     for k in range(2):
         for r in range(3):
-            d_next[r, 3 + k] += tilt_next[r, k]
+            d_next[r * 6 + 3 + k] += tilt_next[r * 2 + k]
         d_jerk[3 + k] += tilt_jerk[k]
         d_now_a[3 + k] += tilt_s[2, k]
     # ---- workspace limiter and stroke guard (ReferenceLimiter.step)
-    new = np.empty((3, 6))
-    js = np.empty(6)
-    acts = np.zeros(6, dtype=np.bool_)
-    oks = np.zeros(6, dtype=np.bool_)
+    new = wk[WK_NEW:WK_NEW + 18]  # [r * 6 + k]
+    js = wk[WK_JS:WK_JS + 6]
+    acts = wk[WK_ACT:WK_ACT + 6]
+    oks = wk[WK_OK:WK_OK + 6]
     for k in range(6):
-        js[k], acts[k], oks[k] = propose(lim_p[k], lim_s[k], d_next[0, k], d_next[1, k], d_next[2, k],
-                                         d_jerk[k], False, 0.0, 0.0, d_now_a[k], tmp)
-        new[0, k] = tmp[0]
-        new[1, k] = tmp[1]
-        new[2, k] = tmp[2]
+        jk, ak, okk = propose(kp[KP_LIMP + LP_N * k:KP_LIMP + LP_N * (k + 1)],
+                              ks[KS_LIMS + LS_N * k:KS_LIMS + LS_N * (k + 1)], d_next[k], d_next[6 + k],
+                              d_next[12 + k], d_jerk[k], False, 0.0, 0.0, d_now_a[k], tmp)
+        js[k] = jk
+        acts[k] = 1.0 if ak else 0.0
+        oks[k] = 1.0 if okk else 0.0
+        new[k] = tmp[0]
+        new[6 + k] = tmp[1]
+        new[12 + k] = tmp[2]
     if has_guard:
-        lo = np.empty(6)
-        hi = np.empty(6)
+        lo = wk[WK_LO:WK_LO + 6]
+        hi = wk[WK_HI:WK_HI + 6]
+        gR = wk[WK_BR:WK_BR + 9].reshape((3, 3))
+        gtr = wk[WK_BR + 9:WK_BR + 30].reshape((7, 3))
         for k in range(6):
-            jb, am = lim_p[k, LP_J_BRAKE], lim_p[k, LP_A_MAX]
-            lo[k] = braking_trough(new[0, k], new[1, k], new[2, k], jb, am)
-            hi[k] = braking_peak(new[0, k], new[1, k], new[2, k], jb, am)
-        if box_margin(guard, neutral, lo, hi) < 0.0:
+            jb, am = kp[KP_LIMP + LP_N * k + LP_J_BRAKE], kp[KP_LIMP + LP_N * k + LP_A_MAX]
+            lo[k] = braking_trough(new[k], new[6 + k], new[12 + k], jb, am)
+            hi[k] = braking_peak(new[k], new[6 + k], new[12 + k], jb, am)
+        if _box_margin(guard, guard_top, neutral, lo, hi, gR, gtr) < 0.0:
             counts[C_STROKE_BRAKING] += 1
             for k in range(6):
-                js[k], _, oks[k] = propose(lim_p[k], lim_s[k], d_next[0, k], d_next[1, k], d_next[2, k],
-                                           d_jerk[k], True, box[0, k], box[1, k], d_now_a[k], tmp)
-                acts[k] = True
-                new[0, k] = tmp[0]
-                new[1, k] = tmp[1]
-                new[2, k] = tmp[2]
+                jk, _, okk = propose(kp[KP_LIMP + LP_N * k:KP_LIMP + LP_N * (k + 1)],
+                                     ks[KS_LIMS + LS_N * k:KS_LIMS + LS_N * (k + 1)], d_next[k], d_next[6 + k],
+                                     d_next[12 + k], d_jerk[k], True, box[k], box[6 + k], d_now_a[k], tmp)
+                js[k] = jk
+                oks[k] = 1.0 if okk else 0.0
+                acts[k] = 1.0
+                new[k] = tmp[0]
+                new[6 + k] = tmp[1]
+                new[12 + k] = tmp[2]
             for k in range(6):
-                jb, am = lim_p[k, LP_J_BRAKE], lim_p[k, LP_A_MAX]
-                lo[k] = braking_trough(new[0, k], new[1, k], new[2, k], jb, am)
-                hi[k] = braking_peak(new[0, k], new[1, k], new[2, k], jb, am)
-            if box_margin(guard, neutral, lo, hi) < -1e-5:
+                jb, am = kp[KP_LIMP + LP_N * k + LP_J_BRAKE], kp[KP_LIMP + LP_N * k + LP_A_MAX]
+                lo[k] = braking_trough(new[k], new[6 + k], new[12 + k], jb, am)
+                hi[k] = braking_peak(new[k], new[6 + k], new[12 + k], jb, am)
+            if _box_margin(guard, guard_top, neutral, lo, hi, gR, gtr) < -1e-5:
                 counts[C_STROKE_INFEASIBLE] += 1
         for k in range(6):
-            box[0, k] = lo[k]
-            box[1, k] = hi[k]
-    jerk = np.empty(6)
+            box[k] = lo[k]
+            box[6 + k] = hi[k]
     any_acted = False
-    for k in range(6):
-        jerk[k] = tick_jerk(lim_p[k], lim_s[k], js[k], d_next[2, k])
-        commit(lim_p[k], lim_s[k], counts, k, js[k], acts[k], oks[k])
-        if acts[k]:
-            counts[C_WORKSPACE + k] += 1
-            any_acted = True
-    if any_acted:
-        counts[C_ANY] += 1
-    # ---- the reference of this tick (the current state and this tick's jerk), then advance
     finite = True
     for k in range(6):
+        lp = kp[KP_LIMP + LP_N * k:KP_LIMP + LP_N * (k + 1)]
+        ls = ks[KS_LIMS + LS_N * k:KS_LIMS + LS_N * (k + 1)]
+        jerk = tick_jerk(lp, ls, js[k], d_next[12 + k])
+        commit(lp, ls, counts, k, js[k], acts[k] != 0.0, oks[k] != 0.0)
+        if acts[k] != 0.0:
+            counts[C_WORKSPACE + k] += 1
+            any_acted = True
+        # ---- the reference of this tick (the current state and this tick's jerk)
         out[0, k] = neutral[k] + ref_s[0, k]
         out[1, k] = ref_s[1, k]
         out[2, k] = ref_s[2, k]
-        out[3, k] = jerk[k]
+        out[3, k] = jerk
         for r in range(4):
             if not math.isfinite(out[r, k]):
                 finite = False
+    if any_acted:
+        counts[C_ANY] += 1
     if not finite:
         return BAD_OUTPUT
+    # ---- advance
     for r in range(3):
         for k in range(6):
-            ref_s[r, k] = new[r, k]
+            ref_s[r, k] = new[r * 6 + k]
         for k in range(2):
-            tilt_s[r, k] = tilt_next[r, k]
+            tilt_s[r, k] = tilt_next[r * 2 + k]
     return OK
 
 
@@ -543,4 +662,4 @@ def factorial_table() -> np.ndarray:
     return np.array([float(math.factorial(n)) for n in range(8)])
 
 
-__all__ = ["cueing_step", "factorial_table", "LP_N", "LS_N", "C_N"]
+__all__ = ["cueing_step", "factorial_table", "input_columns", "kp_size", "LP_N", "LS_N", "C_N", "WK_N", "KS_N"]

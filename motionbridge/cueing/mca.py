@@ -323,8 +323,29 @@ class _CompiledState:
         else:
             self.guard = np.ascontiguousarray(np.hstack([guard._base, guard._top, guard._radius[:, None],
                                                          guard.length_min_m[:, None], guard.length_max_m[:, None]]))
-        self.box = np.vstack([m.limiter.box_lo, m.limiter.box_hi])
-        self.fact = K.factorial_table()
+        box = np.vstack([m.limiter.box_lo, m.limiter.box_hi])
+        f = m.filters
+        if f.Bd.shape[1] != 8 or f.Ad.shape[0] > K.MAX_N:
+            raise ValueError(f"the cueing kernel takes 8 filter inputs and order <= {K.MAX_N}, got {f.Bd.shape}")
+        # the kernel's two flat arrays (one argument each; layouts KP_*, KS_*); the attributes below are
+        # views into them. kp: parameters (a copy of the filter matrices: constant); ks: the limiters'
+        # error states, the stroke guard's box and the kernel's scratch (it allocates nothing)
+        self.kp = np.concatenate([self.neutral, self.scaling.ravel(), self.lim_p.ravel(), self.guard.ravel(),
+                                  self.guard[:, 3:6].ravel(), K.factorial_table(), f.Ad.ravel(), f.Bd.ravel(),
+                                  f.C.ravel(), f.D.ravel()])
+        assert self.kp.shape == (K.kp_size(f.Ad.shape[0]),)
+        self.ks = np.concatenate([self.lim_s.ravel(), box.ravel(), np.zeros(K.WK_N)])
+        assert self.ks.shape == (K.KS_N,)
+        kp, ks = self.kp, self.ks
+        self.neutral = kp[K.KP_NEUTRAL:K.KP_NEUTRAL + 6]
+        self.scaling = kp[K.KP_SC:K.KP_SC + 30].reshape(6, 5)
+        self.lim_p = kp[K.KP_LIMP:K.KP_LIMP + 8 * K.LP_N].reshape(8, K.LP_N)
+        self.guard = kp[K.KP_GUARD:K.KP_GUARD + 63].reshape(7, 9)
+        self.fact = kp[K.KP_FACT:K.KP_FACT + 8]
+        self.lim_s = ks[K.KS_LIMS:K.KS_LIMS + 8 * K.LS_N].reshape(8, K.LS_N)
+        self.box = ks[K.KS_BOX:K.KS_BOX + 12].reshape(2, 6)
+        self.wk = ks[K.KS_WK:]
+        self.ucols = K.input_columns(f.Bd, f.D)  # Bd u, D u: one term per entry
 
     def sync_counters(self, c: CueingCounters) -> None:
         n = self.counts.tolist()
@@ -467,10 +488,8 @@ class MotionCueing:
         fade = self.fade
         t = self._tick * self.dt_s
         out = np.empty((4, 6))
-        f = self.filters
-        status = K.cueing_step(block, k.neutral, k.scaling, k.euler, f.Ad, f.Bd, f.C, f.D, f.z,
-                               fade._coef, k.fact, fade._t0, fade._T, fade._target, t, t + self.dt_s,
-                               k.lim_p, k.lim_s, self._state, self._tilt, k.box, k.guard, k.has_guard,
+        status = K.cueing_step(block, k.kp, k.ks, k.ucols, self.filters.z, k.euler, k.has_guard, fade._coef,
+                               fade._t0, fade._T, fade._target, t, t + self.dt_s, self._state, self._tilt,
                                k.counts, out)
         if status != K.OK:
             if status == K.BAD_INPUT:  # nothing changed: the message names the field, as step's does

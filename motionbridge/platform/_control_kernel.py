@@ -71,9 +71,21 @@ def _command(P, i, G, s, v, p1, p2, f_req, out_u, out_sat):
     out_u[i] = u
 
 
+N_WK = 42  # control_tick_wk's scratch: 7 vectors of 6
+
+
 @njit(cache=True)
 def control_tick(s_meas, p1, p2, s_d, s_d1, s_d2, s_d3, f_ref, f_ref_d1, theta, s_hat, v_hat, integ,
                  initialised, P, M, G, out_u, out_sat, out_F, out_target, out_FR):
+    """The control tick with its own temporaries (:func:`control_tick_wk` on a fresh scratch)."""
+    control_tick_wk(s_meas, p1, p2, s_d, s_d1, s_d2, s_d3, f_ref, f_ref_d1, theta, s_hat, v_hat, integ,
+                    initialised, P, M, G, out_u, out_sat, out_F, out_target, out_FR, np.empty(N_WK))
+
+
+@njit(cache=True)
+def control_tick_wk(s_meas, p1, p2, s_d, s_d1, s_d2, s_d3, f_ref, f_ref_d1, theta, s_hat, v_hat, integ,
+                    initialised, P, M, G, out_u, out_sat, out_F, out_target, out_FR, wk):
+    """The control tick on caller-owned scratch ``wk`` (N_WK,): no allocation (the fused servo tick)."""
     dt = G[G_DT]
     p0 = G[G_P0]
     if not initialised:
@@ -88,8 +100,8 @@ def control_tick(s_meas, p1, p2, s_d, s_d1, s_d2, s_d3, f_ref, f_ref_d1, theta, 
     for i in range(7):
         out_F[i] = P[i, P_A2] * p2[i] - P[i, P_A1] * p1[i] - p0 * (P[i, P_A2] - P[i, P_A1])
     mu1, mu2, lam, sig = G[G_MU1], G[G_MU2], G[G_LAM], G[G_SIG]
-    K = np.empty(6); Kd = np.empty(6); Mv = np.empty(6); a1 = np.empty(6); a2 = np.empty(6)
-    nu = np.empty(6); nud = np.empty(6)
+    K = wk[0:6]; Kd = wk[6:12]; Mv = wk[12:18]; a1 = wk[18:24]; a2 = wk[24:30]
+    nu = wk[30:36]; nud = wk[36:42]
     for i in range(6):
         nu[i] = s_d2[i] + mu2 * s_d1[i] + mu1 * s_d[i]
         nud[i] = s_d3[i] + mu2 * s_d2[i] + mu1 * s_d1[i]

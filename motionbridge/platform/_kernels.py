@@ -4,7 +4,7 @@ These compute what :mod:`motionbridge.platform.kinematics`, :mod:`motionbridge.p
 :meth:`motionbridge.platform.control.Controller.step_reference` compute with readable numpy code; the
 numpy versions are the reference, and ``tests/test_kernels.py`` checks the two against each other at
 random poses (to ~1e-12 relative). The kernels work on float64 arrays and caller-owned scratch (no Python
-objects; the only heap allocations are the control kernel's few small temporaries) so that a whole
+objects and, in :func:`servo_tick`, no heap allocation) so that a whole
 servo tick costs a few microseconds: :func:`servo_tick` is forward kinematics + cylinder references + force distribution
 with rates + control in ONE call.
 
@@ -42,7 +42,7 @@ import math
 import numpy as np
 from numba import boolean, float64, int64, njit, types
 
-from motionbridge.platform._control_kernel import control_tick
+from motionbridge.platform._control_kernel import N_WK as _N_WK_CONTROL, control_tick_wk
 
 G0 = 9.80665
 
@@ -57,6 +57,13 @@ N_SC = 7
 # scratch: float (N_WK,) and int (N_IWK,)
 N_WK = 264
 N_IWK = 8
+N_WM = 6  # matrix scratch (N_WM, 7, 7) of the fused tick: views wm[i] cost nothing, a reshape of wk ~25 ns
+N_WK_TICK = N_WK + 49 * N_WM + 42  # servo_tick's scratch: wk, the matrices, the control tick's
+# servo_tick's parameters in one (N_PAR, 7, PAR_W) array (one argument instead of nine: a numba call
+# costs ~60 ns per array argument); the views par[i, :rows, :cols] cost nothing. Built by pack_params.
+PAR_BASE, PAR_TOP, PAR_CG, PAR_IO, PAR_LIM, PAR_SC, PAR_P, PAR_M, PAR_G = range(9)
+N_PAR = 9
+PAR_W = 16
 # servo_tick's outputs (one fresh set per tick; the Python side hands out their rows):
 # out7 (N_R7, 7): rows
 R7_U, R7_LEN, R7_LEN_D1, R7_LEN_D2, R7_LEN_D3, R7_STROKE, R7_F, R7_FD1, R7_FMEAS, R7_TARGET, R7_PERR, R7_SHAT, \
@@ -89,9 +96,13 @@ _vi = int64[::1]
 @njit(cache=True)
 def euler_R(phi, theta, psi, R):
     """R_BC = Rz(psi) Ry(theta) Rx(phi) (conventions, eq 4) into R (3, 3)."""
-    cf, sf = math.cos(phi), math.sin(phi)
-    ct, st = math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
+    _euler_R_cs(math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi), R)
+
+
+@njit(cache=True)
+def _euler_R_cs(cf, sf, ct, st, cp, sp, R):
+    """:func:`euler_R` from the cosines and sines of (phi, theta, psi) (shared with
+    :func:`_omega_derivs_cs` and the Jacobian, which need those of theta and psi too)."""
     R[0, 0] = ct * cp
     R[0, 1] = sf * st * cp - cf * sp
     R[0, 2] = cf * st * cp + sf * sp
@@ -108,8 +119,13 @@ def omega_derivs(theta, psi, b1_0, b1_1, b1_2, b2_0, b2_1, b2_2, b3_0, b3_1, b3_
     """omega_B, omega_B', omega_B'' (9 numbers) from (theta, psi) and the Euler angles' first three
     derivatives: w = W b', w' = W' b' + W b'', w'' = W'' b' + 2 W' b'' + W b''' (conventions'
     ``omega_base_derivatives``; W = W_base, its rows [cp ct, -sp, 0], [sp ct, cp, 0], [-st, 0, 1])."""
-    ct, st = math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
+    return _omega_derivs_cs(math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi), b1_0, b1_1, b1_2,
+                            b2_0, b2_1, b2_2, b3_0, b3_1, b3_2)
+
+
+@njit(cache=True)
+def _omega_derivs_cs(ct, st, cp, sp, b1_0, b1_1, b1_2, b2_0, b2_1, b2_2, b3_0, b3_1, b3_2):
+    """:func:`omega_derivs` from cos/sin of theta and psi."""
     dt, dp = b1_1, b1_2
     ddt, ddp = b2_1, b2_2
     # W
@@ -275,9 +291,10 @@ def factor_guarded(A, LU, piv, X, cond_max, A0, beta0, near):
 @njit(cache=True)
 def _references(base, top, x, v1, v2, v3, out, R):
     """Lengths and three derivatives of n legs (rows of the joint arrays) -> out (4, n); R scratch."""
-    euler_R(x[3], x[4], x[5], R)
-    w0, w1, w2, a0, a1, a2, j0, j1, j2 = omega_derivs(x[4], x[5], v1[3], v1[4], v1[5], v2[3], v2[4], v2[5],
-                                                      v3[3], v3[4], v3[5])
+    ct, st, cp, sp = math.cos(x[4]), math.sin(x[4]), math.cos(x[5]), math.sin(x[5])
+    _euler_R_cs(math.cos(x[3]), math.sin(x[3]), ct, st, cp, sp, R)
+    w0, w1, w2, a0, a1, a2, j0, j1, j2 = _omega_derivs_cs(ct, st, cp, sp, v1[3], v1[4], v1[5], v2[3], v2[4], v2[5],
+                                                          v3[3], v3[4], v3[5])
     for i in range(base.shape[0]):
         c0, c1, c2 = top[i, 0], top[i, 1], top[i, 2]
         r0 = R[0, 0] * c0 + R[0, 1] * c1 + R[0, 2] * c2
@@ -347,9 +364,10 @@ def q_and_rhs(base7, top7, mass, cg_C, I_O_C, xm, v1, v2, Q, rhs, R, IO):
     """Q(xm) of eq 69 (twist form) into Q (7, 7) and [M_w a + b - W_g; 0] into rhs (7,) for the
     reference's x', x'' at the measured pose (as :func:`forces.q_matrix` and
     :func:`dynamics.required_wrench`); R, IO (3, 3) scratch."""
-    euler_R(xm[3], xm[4], xm[5], R)
-    w0, w1, w2, a0, a1, a2, _, _, _ = omega_derivs(xm[4], xm[5], v1[3], v1[4], v1[5], v2[3], v2[4], v2[5],
-                                                   0.0, 0.0, 0.0)
+    ct, st, cp, sp = math.cos(xm[4]), math.sin(xm[4]), math.cos(xm[5]), math.sin(xm[5])
+    _euler_R_cs(math.cos(xm[3]), math.sin(xm[3]), ct, st, cp, sp, R)
+    w0, w1, w2, a0, a1, a2, _, _, _ = _omega_derivs_cs(ct, st, cp, sp, v1[3], v1[4], v1[5], v2[3], v2[4], v2[5],
+                                                       0.0, 0.0, 0.0)
     c0, c1, c2 = cg_C[0], cg_C[1], cg_C[2]
     r0 = R[0, 0] * c0 + R[0, 1] * c1 + R[0, 2] * c2
     r1 = R[1, 0] * c0 + R[1, 1] * c1 + R[1, 2] * c2
@@ -418,17 +436,18 @@ def q_and_rhs(base7, top7, mass, cg_C, I_O_C, xm, v1, v2, Q, rhs, R, IO):
 
 
 @njit(cache=True)
-def _distribution(base7, top7, mass, cg_C, I_O_C, xm, v1, v2, cond_max, out, wk, piv, near, beta0):
+def _distribution(base7, top7, mass, cg_C, I_O_C, xm, v1, v2, cond_max, out, wk, wm, piv, near, beta0):
     """Eq 70 at pose xm for the reference's x', x'' -> out (7,). Returns (cond, beta) of Q as
     :func:`factor_guarded` (cond > cond_max: rejected, out untouched). ``near`` judges Q against
-    the one kept in wk[155:204] by an earlier call with ``near`` False."""
-    Q = wk[0:49].reshape((7, 7))
-    LU = wk[49:98].reshape((7, 7))
-    R = wk[98:107].reshape((3, 3))
-    IO = wk[107:116].reshape((3, 3))
+    the one kept in wm[5] by an earlier call with ``near`` False. Scratch: wk[116:123] and the
+    matrices wm (N_WM, 7, 7) (Q, LU, R, I_O, X, Q0: views, no reshape)."""
+    Q = wm[0]
+    LU = wm[1]
+    R = wm[2, :3, :3]
+    IO = wm[3, :3, :3]
     rhs = wk[116:123]
-    X = wk[204:253].reshape((7, 7))
-    Q0 = wk[155:204].reshape((7, 7))
+    X = wm[4]
+    Q0 = wm[5]
     q_and_rhs(base7, top7, mass, cg_C, I_O_C, xm, v1, v2, Q, rhs, R, IO)
     cond, beta = factor_guarded(Q, LU, piv, X, cond_max, Q0, beta0, near)
     if not (cond <= cond_max):
@@ -444,12 +463,12 @@ def _distribution(base7, top7, mass, cg_C, I_O_C, xm, v1, v2, cond_max, out, wk,
 
 
 @njit(cache=True)
-def _forces_with_rate(base7, top7, mass, cg_C, I_O_C, xm, v1, v2, v3, h, cond_max, out7, rate7, wk, piv):
+def _forces_with_rate(base7, top7, mass, cg_C, I_O_C, xm, v1, v2, v3, h, cond_max, out7, rate7, wk, wm, piv):
     """Forces at (xm; x', x'') into out7 and their rates into rate7 as :func:`forces.force_reference`:
     a central difference over +-h of the distribution on the reference's Taylor expansion (x', x''
     advanced with x'', x'''), the measured pose advanced at x'. Returns cond(Q) at xm, or inf if any of
     the three Q was rejected (out7/rate7 then undefined: the caller takes the guarded numpy path)."""
-    cond, beta = _distribution(base7, top7, mass, cg_C, I_O_C, xm, v1, v2, cond_max, out7, wk, piv, False, 0.0)
+    cond, beta = _distribution(base7, top7, mass, cg_C, I_O_C, xm, v1, v2, cond_max, out7, wk, wm, piv, False, 0.0)
     if not (cond <= cond_max):
         return np.inf
     xm_s = wk[130:136]
@@ -462,7 +481,7 @@ def _forces_with_rate(base7, top7, mass, cg_C, I_O_C, xm, v1, v2, v3, h, cond_ma
             xm_s[k] = xm[k] + s * v1[k]
             a1[k] = v1[k] + s * v2[k] + 0.5 * s * s * v3[k]
             a2[k] = v2[k] + s * v3[k]
-        c, _ = _distribution(base7, top7, mass, cg_C, I_O_C, xm_s, a1, a2, cond_max, tmp, wk, piv, True, beta)
+        c, _ = _distribution(base7, top7, mass, cg_C, I_O_C, xm_s, a1, a2, cond_max, tmp, wk, wm, piv, True, beta)
         if not (c <= cond_max):
             return np.inf
         for k in range(7):
@@ -480,16 +499,16 @@ def forces_checked(base7, top7, cg_C, I_O_C, sc, xm, x, v1, v2, v3, out7, rate7,
     if not (_vec6_ok(xm) and _vec6_ok(x) and _vec6_ok(v1) and _vec6_ok(v2) and _vec6_ok(v3)):
         return np.nan
     return _forces_with_rate(base7, top7, sc[S_MASS], cg_C, I_O_C, xm, v1, v2, v3, sc[S_H], sc[S_COND],
-                             out7, rate7, wk, piv)
+                             out7, rate7, wk, np.empty((N_WM, 7, 7)), piv)
 
 
 # ====================================================================== forward kinematics (eq 5)
 @njit(cache=True)
 def jacobian_x(base, top, x, J, q, R):
     """J_x (Euler rates; rows [n_i^T, (r_i x n_i)^T W]) and the leg lengths q at pose x; R scratch."""
-    euler_R(x[3], x[4], x[5], R)
     ct, st = math.cos(x[4]), math.sin(x[4])
     cp, sp = math.cos(x[5]), math.sin(x[5])
+    _euler_R_cs(math.cos(x[3]), math.sin(x[3]), ct, st, cp, sp, R)
     for i in range(6):
         c0, c1, c2 = top[i, 0], top[i, 1], top[i, 2]
         r0 = R[0, 0] * c0 + R[0, 1] * c1 + R[0, 2] * c2
@@ -514,17 +533,18 @@ def jacobian_x(base, top, x, J, q, R):
 
 
 @njit(cache=True)
-def _forward_kinematics(base, top, q_meas, x0, tol, max_iter, cond_max, pitch_max, x_out, wk, piv):
+def _forward_kinematics(base, top, q_meas, x0, tol, max_iter, cond_max, pitch_max, x_out, wk, wm, piv):
     """Newton-Raphson of eq 5 from x0 (as :func:`kinematics.forward_kinematics`). Returns (status,
     iterations, residual, cond); status 0 = converged (pose in x_out), 1 = singular, 2 = no
-    convergence, 3 = diverged. x_out is the iterate (only meaningful with status 0)."""
-    J = wk[0:36].reshape((6, 6))
-    LU = wk[36:72].reshape((6, 6))
-    R = wk[72:81].reshape((3, 3))
+    convergence, 3 = diverged. x_out is the iterate (only meaningful with status 0). Scratch:
+    wk[81:93] and the matrices wm (N_WM, 7, 7) (J, LU, R, X, J0 in their leading blocks)."""
+    J = wm[0, :6, :6]
+    LU = wm[1, :6, :6]
+    R = wm[2, :3, :3]
     q = wk[81:87]
     err = wk[87:93]
-    X = wk[135:171].reshape((6, 6))
-    J0 = wk[99:135].reshape((6, 6))  # the first iterate's J_x: the later ones are judged against it
+    X = wm[4, :6, :6]
+    J0 = wm[5, :6, :6]  # the first iterate's J_x: the later ones are judged against it
     x = x_out
     for i in range(6):
         x[i] = x0[i]
@@ -582,22 +602,51 @@ def forward_kinematics(base7, top7, q_meas, x0, tol, max_iter, cond_max, pitch_m
     if not _vec6_ok(x0):
         return 6.0, 0.0, np.inf, np.inf
     st, it, res, cond = _forward_kinematics(base7, top7, q_meas, x0, tol, max_iter, cond_max, pitch_max,
-                                            x_out, wk, piv)
+                                            x_out, wk, np.empty((N_WM, 7, 7)), piv)
     return float(st), float(it), res, cond
 
 
 # ====================================================================== the fused servo tick
+def pack_params(base7, top7, cg_C, I_O_C, lim, sc, P, M, G) -> np.ndarray:
+    """servo_tick's ``par`` (N_PAR, 7, PAR_W): each parameter array in the leading block of its slab
+    (a vector in row 0), the rest zero; read-only."""
+    par = np.zeros((N_PAR, 7, PAR_W))
+    for k, a in ((PAR_BASE, base7), (PAR_TOP, top7), (PAR_CG, cg_C), (PAR_IO, I_O_C), (PAR_LIM, lim),
+                 (PAR_SC, sc), (PAR_P, P), (PAR_M, M), (PAR_G, G)):
+        a = np.atleast_2d(np.asarray(a, dtype=float))
+        if a.shape[0] > 7 or a.shape[1] > PAR_W:
+            raise ValueError(f"parameter {k} of shape {a.shape} does not fit servo_tick's packing")
+        par[k, :a.shape[0], :a.shape[1]] = a
+    par.setflags(write=False)
+    return par
+
+
 @njit(int64(_r, _r, _r, _r, _r, _r, _r, _r, _r, _r, _r, float64, boolean,
-            _r2, _r2, _r, _r2, _r2, _r, _r2, _r2, _r, _m, _m, boolean[:, ::1], _v, _vi), cache=True)
+            types.Array(float64, 3, "C", readonly=True), _m, _m, boolean[:, ::1], _v, _vi), cache=True)
 def servo_tick(stroke, p1, p2, x, v1, v2, v3, pose_prev, theta, s_hat, v_hat, integral, initialised,
-               base7, top7, cg_C, I_O_C, lim, sc, P, M, G, out7, out6, flags, wk, piv):
+               par, out7, out6, flags, wk, piv):
     """One platform tick (:meth:`PlatformServo.step`): measured strokes -> lengths -> forward
     kinematics from ``pose_prev`` -> pose estimate; reference -> cylinder references (eqs 55-57) and
     the force distribution with rates at the estimate (eq 70) -> the dual controller's tick
     (:func:`_control_kernel.control_tick`, on a copy of the state). Results into out7, out6 and flags
     (layouts R7_*, R6_*, C_*); nothing else is written. Returns SERVO_OK, or SERVO_SLOW for any input
     the readable path must judge: a wrong size, a non-finite number, a reference pitch beyond the
-    limit, an invalid previous pose, an ill-conditioned Q (the outputs are then meaningless)."""
+    limit, an invalid previous pose, an ill-conditioned Q (the outputs are then meaningless).
+
+    Parameters: ``par`` from :func:`pack_params` (the joints, centre of gravity, inertia, limits and
+    scalars of :class:`PlatformTick`, the controller's P, M, G); scratch: ``wk`` (N_WK_TICK,), ``piv``."""
+    if wk.shape[0] < N_WK_TICK or par.shape[0] != N_PAR or par.shape[1] != 7 or par.shape[2] != PAR_W:
+        return SERVO_SLOW
+    base7 = par[PAR_BASE, :, :3]
+    top7 = par[PAR_TOP, :, :3]
+    cg_C = par[PAR_CG, 0, :3]
+    I_O_C = par[PAR_IO, :3, :3]
+    lim = par[PAR_LIM, :5, :7]
+    sc = par[PAR_SC, 0, :N_SC]
+    P = par[PAR_P, :, :7]
+    M = par[PAR_M, :6, :6]
+    G = par[PAR_G, 0, :]
+    wm = wk[N_WK:N_WK + 49 * N_WM].reshape((N_WM, 7, 7))
     if not (stroke.shape[0] == 7 and p1.shape[0] == 7 and p2.shape[0] == 7 and all_finite(stroke)
             and all_finite(p1) and all_finite(p2) and _pose_ok(x, sc[S_PITCH]) and _vec6_ok(v1)
             and _vec6_ok(v2) and _vec6_ok(v3) and _pose_ok(pose_prev, sc[S_PITCH]) and theta.shape[0] == 6
@@ -613,7 +662,7 @@ def servo_tick(stroke, p1, p2, x, v1, v2, v3, pose_prev, theta, s_hat, v_hat, in
         st, it, res, cond = 4, 0, np.inf, np.inf
     else:
         st, it, res, cond = _forward_kinematics(base7, top7, q, pose_prev, sc[S_FKTOL], int(sc[S_FKITER]),
-                                                sc[S_FKCOND], sc[S_PITCH], pose, wk, piv)
+                                                sc[S_FKCOND], sc[S_PITCH], pose, wk, wm, piv)
     for i in range(6):
         if st != 0:
             pose[i] = pose_prev[i]
@@ -624,14 +673,14 @@ def servo_tick(stroke, p1, p2, x, v1, v2, v3, pose_prev, theta, s_hat, v_hat, in
     scal[C_FK_COND] = cond
     # ---- cylinder references
     ref = out7[R7_LEN:R7_LEN + 4]
-    _references(base7, top7, x, v1, v2, v3, ref, wk[0:9].reshape((3, 3)))
+    _references(base7, top7, x, v1, v2, v3, ref, wm[2, :3, :3])
     sd = out7[R7_STROKE]
     _strokes(ref, lim, sd, flags[0])
     # ---- force distribution and rates at the estimate
     f = out7[R7_F]
     fd1 = out7[R7_FD1]
     fc = _forces_with_rate(base7, top7, sc[S_MASS], cg_C, I_O_C, pose, v1, v2, v3, sc[S_H], sc[S_COND],
-                           f, fd1, wk, piv)
+                           f, fd1, wk, wm, piv)
     if not (fc <= sc[S_COND]):
         return SERVO_SLOW
     scal[C_F_COND] = fc
@@ -646,8 +695,9 @@ def servo_tick(stroke, p1, p2, x, v1, v2, v3, pose_prev, theta, s_hat, v_hat, in
         vh[i] = v_hat[i]
     integ = scal[C_INTEG:C_INTEG + 1]
     integ[0] = integral
-    control_tick(stroke, p1, p2, sd, out7[R7_LEN_D1], out7[R7_LEN_D2], out7[R7_LEN_D3], f, fd1, th, sh, vh, integ,
-                 initialised, P, M, G, out7[R7_U], flags[1], out7[R7_FMEAS], out7[R7_TARGET], out6[R6_FR])
+    control_tick_wk(stroke, p1, p2, sd, out7[R7_LEN_D1], out7[R7_LEN_D2], out7[R7_LEN_D3], f, fd1, th, sh, vh,
+                    integ, initialised, P, M, G, out7[R7_U], flags[1], out7[R7_FMEAS], out7[R7_TARGET], out6[R6_FR],
+                    wk[N_WK_TICK - _N_WK_CONTROL:N_WK_TICK])
     perr = out7[R7_PERR]
     for i in range(7):
         perr[i] = stroke[i] - sd[i]

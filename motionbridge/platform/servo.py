@@ -93,6 +93,10 @@ class PlatformServo:
         self.fk_failures = 0
         _, P, M, G = controller._packed()
         self._P, self._M, self._G = P, M, G
+        self._wk = np.zeros(K.N_WK_TICK)  # the fused tick's scratch (never handed out)
+        self._piv = np.zeros(K.N_IWK, dtype=np.int64)
+        self._par_tick = None  # the PlatformTick whose parameters self._par packs
+        self._par = None
 
     def reset(self, pose=None) -> None:
         self.state = initial_state()
@@ -104,11 +108,12 @@ class PlatformServo:
         o7 = np.empty((K.N_R7, 7))
         o6 = np.empty((K.N_R6, 6))
         fl = np.empty((2, 7), dtype=np.bool_)
-        st, tk = self.state, self.tick
+        st = self.state
+        par = self._par if self.tick is self._par_tick else self._pack()
         try:
             code = K.servo_tick(stroke_m, p1_pa, p2_pa, x, x_d1, x_d2, x_d3, self.pose_meas, st.theta_n, st.s_hat_m,
-                                st.v_hat_mps, st.force_integral_n_s, st.initialised, tk._base7, tk._top7, tk._cg,
-                                tk._I_O, tk._lim, tk._sc, self._P, self._M, self._G, o7, o6, fl, tk._wk, tk._piv)
+                                st.v_hat_mps, st.force_integral_n_s, st.initialised, par, o7, o6, fl, self._wk,
+                                self._piv)
         except TypeError:  # lists, integer arrays, odd scalars: the readable path converts (or raises)
             code = K.SERVO_SLOW
         if code != K.SERVO_OK:
@@ -127,6 +132,14 @@ class PlatformServo:
         return _servo_output(u, pose_out, fk_ok, int(fk_it), _refs(q, q1, q2, q3, s_d, within),
                              _forces(f, f_d1, _distribution(f, f_cond, True, "measured")),
                              _control(u, state, f_meas, target, f_r, perr, sat))
+
+    def _pack(self) -> np.ndarray:
+        """servo_tick's packed parameters for the current ``tick`` (its arrays are read-only; a new
+        ``tick`` is packed on its first step)."""
+        tk = self.tick
+        self._par = K.pack_params(tk._base7, tk._top7, tk._cg, tk._I_O, tk._lim, tk._sc, self._P, self._M, self._G)
+        self._par_tick = tk
+        return self._par
 
     def step_reference(self, stroke_m, p1_pa, p2_pa, x, x_d1, x_d2, x_d3) -> ServoOutput:
         """One tick as a readable sequence of the per-stage calls (the fused kernel's reference and
