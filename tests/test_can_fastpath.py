@@ -312,3 +312,338 @@ def test_checked_messages_own_their_arrays_across_frames():
     for m, arrays in kept:
         for n, v in arrays.items():
             assert getattr(m, n).tobytes() == v.tobytes(), n
+
+
+# ---------------------------------------------------------------- the one-table kernels (_k_enc_vc, _k_enc_sn,
+# _k_check): held to the kernels before them (_k_encode_vc, _k_encode_sensors, _k_decode), to the reference
+# codec and to the reference checker, over random signals, corruptions and counter sequences
+def _result(f, *args, **kw):
+    """What a call gives: ("ok", bytes of the frame / the value) or ("raise", type, message)."""
+    try:
+        out = f(*args, **kw)
+    except Exception as e:  # noqa: BLE001 - the exceptions themselves are compared
+        return ("raise", type(e), str(e))
+    if isinstance(out, tuple) and len(out) == 2 and isinstance(out[1], (bytes, bytearray)):
+        return ("ok", out[0], bytes(out[1]), type(out[1]))
+    return ("ok", out)
+
+
+def test_the_sliced_crc_equals_the_reference_crc():
+    rng = np.random.default_rng(21)
+    t = np.zeros(M._N_WORDS + 2, dtype=np.int64)
+    for n in list(range(1, 65)) * 8:
+        data = bytearray(rng.integers(0, 256, n, dtype=np.uint8).tobytes())
+        t[:] = 0
+        for j, b in enumerate(data):
+            t[1 + (j >> 3)] |= b << (8 * (j & 7)) if j % 8 != 7 or b < 128 else (b - 256) << 56
+        fid = int(rng.integers(0, 0x800))
+        assert M._k_crc_at(fid, t, 1, n) == frame_crc(fid, data) == M._k_frame_crc(fid, np.frombuffer(bytes(data), np.uint8))
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_the_word_packer_and_unpacker_equal_the_reference(name):
+    lay = MS[name]
+    rng = np.random.default_rng(31 + len(name))
+    nsig = len(lay.signals)
+    t = np.zeros(5 * nsig + M._N_WORDS + nsig + 1, dtype=np.int64)
+    t[:5 * nsig] = lay._np.ravel()
+    wo, ro = 5 * nsig, 5 * nsig + M._N_WORDS
+    for i in range(300):
+        raws = _raws(lay, rng)
+        if i < nsig:
+            raws[i] = lay.signals[i].raw_min if i % 2 else lay.signals[i].raw_max
+        t[ro:ro + nsig] = raws
+        assert M._k_pack_at(t, 0, nsig, ro, wo)
+        out = bytearray(lay.length)
+        M._k_out_at(lay.frame_id, t, wo, out)
+        assert bytes(out) == _ref_frame(lay, raws)
+        t[ro:ro + nsig] = 0
+        assert M._k_unpack_at(t, 0, nsig, wo, ro)
+        assert t[ro:ro + nsig].tolist()[1:] == raws[1:]
+        bad = list(raws)  # one raw value beyond its range: the packer refuses
+        k = int(rng.integers(0, nsig))
+        bad[k] = lay.signals[k].raw_max + 1
+        t[ro:ro + nsig] = bad
+        assert not M._k_pack_at(t, 0, nsig, ro, wo)
+
+
+_FLOATS = st.one_of(st.floats(-1.5, 1.5), st.sampled_from([np.nan, np.inf, -np.inf, 1.0, -1.0, 0.0, 5e-324]),
+                    st.floats(allow_nan=True, allow_infinity=True))
+
+
+@given(u=st.lists(_FLOATS, min_size=7, max_size=7), counter=st.integers(-2, 258), mode=st.integers(-1, 3),
+       iso=st.integers(-1, 129), reset=st.sampled_from([False, True, 0, 1, 2, np.bool_(True)]),
+       variant=st.sampled_from(["c", "readonly", "strided", "list", "float32", "short", "2d"]))
+@settings(max_examples=400, deadline=None, derandomize=True)
+def test_encode_valve_command_equals_the_reference_for_any_input(u, counter, mode, iso, reset, variant):
+    a = np.array(u)
+    if variant == "readonly":
+        a.setflags(write=False)
+    elif variant == "strided":
+        a = np.repeat(a, 2)[::2]
+    elif variant == "list":
+        a = list(u)
+    elif variant == "float32":
+        with np.errstate(over="ignore", invalid="ignore"):
+            a = a.astype(np.float32)
+    elif variant == "short":
+        a = a[:6]
+    elif variant == "2d":
+        a = a.reshape(1, 7)
+    m = ValveMode(mode) if mode in (0, 1) and counter % 2 else mode
+    fast = _result(FAST.encode_valve_command, a, m, counter, iso, reset)
+    # the general path = the previous release's encode_valve_command, verbatim: the same bytes, the same
+    # error for every input (with several faults at once, its first; the pure reference may name another)
+    assert fast == _result(FAST._encode_valve_command_ref, a, m, counter, iso, reset)
+    ref = _result(REF.encode_valve_command, a, m, counter, iso, reset)
+    assert fast[0] == ref[0] and (fast[0] == "raise" or fast == ref)
+    if fast[0] == "ok":
+        assert fast[3] is bytearray
+        expected = REF.encode(ValveCommand(np.asarray(a, dtype=float), m, M.isolation_bits(iso), reset), counter)
+        assert fast[1:3] == expected
+
+
+def test_the_valve_command_kernel_equals_the_previous_kernel():
+    rng = np.random.default_rng(41)
+    vc = FAST.vc
+    for i in range(2000):
+        u = rng.uniform(-1.2, 1.2, 7)
+        if i % 5 == 0:
+            u[int(rng.integers(0, 7))] = rng.choice([np.nan, np.inf, 1.0, -1.0])
+        c, mode, iso, reset = int(rng.integers(0, 256)), int(rng.integers(0, 2)), int(rng.integers(0, 128)), i % 2
+        a, b = bytearray(vc.length), bytearray(vc.length)
+        sa = M._k_enc_vc(u, c, mode, iso, reset, FAST._vc_tab, a)
+        sb = M._k_encode_vc(u, c, mode, FAST._vc_mode, iso, FAST._vc_iso, reset, FAST._vc_reset, FAST._vc_gidx,
+                            FAST._vc_gscale, vc._np, vc.frame_id, b)
+        assert sa == sb and (sa != M._FAST_OK or a == b), i
+
+
+def test_the_sensor_kernel_equals_the_previous_kernel():
+    rng = np.random.default_rng(43)
+    sn = FAST.sn
+    for i in range(2000):
+        kw = _si(rng, wide=i % 2 == 1)
+        if i % 9 == 0:
+            kw[["stroke_m", "p1_pa", "p2_pa"][i % 3]][i % 7] = rng.choice([np.nan, np.inf, -np.inf])
+        ps = float(rng.choice([kw["p_supply_pa"], np.nan, np.inf, -1.0])) if i % 11 == 0 else kw["p_supply_pa"]
+        iso = rng.random(7) < 0.2
+        c, ce, state, sl, tick = i & 0xFF, kw["cmd_echo"], int(kw["node_state"]), int(kw["supply_low"]), kw["node_tick"]
+        a, b = bytearray(sn.length), bytearray(sn.length)
+        args = (kw["stroke_m"], kw["p1_pa"], kw["p2_pa"], ps, kw["p1_clipped"], kw["p2_clipped"], kw["saturated"],
+                kw["safe"], iso)
+        sa = M._k_enc_sn(*args, c, ce, state, sl, tick, FAST._sn_tab, a)
+        sb = M._k_encode_sensors(*args, FAST._sn_bounds, c, ce & 0xFF, state, sl, tick & 0xFFFFFFFF, FAST._sn_ints_idx,
+                                 FAST._sn_gidx, FAST._sn_num_inv_scale, sn._np, sn.frame_id, b)
+        assert sa == sb and (sa != M._FAST_OK or a == b), i
+
+
+_VEC = st.lists(st.one_of(st.floats(-0.5, 2e6), st.sampled_from([np.nan, np.inf, -np.inf, -1e9, 1e9])),
+                min_size=7, max_size=7)
+_FLAGS = st.lists(st.booleans(), min_size=7, max_size=7)
+
+
+@given(stroke=_VEC, p1=_VEC, p2=_VEC, ps=st.one_of(st.floats(-1e6, 3e6), st.sampled_from([np.nan, np.inf])),
+       f1=_FLAGS, f2=_FLAGS, sat=_FLAGS, safe=_FLAGS, iso=st.one_of(st.none(), _FLAGS),
+       cmd_echo=st.one_of(st.integers(-300, 600), st.sampled_from([2**70, 3.7, True])),
+       state=st.sampled_from([0, 2, 4, 5, NodeState.ACTIVE, 2.0, np.int64(3), "x"]),
+       supply_low=st.sampled_from([False, True, 0, 3, np.bool_(True)]),
+       tick=st.one_of(st.integers(-5, 2**34), st.sampled_from([2**70, 12.9])), counter=st.integers(-1, 256),
+       variant=st.sampled_from(["c", "c", "readonly", "strided", "list", "int_flags", "float32", "short"]))
+@settings(max_examples=500, deadline=None, derandomize=True)
+def test_encode_sensors_si_equals_the_reference_for_any_input(stroke, p1, p2, ps, f1, f2, sat, safe, iso, cmd_echo,
+                                                             state, supply_low, tick, counter, variant):
+    vecs = [np.array(v) for v in (stroke, p1, p2)]
+    flags = [np.array(v, dtype=bool) for v in (f1, f2, sat, safe)] + [None if iso is None else np.array(iso)]
+    if variant == "readonly":
+        for v in vecs + [f for f in flags if f is not None]:
+            v.setflags(write=False)
+    elif variant == "strided":
+        vecs = [np.repeat(v, 2)[::2] for v in vecs]
+        flags = [None if f is None else np.repeat(f, 2)[::2] for f in flags]
+    elif variant == "list":
+        vecs[1] = list(p1)
+        flags[2] = list(sat)
+    elif variant == "int_flags":
+        flags[0] = flags[0].astype(np.int8)
+    elif variant == "float32":
+        vecs[0] = vecs[0].astype(np.float32)
+    elif variant == "short":
+        flags[3] = flags[3][:6]
+    args = (*vecs, ps, *flags[:4], cmd_echo, state, supply_low, tick, counter)
+    fast = _result(FAST.encode_sensors_si, *args, isolated=flags[4])
+    assert fast == _result(FAST._encode_sensors_si_ref, *args, isolated=flags[4])  # the previous release's code
+    ref = _result(REF.encode_sensors_si, *args, isolated=flags[4])
+    assert fast[0] == ref[0] and (fast[0] == "raise" or fast == ref)
+    if fast[0] == "ok":
+        assert fast[3] is bytearray
+
+
+def _ops_stream(rng, n, names=("ValveCommand", "Sensors", "EStop", "BridgeHeartbeat", "NodeHeartbeat")):
+    """Frames (fid, data, fd, ext, remote, t) with losses, repetitions, stale frames, bad CRCs, bad lengths,
+    bad formats, out-of-range values and silences (the timeouts), and resyncs (data None)."""
+    lays = [MS[nm] for nm in names]
+    counters = {lay.frame_id: 0 for lay in lays}
+    sent = {lay.frame_id: [] for lay in lays}
+    t = 0.0
+    out = []
+    for i in range(n):
+        t += float(rng.choice([1e-3, 1e-3, 1e-3, 0.05]))
+        lay = lays[int(rng.integers(0, len(lays)))]
+        kind = rng.random()
+        if kind < 0.02:
+            out.append((lay.frame_id, None, True, False, False, t))  # resync
+            continue
+        if kind < 0.08 and sent[lay.frame_id]:  # an old frame again: repeated or stale
+            back = sent[lay.frame_id][-int(rng.integers(1, min(len(sent[lay.frame_id]), 200) + 1))]
+            out.append((lay.frame_id, back, True, False, False, t))
+            continue
+        raws = _raws(lay, rng)
+        c = counters[lay.frame_id]
+        raws[1] = c
+        counters[lay.frame_id] = (c + int(rng.choice([1, 1, 1, 1, 1, 2, 3, 0, 130]))) & 0xFF
+        data = bytearray(_ref_frame(lay, raws))
+        sent[lay.frame_id].append(bytes(data))
+        fd, ext, remote = True, False, False
+        k2 = rng.random()
+        if k2 < 0.05:
+            data[int(rng.integers(0, len(data)))] ^= 1 << int(rng.integers(0, 8))
+        elif k2 < 0.07:
+            data = data + b"\x00" if rng.random() < 0.5 else data[:-1]
+        elif k2 < 0.08:
+            fd = False
+        elif k2 < 0.09:
+            ext = True
+        elif k2 < 0.10:
+            remote = True
+        elif k2 < 0.16 and lay.name in ("ValveCommand", "Sensors"):  # a valid CRC over an invalid value
+            data[2 if lay.name == "ValveCommand" else 3] |= 0x07
+            data[0] = frame_crc(lay.frame_id, data)
+        buf = [bytes(data), data, memoryview(bytes(data)), np.frombuffer(bytes(data), np.uint8)][int(rng.integers(0, 4))]
+        if rng.random() < 0.02:
+            out.append((0x7FF, bytes(data), True, False, False, t))  # an unknown id
+        out.append((lay.frame_id, buf, fd, ext, remote, t))
+    return out
+
+
+class _SmallPool(FrameChecker):
+    _POOL_FRAMES = 2  # a new pool every 2 Sensors / 6 ValveCommand frames
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("cls", [FrameChecker, _SmallPool])
+def test_checker_counters_and_drops_equal_the_reference_over_random_streams(seed, cls):
+    rng = np.random.default_rng(1000 + seed)
+    accept = ("ValveCommand", "Sensors", "EStop", "BridgeHeartbeat", "NodeHeartbeat")
+    tmo = {"ValveCommand": 0.02, "Sensors": 0.03}
+    fast, ref = cls(FAST, accept, timeouts_s=tmo), FrameChecker(REF, accept, timeouts_s=tmo)
+    kept = []
+    for k, (fid, data, fd, ext, remote, t) in enumerate(_ops_stream(rng, 3000)):
+        if data is None:
+            name = MS.by_id(fid).name
+            fast.resync(name)
+            ref.resync(name)
+            continue
+        a = fast.check(fid, data, t, fd, ext, remote, False)
+        # (the reference gets bytes: given a numpy buffer, its counter arithmetic is uint8's, as before)
+        b = ref.check(fid, bytes(data), t, fd, ext, remote, False)
+        assert (a is None) == (b is None), k
+        if a is not None:
+            assert (a.counter, a.lost, a.frame_id, a.name) == (b.counter, b.lost, b.frame_id, b.name), k
+            assert type(a.counter) is int and type(a.lost) is int
+            _same_message(a.message, b.message)
+            kept.append((a.message, b.message))
+        assert fast.poll_timeouts(t) == ref.poll_timeouts(t)
+        assert fast.drops == ref.drops, k
+        assert fast._last_counter == ref._last_counter and fast._timed_out == ref._timed_out, k
+        assert fast._last_t == ref._last_t
+    assert fast.accepted == ref.accepted > 500
+    d = fast.drops
+    assert d.bad_crc and d.bad_format and d.out_of_range and d.repeated and d.stale and d.lost and d.timeouts
+    assert d.unknown_id
+    for a, b in kept:  # every message still holds what it decoded (pool rows are never handed out twice)
+        _same_message(a, b)
+    ms = [m for m, _ in kept if isinstance(m, Sensors)]
+    assert len({id(m.stroke_m.base) for m in ms}) > (1 if cls is _SmallPool else 0)
+
+
+@given(frames=st.lists(st.tuples(st.sampled_from(["ValveCommand", "Sensors"]), st.integers(0, 255),
+                                 st.sampled_from(["ok", "ok", "ok", "crc", "range", "short", "nofd", "silence"])),
+                       min_size=1, max_size=60))
+@settings(max_examples=300, deadline=None, derandomize=True)
+def test_checker_counter_sequences_equal_the_reference(frames):
+    rng = np.random.default_rng(len(frames))
+    fast = _SmallPool(FAST, ("ValveCommand", "Sensors"), timeouts_s={"ValveCommand": 0.005})
+    ref = FrameChecker(REF, ("ValveCommand", "Sensors"), timeouts_s={"ValveCommand": 0.005})
+    t = 0.0
+    for name, counter, kind in frames:
+        lay = MS[name]
+        raws = _raws(lay, rng)
+        raws[1] = counter
+        data = bytearray(_ref_frame(lay, raws))
+        fd = True
+        t += 1e-3
+        if kind == "crc":
+            data[0] ^= 0x10
+        elif kind == "range":
+            data[2 if name == "ValveCommand" else 3] |= 0x07
+            data[0] = frame_crc(lay.frame_id, data)
+        elif kind == "short":
+            data = data[:-2]
+        elif kind == "nofd":
+            fd = False
+        elif kind == "silence":
+            t += 0.01
+        a, b = fast.check(lay.frame_id, data, t, fd), ref.check(lay.frame_id, data, t, fd)
+        assert (a is None) == (b is None)
+        if a is not None:
+            assert (a.counter, a.lost) == (b.counter, b.lost)
+            _same_message(a.message, b.message)
+        assert fast.poll_timeouts(t) == ref.poll_timeouts(t)
+        assert fast.drops == ref.drops and fast.accepted == ref.accepted
+
+
+def test_checker_enum_values_outside_the_enum_raise_as_the_reference(tmp_path):
+    """A DBC whose SN_NodeState / VC_Mode ranges allow raw values the enums do not have: the compiled
+    check raises the codec's error and commits nothing (the next valid frame decides as the reference)."""
+    text = M.dbc_path().read_text()
+    text = text.replace("SN_NodeState : 24|3@1+ (1,0) [0|4]", "SN_NodeState : 24|3@1+ (1,0) [0|7]")
+    text = text.replace("VC_Mode : 16|2@1+ (1,0) [0|1]", "VC_Mode : 16|2@1+ (1,0) [0|3]")
+    assert "[0|7]" in text and "[0|3]" in text
+    path = tmp_path / "wide.dbc"
+    path.write_text(text)
+    ms = M.load_message_set(path)
+    fast, ref = Codec(ms), Codec(ms)
+    ref._fast = False
+    cf, cr = FrameChecker(fast, ("ValveCommand", "Sensors")), FrameChecker(ref, ("ValveCommand", "Sensors"))
+    rng = np.random.default_rng(3)
+    for name, sig, bad in (("Sensors", "SN_NodeState", 6), ("ValveCommand", "VC_Mode", 3)):
+        lay = ms[name]
+        for c, value in ((5, 1), (6, bad), (7, 1)):
+            raws = _raws(lay, rng)
+            raws[1] = c
+            raws[lay.index(sig)] = value
+            data = _ref_frame(lay, raws)
+            got = [_result(ch.check, lay.frame_id, bytearray(data), c * 1e-3) for ch in (cf, cr)]
+            assert got[0][0] == got[1][0] and (got[0][0] == "ok" or got[0] == got[1])
+            assert cf.drops == cr.drops and cf.accepted == cr.accepted and cf._last_counter == cr._last_counter
+
+
+def test_the_pool_hands_every_row_out_once():
+    chk = _SmallPool(FAST, ("ValveCommand", "Sensors"))
+    rng = np.random.default_rng(5)
+    kept = []
+    for c in range(40):
+        fid, data = FAST.encode_sensors_si(**_si(rng), counter=c)
+        kept.append(chk.check(fid, data, c * 1e-3).message)
+        fid, data = FAST.encode_valve_command(rng.uniform(-1, 1, 7), ValveMode.ENABLE, c)
+        kept.append(chk.check(fid, data, c * 1e-3).message)
+    rows = []
+    for m in kept:
+        arrays = [m.u] if isinstance(m, ValveCommand) else [getattr(m, f) for f in (
+            "stroke_m", "p1_pa", "p2_pa", "p1_clipped", "p2_clipped", "saturated", "safe", "isolated")]
+        for a in arrays:
+            assert a.shape == (7,) and a.flags.c_contiguous
+            rows.append((a.__array_interface__["data"][0], a.dtype.kind))
+        assert not isinstance(m, ValveCommand) or not m.u.flags.writeable
+        assert isinstance(m, ValveCommand) or m.stroke_m.flags.writeable  # as the dataclass' decode
+    assert len(set(rows)) == len(rows)

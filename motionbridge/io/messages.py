@@ -238,6 +238,342 @@ def _k_encode_sensors(stroke, p1, p2, ps, p1c, p2c, sat, safe, iso, bounds, coun
     return _k_encode(raws, vals, fl, gidx, inv_scale, False, np.inf, lay, frame_id, out)
 
 
+# ---------------------------------------------------------------------- the per-tick kernels (one table each)
+# A numba call costs ~50-80 ns per array argument (unboxing), more than the work of a frame: the per-tick
+# kernels below take ONE int64 table (float values stored as their bits, read through ``.view(np.float64)``)
+# holding the layout, gather indices, scales and a scratch block, and work on the frame as little-endian
+# 64-bit words (a signal is one or two shifts, not a loop over its bytes) with a CRC sliced by 8 (eight
+# independent table reads per word). They compute what the kernels above compute, the same arithmetic in the
+# same order (tests/test_can_fastpath.py holds them to those kernels and the reference, frame by frame).
+from numba import types as _nt  # noqa: E402
+
+
+def _crc8_slices(table) -> np.ndarray:
+    """Row k, x: the CRC register after byte x then k - 1 zero bytes from register 0 (row 1 = the table):
+    CRC8H2F's step is linear, so eight bytes b0..b7 from register c give
+    ``S[8, c ^ b0] ^ S[7, b1] ^ ... ^ S[1, b7]``."""
+    s = np.zeros((9, 256), dtype=np.int64)
+    s[0] = np.arange(256)
+    for k in range(1, 9):
+        s[k] = [table[int(v)] for v in s[k - 1]]
+    return s
+
+
+_CRC_SLICE_NP = _crc8_slices(_CRC_TABLE)  # a compile-time constant of the kernels
+
+
+@njit(cache=True)
+def _k_crc_at(frame_id, t, wo, length):
+    """_k_frame_crc of the frame of ``length`` bytes held as little-endian 64-bit words at ``t[wo:]``.
+    (The helpers take one array and offsets: a slice costs a reference count, ~15 ns, in numba.)"""
+    tb = _CRC_TABLE_NP
+    s = _CRC_SLICE_NP
+    crc = tb[CRC8H2F_INIT ^ (frame_id & 0xFF)]
+    crc = tb[crc ^ ((frame_id >> 8) & 0xFF)]
+    w0 = t[wo]
+    j = 1
+    while j < length and j < 8:
+        crc = tb[crc ^ ((w0 >> (8 * j)) & 0xFF)]
+        j += 1
+    while j + 8 <= length:
+        w = t[wo + (j >> 3)]
+        crc = (s[8, crc ^ (w & 0xFF)] ^ s[7, (w >> 8) & 0xFF] ^ s[6, (w >> 16) & 0xFF] ^ s[5, (w >> 24) & 0xFF]
+               ^ s[4, (w >> 32) & 0xFF] ^ s[3, (w >> 40) & 0xFF] ^ s[2, (w >> 48) & 0xFF] ^ s[1, (w >> 56) & 0xFF])
+        j += 8
+    while j < length:
+        crc = tb[crc ^ ((t[wo + (j >> 3)] >> (8 * (j & 7))) & 0xFF)]
+        j += 1
+    return crc ^ CRC8H2F_XOROUT
+
+
+@njit(cache=True)
+def _k_pack_at(t, lay, nsig, ro, wo):
+    """FrameLayout.pack of the raw values ``t[ro:ro + nsig]`` (signal order; the layout, 5 x nsig
+    row-major, at ``t[lay:]``) into the little-endian 64-bit words ``t[wo:wo + _N_WORDS]`` (zeroed here):
+    False (the words are then no frame) if any raw value is outside its range."""
+    for j in range(_N_WORDS):
+        t[wo + j] = 0
+    for i in range(nsig):
+        r = t[ro + i]
+        if r < t[lay + _L_LO * nsig + i] or r > t[lay + _L_HI * nsig + i]:
+            return False
+        w = t[lay + _L_WIDTH * nsig + i]
+        bit = t[lay + _L_START * nsig + i]
+        r &= (np.int64(1) << w) - 1  # two's complement of signed values, as (r & mask)
+        k = wo + (bit >> 6)
+        off = bit & 63
+        t[k] |= r << off
+        if off + w > 64:
+            t[k + 1] |= r >> (64 - off)
+    return True
+
+
+@njit(cache=True)
+def _k_unpack_at(t, lay, nsig, wo, ro):
+    """FrameLayout.unpack of the frame's words ``t[wo:]`` into ``t[ro:ro + nsig]`` (sign-extended);
+    returns whether every raw value is in its range (FrameLayout.first_out_of_range is None)."""
+    ok = True
+    for i in range(nsig):
+        w = t[lay + _L_WIDTH * nsig + i]
+        bit = t[lay + _L_START * nsig + i]
+        k = wo + (bit >> 6)
+        off = bit & 63
+        r = t[k] >> off
+        if off + w > 64:
+            r = (r & ((np.int64(1) << (64 - off)) - 1)) | (t[k + 1] << (64 - off))
+        r &= (np.int64(1) << w) - 1
+        sb = t[lay + _L_SIGNBIT * nsig + i]
+        if sb != 0 and (r & sb) != 0:
+            r -= sb << 1
+        t[ro + i] = r
+        if r < t[lay + _L_LO * nsig + i] or r > t[lay + _L_HI * nsig + i]:
+            ok = False
+    return ok
+
+
+@njit(cache=True)
+def _k_out_at(frame_id, t, wo, out):
+    """The frame of the words ``t[wo:]`` into ``out`` (its length), its CRC into byte 0."""
+    n = len(out)
+    for j in range(n):
+        out[j] = (t[wo + (j >> 3)] >> (8 * (j & 7))) & 0xFF
+    out[0] = _k_crc_at(frame_id, t, wo, n)
+
+
+# Table of an encoder kernel (int64): header (_T_*), then the blocks it points at; _T_OK: 1 if every signal
+# the encoder does not set may be raw 0 (else the fast path always defers to the reference, as _k_pack would
+# reject it); _T_W: a scratch block: 9 words (the frame), then the raw values.
+_T_FID, _T_NSIG, _T_LAY, _T_GIDX, _T_GSCALE, _T_NNUM, _T_NG, _T_X, _T_F, _T_W, _T_OK = 0, 1, 2, 3, 4, 5, 6, 7, 12, 13, 14
+_T_HEAD = 16
+_N_WORDS = 9  # a 64-byte frame and one word to spare (a signal's second word)
+
+
+def _kernel_table(layout: FrameLayout, gidx, gscale, extra=(), floats=()) -> np.ndarray:
+    """The int64 table of an encoder kernel: frame id, number of signals, the layout (5 x n, row-major),
+    gather indices, scales (as float64 bits), up to 5 extra signal indices at _T_X (the integer signals
+    the encoder sets) and a float block at _T_F."""
+    gidx = np.asarray(gidx, dtype=np.int64)
+    gscale = np.ascontiguousarray(gscale, dtype=np.float64)
+    floats = np.ascontiguousarray(floats, dtype=np.float64)
+    head = np.zeros(_T_HEAD, dtype=np.int64)
+    blocks, pos = [head], _T_HEAD
+
+    def add(block):
+        nonlocal pos
+        blocks.append(block)
+        off, pos = pos, pos + len(block)
+        return off
+
+    if len(extra) > _T_F - _T_X or layout.length > 8 * (_N_WORDS - 1):
+        raise ValueError(f"{layout.name}: no kernel table (more than 5 integer signals or 64 bytes)")
+    head[_T_FID] = layout.frame_id
+    head[_T_NSIG] = len(layout.signals)
+    head[_T_LAY] = add(np.ascontiguousarray(layout._np).ravel())
+    head[_T_GIDX] = add(gidx)
+    head[_T_GSCALE] = add(gscale.view(np.int64))
+    head[_T_NNUM] = gscale.shape[0]
+    head[_T_NG] = gidx.shape[0]
+    head[_T_X:_T_X + len(extra)] = extra
+    head[_T_F] = add(floats.view(np.int64))
+    head[_T_W] = add(np.zeros(_N_WORDS + len(layout.signals), dtype=np.int64))  # the words, the raw values
+    unset = set(range(len(layout.signals))) - {0, 1} - set(gidx.tolist()) - set(int(x) for x in extra)
+    head[_T_OK] = all(layout.signals[i].raw_min <= 0 <= layout.signals[i].raw_max for i in unset | {0})
+    return np.concatenate(blocks)
+
+
+_A_F8 = _nt.Array(_nt.float64, 1, "A", readonly=True)  # any 1-d float64 array (any strides, read-only or not)
+_A_B1 = _nt.Array(_nt.boolean, 1, "A", readonly=True)
+_C_I8 = _nt.Array(_nt.int64, 1, "C")
+_BYTEARRAY = _nt.ByteArray(_nt.uint8, 1, "C")
+
+
+@njit(cache=True)
+def _k_put_raw(tab, lay, nsig, ro, i, r):
+    """Store the rounded raw value ``r`` of signal ``i`` in the raw row at ``ro`` if it is within the
+    signal's raw range (the encoders' numeric part); False if it is not."""
+    if r < tab[lay + _L_LO * nsig + i] or r > tab[lay + _L_HI * nsig + i]:
+        return False
+    tab[ro + i] = np.int64(r)
+    return True
+
+
+@njit(cache=True)
+def _k_finish(tab, lay, nsig, ro, wo, out):
+    """Pack the raw row into the frame's words (CRC included) and write the bytes: the encoders' end."""
+    if not _k_pack_at(tab, lay, nsig, ro, wo):
+        return _FAST_REJECTED
+    _k_out_at(tab[_T_FID], tab, wo, out)
+    return _FAST_OK
+
+
+@njit([_nt.int64(_A_F8, _nt.int64, _nt.int64, _nt.int64, _nt.int64, _C_I8, _BYTEARRAY)], cache=True)
+def _k_enc_vc(u, counter, mode, isolate, iso_reset, tab, out):
+    """= _k_encode_vc (the ValveCommand's fixed signals, then ``rint(u / scale)`` for |u| <= 1, finite, in
+    range) on the table ``tab`` (_kernel_table; extra = mode, isolate, reset signal indices): _FAST_OK
+    or _FAST_REJECTED (also for a ``u`` of another length than the table's). Explicit signature: any
+    other argument type is a TypeError (the caller runs the reference), never a new compilation."""
+    nsig, nn = tab[_T_NSIG], tab[_T_NNUM]
+    if u.shape[0] != nn or tab[_T_OK] == 0:
+        return _FAST_REJECTED
+    tf = tab.view(np.float64)
+    lay, g, gs = tab[_T_LAY], tab[_T_GIDX], tab[_T_GSCALE]
+    wo = tab[_T_W]
+    ro = wo + _N_WORDS
+    for i in range(nsig):
+        tab[ro + i] = 0
+    x = _T_X
+    tab[ro + 1] = counter
+    tab[ro + tab[x]] = mode
+    tab[ro + tab[x + 1]] = isolate
+    tab[ro + tab[x + 2]] = iso_reset
+    for k in range(nn):
+        v = u[k]
+        if not np.isfinite(v) or abs(v) > 1.0:
+            return _FAST_REJECTED
+        if not _k_put_raw(tab, lay, nsig, ro, tab[g + k], np.rint(v / tf[gs + k])):
+            return _FAST_REJECTED
+    return _k_finish(tab, lay, nsig, ro, wo, out)
+
+
+@njit([_nt.int64(_A_F8, _A_F8, _A_F8, _nt.float64, _A_B1, _A_B1, _A_B1, _A_B1, _A_B1, _nt.int64, _nt.int64, _nt.int64,
+                 _nt.int64, _nt.int64, _C_I8, _BYTEARRAY)], cache=True)
+def _k_enc_sn(stroke, p1, p2, ps, p1c, p2c, sat, safe, iso, counter, cmd_echo, state, supply_low, node_tick, tab,
+              out):
+    """= _k_encode_sensors (clip, flag the clipped pressures, NaN rejected, ``rint(value * 1/scale)``) with
+    Codec.encode_sensors_si's gate (every vector of the table's length) and masks (``cmd_echo & 0xFF``,
+    ``node_tick & 0xFFFFFFFF``) on the table ``tab`` (_kernel_table; extra = the five integer signals'
+    indices, floats = the six clip bounds): _FAST_OK or _FAST_REJECTED."""
+    n = stroke.shape[0]
+    nsig, nn, ng = tab[_T_NSIG], tab[_T_NNUM], tab[_T_NG]
+    if (n != (nn - 1) // 3 or p1.shape[0] != n or p2.shape[0] != n or p1c.shape[0] != n or p2c.shape[0] != n
+            or sat.shape[0] != n or safe.shape[0] != n or iso.shape[0] != n or ng != nn + 5 * n or tab[_T_OK] == 0):
+        return _FAST_REJECTED
+    tf = tab.view(np.float64)
+    lay, g, isc, b = tab[_T_LAY], tab[_T_GIDX], tab[_T_GSCALE], tab[_T_F]
+    s_lo, s_hi, p_lo, p_hi, ps_lo, ps_hi = tf[b], tf[b + 1], tf[b + 2], tf[b + 3], tf[b + 4], tf[b + 5]
+    wo = tab[_T_W]
+    ro = wo + _N_WORDS
+    for i in range(nsig):
+        tab[ro + i] = 0
+    x = _T_X
+    tab[ro + tab[x]] = counter
+    tab[ro + tab[x + 1]] = cmd_echo & 0xFF
+    tab[ro + tab[x + 2]] = state
+    tab[ro + tab[x + 3]] = supply_low
+    tab[ro + tab[x + 4]] = node_tick & 0xFFFFFFFF
+    f = g + nn
+    for i in range(n):
+        a, bb, c = stroke[i], p1[i], p2[i]
+        if np.isnan(a) or np.isnan(bb) or np.isnan(c):
+            return _FAST_REJECTED
+        tab[ro + tab[f + i]] = 1 if (p1c[i] or bb < p_lo or bb > p_hi) else 0
+        tab[ro + tab[f + n + i]] = 1 if (p2c[i] or c < p_lo or c > p_hi) else 0
+        tab[ro + tab[f + 2 * n + i]] = 1 if sat[i] else 0
+        tab[ro + tab[f + 3 * n + i]] = 1 if safe[i] else 0
+        tab[ro + tab[f + 4 * n + i]] = 1 if iso[i] else 0
+    if np.isnan(ps):
+        return _FAST_REJECTED
+    for k in range(nn):  # _k_encode's numeric part: rint(value * 1/scale), finite and in range
+        if k < n:
+            v = min(max(stroke[k], s_lo), s_hi)
+        elif k < 2 * n:
+            v = min(max(p1[k - n], p_lo), p_hi)
+        elif k < 3 * n:
+            v = min(max(p2[k - 2 * n], p_lo), p_hi)
+        else:
+            v = min(max(ps, ps_lo), ps_hi)
+        if not np.isfinite(v):
+            return _FAST_REJECTED
+        if not _k_put_raw(tab, lay, nsig, ro, tab[g + k], np.rint(v * tf[isc + k])):
+            return _FAST_REJECTED
+    return _k_finish(tab, lay, nsig, ro, wo, out)
+
+
+# The checker's table (FrameChecker._mem, int64): a header (_M_*), one row of _SW words per accepted id
+# (_S_*: its frame's constants, then its state: the last accepted counter, -1 for none, and the timed-out
+# flag), the layouts' blocks, a scratch row for the raw values and one for the frame's words, then the pool:
+# float rows of 7 (each Sensors takes 3, each ValveCommand 1; plus one spare float) and bool rows of 7 bytes
+# (each Sensors 5). A row is handed out to one message only (the cursors only advance; a full pool is
+# replaced by a new one), so every message owns its arrays. Status of _k_check: a DropReason (the frame is
+# dropped for it), or _CK_* (< 0).
+_M_SLOTS, _M_RAWS, _M_FPOOL, _M_FROWS, _M_FCUR, _M_BPOOL, _M_BROWS, _M_BCUR, _M_STALE, _M_WORDS = range(10)
+_M_HEAD = 16
+(_S_LEN, _S_FID, _S_KIND, _S_NSIG, _S_LAY, _S_GIDX, _S_GSCALE, _S_NNUM, _S_NG, _S_ENUM, _S_EMASK, _S_X, _S_FX,
+ _S_LAST, _S_TMO) = 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 15, 16, 17
+_SW = 18
+_KIND_OTHER, _KIND_VC, _KIND_SN = 0, 1, 2
+_CK_OK, _CK_OTHER, _CK_POOL, _CK_ENUM = -1, -2, -3, -4
+_DR_BAD_FORMAT, _DR_BAD_CRC, _DR_REPEATED, _DR_STALE, _DR_OUT_OF_RANGE = 0, 2, 3, 4, 5  # = DropReason
+
+
+@njit(cache=True)
+def _k_check(data, slot, mem):
+    """FrameChecker.check's decisions for one frame of the right format, in its order: the length
+    (_DR_BAD_FORMAT), the CRC, a repeated or stale counter, a raw value out of range (the decisions of
+    _k_decode and the reference). Returns (status, lost, counter, float row, bool row, x0, x1, x2 != 0, x3,
+    fx): x* the raw values of the message's integer signals (_S_X), fx its numeric value _S_FX (-1: none).
+    An accepted ValveCommand or Sensors (_CK_OK) has its values in the pool's next rows (Codec's typed
+    gather: ``raw * scale``, flags ``raw != 0``) and is committed here: counter, timed-out flag, pool
+    cursors. Decided but not committed (the caller builds the message, then commits): one whose enum value
+    is no member (_CK_ENUM, x0 = the value), one that finds the pool full (_CK_POOL, nothing decided yet)
+    and any other message (_CK_OTHER, raw values in the scratch row)."""
+    s = mem[_M_SLOTS] + slot * _SW
+    n = len(data)
+    if n != mem[s + _S_LEN]:
+        return _DR_BAD_FORMAT, 0, 0, 0, 0, 0, 0, False, 0, 0.0
+    nsig, nn, ng = mem[s + _S_NSIG], mem[s + _S_NNUM], mem[s + _S_NG]
+    kind = mem[s + _S_KIND]
+    fr, br = mem[_M_FCUR], mem[_M_BCUR]
+    nfr = nn // 7  # rows taken (Sensors: 3, its 22nd value, the supply, in the next row or the spare float)
+    nbr = (ng - nn) // 7
+    if kind != _KIND_OTHER and (fr + nfr > mem[_M_FROWS] or br + nbr > mem[_M_BROWS]):
+        return _CK_POOL, 0, 0, 0, 0, 0, 0, False, 0, 0.0
+    wo = mem[_M_WORDS]
+    for j in range(_N_WORDS):
+        mem[wo + j] = 0
+    for j in range(n):
+        mem[wo + (j >> 3)] |= np.int64(data[j]) << (8 * (j & 7))
+    if _k_crc_at(mem[s + _S_FID], mem, wo, n) != data[0]:
+        return _DR_BAD_CRC, 0, 0, 0, 0, 0, 0, False, 0, 0.0
+    ro = mem[_M_RAWS]
+    ok = _k_unpack_at(mem, mem[s + _S_LAY], nsig, wo, ro)
+    c = np.int64(data[1])
+    last = mem[s + _S_LAST]
+    lost = 0
+    if last >= 0:
+        d = (c - last) & 0xFF
+        if d == 0:
+            return _DR_REPEATED, 0, 0, 0, 0, 0, 0, False, 0, 0.0
+        if d >= mem[_M_STALE]:
+            return _DR_STALE, 0, 0, 0, 0, 0, 0, False, 0, 0.0
+        lost = d - 1
+    if not ok:
+        return _DR_OUT_OF_RANGE, 0, 0, 0, 0, 0, 0, False, 0, 0.0
+    if kind == _KIND_OTHER:
+        return _CK_OTHER, lost, c, 0, 0, 0, 0, False, 0, 0.0
+    e = mem[ro + mem[s + _S_ENUM]]
+    if e < 0 or e > 62 or (mem[s + _S_EMASK] >> e) & 1 == 0:
+        return _CK_ENUM, lost, c, 0, 0, e, 0, False, 0, 0.0
+    g, sc = mem[s + _S_GIDX], mem[s + _S_GSCALE]
+    mf = mem.view(np.float64)
+    f0 = mem[_M_FPOOL] + fr * 7
+    for k in range(nn):  # Codec's typed gather: raw * scale, then the flags raw != 0
+        mf[f0 + k] = np.float64(mem[ro + mem[g + k]]) * mf[sc + k]
+    mb = mem.view(np.uint8)
+    b0 = mem[_M_BPOOL] * 8 + br * 7
+    for k in range(ng - nn):
+        mb[b0 + k] = 1 if mem[ro + mem[g + nn + k]] != 0 else 0
+    x = s + _S_X
+    fx = mem[s + _S_FX]
+    fv = mf[f0 + fx] if fx >= 0 else 0.0
+    mem[s + _S_LAST] = c
+    mem[s + _S_TMO] = 0
+    mem[_M_FCUR] = fr + nfr
+    mem[_M_BCUR] = br + nbr
+    return (_CK_OK, lost, c, fr, br, mem[ro + mem[x]], mem[ro + mem[x + 1]], mem[ro + mem[x + 2]] != 0,
+            mem[ro + mem[x + 3]], fv)
+
+
 # ====================================================================== the DBC, compiled
 DBC_RESOURCE = "motionbridge.dbc"
 
@@ -485,6 +821,10 @@ _NODE_STATES = {int(m): m for m in NodeState}
 
 
 _VALVE_MODES = {int(m): m for m in ValveMode}
+_VALVE_MODE_INT = {m: int(m) for m in ValveMode}  # (any key equal to a member: an int, a bool ...)
+_NODE_STATE_INT = {m: int(m) for m in NodeState}
+_NDARRAY = np.ndarray
+_F8 = np.dtype(np.float64)
 
 
 class SupervisorCode(enum.IntEnum):
@@ -768,6 +1108,12 @@ class Codec:
         self._dec = {lay.frame_id: (lay, e64, ef, 0) for lay in ms.layouts}
         self._dec[sn.frame_id] = (sn, self._sn_gidx, self._sn_num_scale, len(self._sn_flag_idx))
         self._dec[vc.frame_id] = (vc, self._vc_gidx, self._vc_gscale, 0)
+        # the per-tick encoders' one-array tables (_k_enc_vc, _k_enc_sn)
+        self._vc_fid, self._vc_len = vc.frame_id, vc.length
+        self._sn_fid, self._sn_len = sn.frame_id, sn.length
+        self._vc_tab = _kernel_table(vc, self._vc_gidx, self._vc_gscale, (self._vc_mode, self._vc_iso, self._vc_reset))
+        self._sn_tab = _kernel_table(sn, self._sn_gidx, self._sn_num_inv_scale, tuple(self._sn_ints_idx.tolist()),
+                                     self._sn_bounds)
         if not self._fast:
             return
         z7 = np.zeros(N_VALVES)
@@ -779,6 +1125,10 @@ class Codec:
         for fid, data in frames:
             self.decode_fast(fid, bytearray(data))
             self.decode_fast(fid, bytes(data))
+        chk = FrameChecker(self, ("ValveCommand", "Sensors", "BridgeHeartbeat"))  # _k_check, both buffer types
+        for k, (fid, data) in enumerate(frames):
+            chk.check(fid, bytearray(data) if k % 2 else bytes(data), 0.0)
+            chk.check(fid, bytes(data) if k % 2 else bytearray(data), 0.0)
 
     def decode_fast(self, frame_id: int, data) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
         """Compiled CRC check, unpack, range check and typed gather of one payload of the right length:
@@ -796,6 +1146,24 @@ class Codec:
         """``encode(ValveCommand(u, mode, isolation_bits(isolate_mask), iso_reset), counter)`` as a
         bytearray (the bus's own type: python-can keeps it without a copy), compiled; any bad input goes
         through the reference and raises its error. ``isolate_mask``: the 7-bit ``VC_Isolate``."""
+        # the common call (a float64 vector, int counter and mask, a ValveMode) in one one-table kernel
+        # call; anything else, or anything the kernel rejects, runs _encode_valve_command_ref (the same
+        # bytes, the reference's errors)
+        if self._fast and type(u) is _NDARRAY and type(counter) is int and type(isolate_mask) is int:
+            try:
+                m = _VALVE_MODE_INT[mode]
+                if u.dtype is _F8 and 0 <= counter <= 255 and 0 <= isolate_mask <= 127:
+                    out = bytearray(self._vc_len)
+                    if _k_enc_vc(u, counter, m, isolate_mask, 1 if iso_reset else 0, self._vc_tab, out) == _FAST_OK:
+                        return self._vc_fid, out
+            except Exception:  # (an unhashable mode, iso_reset without a truth value ...): the reference decides
+                pass
+        return self._encode_valve_command_ref(u, mode, counter, isolate_mask, iso_reset)
+
+    def _encode_valve_command_ref(self, u, mode: ValveMode | int, counter: int, isolate_mask: int = 0,
+                             iso_reset: bool = False) -> tuple[int, bytearray]:
+        """encode_valve_command's general path (any array-like ``u``, mode, counter): the compiled
+        kernel of the previous releases, then the reference."""
         a = np.asarray(u, dtype=float)
         vc = self.vc
         if self._fast and a.shape == (N_VALVES,) and 0 <= counter <= 255 and 0 <= isolate_mask <= 127:
@@ -815,6 +1183,34 @@ class Codec:
         """``encode(sensors_from_si(...), counter)`` as a bytearray, compiled (the valve node's per-tick
         frame); any bad input goes through the reference and raises its error. ``isolated`` (7 bool,
         default none): the valves whose isolation the node latched."""
+        # the common call (ndarrays, int counter) in one kernel call with one table: no np.asarray, the
+        # dtypes checked by the kernel's explicit signature (float64 / bool vectors, any strides: a
+        # TypeError otherwise), the lengths by the kernel; anything else, or anything the kernel
+        # rejects, runs _encode_sensors_si_ref (the same bytes, the reference's errors)
+        if self._fast and type(counter) is int and 0 <= counter <= 255:
+            iso = _NO_ISOLATION if isolated is None else isolated
+            nd = _NDARRAY
+            if (type(stroke_m) is nd and type(p1_pa) is nd and type(p2_pa) is nd and type(p1_clipped) is nd
+                    and type(p2_clipped) is nd and type(saturated) is nd and type(safe) is nd and type(iso) is nd):
+                try:
+                    state = _NODE_STATE_INT[node_state]
+                    ps = p_supply_pa if type(p_supply_pa) is float else float(p_supply_pa)
+                    ce = cmd_echo if type(cmd_echo) is int else int(cmd_echo)
+                    tick = node_tick if type(node_tick) is int else int(node_tick)
+                    out = bytearray(self._sn_len)
+                    if _k_enc_sn(stroke_m, p1_pa, p2_pa, ps, p1_clipped, p2_clipped, saturated, safe, iso, counter, ce,
+                                 state, 1 if supply_low else 0, tick, self._sn_tab, out) == _FAST_OK:
+                        return self._sn_fid, out
+                except Exception:  # (another dtype, an int beyond int64 ...): the reference path decides
+                    pass
+        return self._encode_sensors_si_ref(stroke_m, p1_pa, p2_pa, p_supply_pa, p1_clipped, p2_clipped, saturated,
+                                           safe, cmd_echo, node_state, supply_low, node_tick, counter, isolated)
+
+    def _encode_sensors_si_ref(self, stroke_m, p1_pa, p2_pa, p_supply_pa, p1_clipped, p2_clipped, saturated, safe,
+                          cmd_echo: int, node_state: NodeState, supply_low: bool, node_tick: int,
+                          counter: int, isolated=None) -> tuple[int, bytearray]:
+        """encode_sensors_si's general path (any array-likes): np.asarray of every vector, the compiled
+        kernel of the previous releases, then the reference."""
         sn = self.sn
         asarray, f64, b1 = np.asarray, np.float64, np.bool_
         st = asarray(stroke_m, dtype=f64)
@@ -1025,9 +1421,15 @@ class FrameChecker:
     the frame. ``timeouts_s`` maps message names to stream timeouts: :meth:`poll_timeouts` counts a
     TIMEOUTS event when a stream goes silent and resynchronises its counter (the next frame is
     accepted whatever its counter, as after a restart of the sender).
+
+    State: per accepted id, the last accepted counter and the timed-out flag live in the compiled
+    checker's table ``_mem`` (see _k_check), the last arrival times in ``_last_t`` (by frame id, read
+    by the valve node). The arrays of the accepted ValveCommand and Sensors messages are rows of a pool
+    in ``_mem``, each row handed out once (a full pool is replaced, never reused).
     """
 
     STALE_WINDOW = 128
+    _POOL_FRAMES = 256  # Sensors frames (or 3x ValveCommand frames) per pool
 
     def __init__(self, codec: Codec, accept: Iterable[str], timeouts_s: Mapping[str, float] | None = None):
         self.codec = codec
@@ -1040,21 +1442,105 @@ class FrameChecker:
                 raise ValueError(f"timeout of {n} must be positive, got {t!r}")
         self._counts = [0] * len(DropReason)
         self._drops: DropCounts | None = None
-        self._last_counter: dict[int, int | None] = {fid: None for fid in self._accept}
         self._last_t: dict[int, float | None] = {fid: None for fid in self._accept}
-        self._timed_out: dict[int, bool] = {fid: False for fid in self._accept}
         self.accepted = 0
-        # per accepted id, the compiled decode's inputs (= Codec.decode_fast's, from codec._dec) and the
-        # buffers that never leave check(): the raw values (only read here) and, where the typed message
-        # keeps none of them, the numeric values and flags; the typed decode as Codec.decode_checked's
+        self._build_table()
+
+    # -------------------------------------------------------------- the compiled checker's table
+    def _build_table(self) -> None:
+        """``_mem`` (see _k_check): per accepted id (a slot) the frame's length, id, kind, layout and
+        gather blocks (= Codec._dec's), the enum signal checked before a commit, the integer signals and
+        the float returned, and the state (last counter -1 = none, timed out 0); then the pool."""
+        codec = self.codec
         vc, sn = codec.vc, codec.sn
-        self._dec = {}
-        for fid, lay in self._accept.items():
+        n_slots = len(self._accept)
+        blocks: list[np.ndarray] = []
+        pos = _M_HEAD + n_slots * _SW
+
+        def add(block) -> int:
+            nonlocal pos
+            block = np.ascontiguousarray(block).view(np.int64).ravel()
+            blocks.append(block)
+            off, pos = pos, pos + len(block)
+            return off
+
+        rows = np.zeros((n_slots, _SW), dtype=np.int64)
+        self._slot_of: dict[int, tuple] = {}
+        n_f = n_b = 0  # pool rows one frame of the accepted kinds takes
+        max_sig = 1
+        for slot, (fid, lay) in enumerate(self._accept.items()):
             dlay, gidx, gscale, n_flags = codec._dec[fid]
-            keeps = dlay is vc or dlay is sn  # its message holds num (and, Sensors, the flags' slices)
-            self._dec[fid] = (dlay._np, gidx, gscale, n_flags, np.empty(len(dlay.signals), dtype=np.int64),
-                              None if keeps else np.empty(gscale.shape[0]),
-                              None if dlay is sn else np.empty(n_flags, dtype=np.bool_), dlay is vc)
+            kind = _KIND_VC if dlay is vc else _KIND_SN if dlay is sn else _KIND_OTHER
+            r = rows[slot]
+            r[_S_LEN], r[_S_FID], r[_S_KIND], r[_S_NSIG] = lay.length, fid, kind, len(dlay.signals)
+            r[_S_LAY] = add(dlay._np)
+            r[_S_GIDX] = add(np.asarray(gidx, dtype=np.int64))
+            r[_S_GSCALE] = add(np.asarray(gscale, dtype=np.float64))
+            r[_S_NNUM], r[_S_NG] = gscale.shape[0], gidx.shape[0]
+            r[_S_FX] = -1
+            r[_S_LAST] = -1
+            max_sig = max(max_sig, len(dlay.signals))
+            if kind == _KIND_VC:
+                r[_S_ENUM], r[_S_EMASK] = codec._vc_mode, _enum_mask(ValveMode)
+                r[_S_X:_S_X + 4] = (codec._vc_mode, codec._vc_iso, codec._vc_reset, codec._vc_reset)
+            elif kind == _KIND_SN:
+                ce, ns, sl, nt = codec._sn_int_pos
+                r[_S_ENUM], r[_S_EMASK] = ns, _enum_mask(NodeState)
+                r[_S_X:_S_X + 4] = (ce, ns, sl, nt)
+                r[_S_FX] = 3 * N_VALVES
+            if kind != _KIND_OTHER:
+                nn, nf = int(r[_S_NNUM]), int(r[_S_NG] - r[_S_NNUM])
+                if nn % N_VALVES > 1 or nf % N_VALVES:
+                    raise ValueError(f"{lay.name}: the checker's pool takes rows of {N_VALVES} values")
+                n_f, n_b = max(n_f, nn // N_VALVES), max(n_b, nf // N_VALVES)
+            self._slot_of[fid] = (slot, kind, lay, lay.is_fd)
+        raws_off = add(np.zeros(max_sig, dtype=np.int64))
+        head = np.zeros(_M_HEAD, dtype=np.int64)
+        head[_M_SLOTS], head[_M_RAWS], head[_M_STALE] = _M_HEAD, raws_off, self.STALE_WINDOW
+        head[_M_WORDS] = add(np.zeros(_N_WORDS, dtype=np.int64))
+        if max(lay.length for lay in self._accept.values()) > 8 * (_N_WORDS - 1):
+            raise ValueError("FrameChecker: frames of more than 64 bytes")
+        self._pool_at = pos  # the pool starts here: everything before it is copied into a new pool's table
+        p = self._POOL_FRAMES
+        self._pool_rows = (max(n_f * p, 1), -(-n_b * p // 8) * 8)  # bool rows: a whole number of words
+        self._mem = np.concatenate([head, rows.ravel(), *blocks])
+        self._raws_at = raws_off
+        self._new_pool()
+
+    def _new_pool(self) -> None:
+        """A new table: the constants and state of the current one, a fresh pool; its views (float rows
+        writable (Sensors), the same read-only (ValveCommand), bool rows)."""
+        fr, br = self._pool_rows
+        f_words = fr * N_VALVES + 1  # + the spare float (the Sensors' supply after the last rows)
+        b_words = br * N_VALVES // 8
+        at = self._pool_at
+        mem = np.empty(at + f_words + b_words, dtype=np.int64)
+        mem[:at] = self._mem[:at]
+        mem[_M_FPOOL], mem[_M_FROWS], mem[_M_FCUR] = at, fr, 0
+        mem[_M_BPOOL], mem[_M_BROWS], mem[_M_BCUR] = at + f_words, br, 0
+        self._mem = mem
+        f = mem[at:at + fr * N_VALVES].view(np.float64).reshape(fr, N_VALVES)
+        ro = f.view()
+        ro.flags.writeable = False
+        self._F, self._FR = f, ro
+        self._B = mem[at + f_words:].view(np.bool_).reshape(br, N_VALVES)
+
+    def _slot_word(self, fid: int, field_: int) -> int | None:
+        ent = self._slot_of.get(fid)
+        return None if ent is None else _M_HEAD + ent[0] * _SW + field_
+
+    @property
+    def _last_counter(self) -> dict[int, int | None]:
+        """The last accepted counter per accepted id (None: none yet or resynchronised), a snapshot."""
+        mem = self._mem
+        return {fid: (None if mem[w] < 0 else int(mem[w])) for fid in self._accept
+                for w in (self._slot_word(fid, _S_LAST),)}
+
+    @property
+    def _timed_out(self) -> dict[int, bool]:
+        """The timed-out flag per accepted id, a snapshot."""
+        mem = self._mem
+        return {fid: bool(mem[self._slot_word(fid, _S_TMO)]) for fid in self._accept}
 
     # -------------------------------------------------------------- counts
     def _drop(self, reason: DropReason, n: int = 1) -> None:
@@ -1078,18 +1564,23 @@ class FrameChecker:
 
     def resync(self, name: str) -> None:
         """Forget the last counter of ``name``: its next valid frame is accepted whatever its counter."""
-        self._last_counter[self.codec.message_set[name].frame_id] = None
+        w = self._slot_word(self.codec.message_set[name].frame_id, _S_LAST)
+        if w is not None:  # (an id this side does not receive has no counter)
+            self._mem[w] = -1
 
     def poll_timeouts(self, t_s: float) -> list[str]:
         """Names of supervised streams that went silent now (each counted once per silence)."""
         out = []
         for fid, tmo in self.timeouts_s.items():
             last = self._last_t[fid]
-            if last is not None and t_s - last > tmo and not self._timed_out[fid]:
-                self._timed_out[fid] = True
-                self._last_counter[fid] = None
-                self._drop(DropReason.TIMEOUTS)
-                out.append(self._accept[fid].name)
+            if last is not None and t_s - last > tmo:
+                mem = self._mem
+                w = _M_HEAD + self._slot_of[fid][0] * _SW
+                if not mem[w + _S_TMO]:
+                    mem[w + _S_TMO] = 1
+                    mem[w + _S_LAST] = -1
+                    self._drop(DropReason.TIMEOUTS)
+                    out.append(self._accept[fid].name)
         return out
 
     # -------------------------------------------------------------- the check
@@ -1098,35 +1589,101 @@ class FrameChecker:
         if is_error or is_remote or is_extended:
             self._drop(DropReason.BAD_FORMAT)
             return None
-        layout = self._accept.get(frame_id)
-        if layout is None:
+        ent = self._slot_of.get(frame_id)
+        if ent is None:
             self._drop(DropReason.UNKNOWN_ID)
             return None
-        if len(data) != layout.length or bool(is_fd) != layout.is_fd:
-            self._drop(DropReason.BAD_FORMAT)
-            return None
-        codec = self.codec
-        fast = codec._fast
-        if fast:  # CRC, unpack, ranges and the typed gather in one compiled call; decisions in order below
-            # = codec.decode_fast(frame_id, data), into this checker's buffers where nothing keeps them
-            lay_np, gidx, gscale, n_flags, raws_np, num, flags, is_vc = self._dec[frame_id]
-            if num is None:
-                num = np.empty(gscale.shape[0])
-                if flags is None:
-                    flags = np.empty(n_flags, dtype=np.bool_)
-            if type(data) is not bytearray and not isinstance(data, (bytes, bytearray)):
-                data = bytes(data)
-            status = _k_decode(data, frame_id, lay_np, gidx, gscale, raws_np, num, flags)
-            if status == _FAST_BAD_CRC:
-                self._drop(DropReason.BAD_CRC)
+        slot, kind, layout, fd = ent
+        tp = type(data)
+        if not (is_fd is True and fd and (tp is bytearray or tp is bytes) and self.codec._fast):
+            # the general case (another buffer type, a non-bool is_fd, the reference codec): the format
+            # here, in the reference's order; then the reference, or the compiled check on bytes
+            if len(data) != layout.length or bool(is_fd) != layout.is_fd:
+                self._drop(DropReason.BAD_FORMAT)
                 return None
-        elif frame_crc(frame_id, data) != data[0]:
+            if not self.codec._fast:
+                return self._check_reference(frame_id, data, t_s, slot, layout)
+            if tp is not bytearray and not isinstance(data, (bytes, bytearray)):
+                data = bytes(data)
+        # length, CRC, counter, ranges, the typed gather into the pool and the commit: one compiled call
+        st, lost, c, fr, br, x0, x1, x2, x3, fx = _k_check(data, slot, self._mem)
+        if st == _CK_OK:
+            if kind == _KIND_SN:  # = codec.decode_checked(sn, ...): the rows this message owns
+                msg = _new(Sensors)
+                d = msg.__dict__
+                f, b = self._F, self._B
+                d["stroke_m"] = f[fr]
+                d["p1_pa"] = f[fr + 1]
+                d["p2_pa"] = f[fr + 2]
+                d["p_supply_pa"] = fx
+                d["p1_clipped"] = b[br]
+                d["p2_clipped"] = b[br + 1]
+                d["saturated"] = b[br + 2]
+                d["safe"] = b[br + 3]
+                d["cmd_echo"] = x0
+                d["node_state"] = _NODE_STATES[x1]
+                d["supply_low"] = x2
+                d["node_tick"] = x3
+                d["isolated"] = b[br + 4]
+            else:  # = ValveCommand._from_checked(u, mode, isolation_bits(iso), reset): u a read-only row
+                msg = _new(ValveCommand)
+                d = msg.__dict__
+                d["u"] = self._FR[fr]
+                d["mode"] = _VALVE_MODES[x0]
+                d["isolate"] = _NO_ISOLATION if x1 == 0 else isolation_bits(x1)
+                d["iso_reset"] = x2
+        elif st >= 0:  # a DropReason
+            self._counts[st] += 1
+            self._drops = None
+            return None
+        else:
+            msg = self._uncommitted(st, frame_id, data, slot, kind, layout, x0)
+            if msg is None:  # a new pool: decided again, from the start
+                return self.check(frame_id, data, t_s, is_fd, is_extended, is_remote, is_error)
+        if lost:
+            self._drop(DropReason.LOST, lost)
+        self._last_t[frame_id] = t_s
+        self.accepted += 1
+        # = Accepted(msg, c, lost, frame_id, layout.name), without the frozen dataclass' setattr per field
+        acc = _new(Accepted)
+        d = acc.__dict__
+        d["message"] = msg
+        d["counter"] = c
+        d["lost"] = lost
+        d["frame_id"] = frame_id
+        d["name"] = layout.name
+        return acc
+
+    def _uncommitted(self, st: int, frame_id: int, data, slot: int, kind: int, layout: FrameLayout, value: int):
+        """The frames _k_check decided but did not commit: a full pool (a new one, None: check again), an
+        enum value that is no member (raises as the codec's typed decode), any other message (typed
+        decode of the raw values, then the commit). Returns the message (committed) or None."""
+        if st == _CK_POOL:
+            self._new_pool()
+            return None
+        raws = self._mem[self._raws_at:self._raws_at + len(layout.signals)].tolist()
+        if st == _CK_ENUM:
+            (ValveMode if kind == _KIND_VC else NodeState)(value)  # raises the codec's ValueError
+            msg = self.codec.decode_raws(layout, raws)  # (a member after all: the reference's message)
+        else:  # _CK_OTHER: = codec.decode_checked(layout, ...) of a message that is no ValveCommand/Sensors
+            msg = self.codec.decode_raws(layout, raws)
+        w = _M_HEAD + slot * _SW
+        mem = self._mem
+        mem[w + _S_LAST] = data[1]
+        mem[w + _S_TMO] = 0
+        return msg
+
+    def _check_reference(self, frame_id: int, data, t_s: float, slot: int, layout: FrameLayout) -> Accepted | None:
+        """check() with the pure-Python reference codec (``codec._fast`` False), after the format."""
+        if frame_crc(frame_id, data) != data[0]:
             self._drop(DropReason.BAD_CRC)
             return None
+        w = _M_HEAD + slot * _SW
+        mem = self._mem
         c = data[1]
-        last = self._last_counter[frame_id]
+        last = int(mem[w + _S_LAST])
         lost = 0
-        if last is not None:
+        if last >= 0:
             d = (c - last) & 0xFF
             if d == 0:
                 self._drop(DropReason.REPEATED)
@@ -1135,40 +1692,26 @@ class FrameChecker:
                 self._drop(DropReason.STALE)
                 return None
             lost = d - 1
-        if fast:
-            if status != _FAST_OK:
-                self._drop(DropReason.OUT_OF_RANGE)
-                return None
-            if is_vc:  # = codec.decode_checked(layout, raws_np, num, flags) of a ValveCommand
-                item = raws_np.item
-                mode = _VALVE_MODES.get(item(codec._vc_mode))
-                if mode is None:  # a raw value the DBC allows but the enum does not: raise as the codec
-                    mode = ValveMode(item(codec._vc_mode))
-                msg = ValveCommand._from_checked(num, mode, isolation_bits(item(codec._vc_iso)),
-                                                 bool(item(codec._vc_reset)))
-            else:
-                msg = codec.decode_checked(layout, raws_np, num, flags)
-        else:
-            raws = layout.unpack_checked(data)
-            if raws is None:
-                self._drop(DropReason.OUT_OF_RANGE)
-                return None
-            msg = self.codec.decode_raws(layout, raws)
+        raws = layout.unpack_checked(data)
+        if raws is None:
+            self._drop(DropReason.OUT_OF_RANGE)
+            return None
+        msg = self.codec.decode_raws(layout, raws)
         if lost:
             self._drop(DropReason.LOST, lost)
-        self._last_counter[frame_id] = c
+        mem[w + _S_LAST] = c
+        mem[w + _S_TMO] = 0
         self._last_t[frame_id] = t_s
-        self._timed_out[frame_id] = False
         self.accepted += 1
-        # = Accepted(msg, c, lost, frame_id, layout.name), without the frozen dataclass' setattr per field
-        acc = object.__new__(Accepted)
-        d = acc.__dict__
-        d["message"] = msg
-        d["counter"] = c
-        d["lost"] = lost
-        d["frame_id"] = frame_id
-        d["name"] = layout.name
-        return acc
+        return Accepted(msg, c, lost, frame_id, layout.name)
+
+
+def _enum_mask(cls) -> int:
+    """Bit v set for every member value v in [0, 62] of an int enum (_k_check's member test)."""
+    return sum(1 << int(m) for m in cls if 0 <= int(m) <= 62)
+
+
+_new = object.__new__
 
 
 __all__ = [
