@@ -190,8 +190,15 @@ I_STUCK = I_MOV + 7
 I_VBAD = I_STUCK + 7
 I_VFAST = I_VBAD + 7
 I_OK_FRAME = I_VFAST + 7
-I_SIZE = I_OK_FRAME + 7
+# the valve node's applied commands by ITS tick: the (node_tick, cmd_echo) pairs of the last H_N Sensors
+# frames seen (a ring: entry n % H_N at I_H_TICK / I_H_ECHO; I[I_H_N] pairs written so far)
+I_H_N = I_OK_FRAME + 7
+H_N = 64
+I_H_TICK = I_H_N + 1
+I_H_ECHO = I_H_TICK + H_N
+I_SIZE = I_H_ECHO + H_N
 NO_TICK = -1  # I[I_LAST_TICK] before the first frame of a stream
+NO_ECHO = -1  # echo_at: the command in force at that node tick is not known
 STUCK, VALVE_HIT = 1, 2  # frame_step's flags
 ENC, VALVES = 1, 2  # frame_step's modes (ENC | VALVES: both windows)
 
@@ -243,6 +250,55 @@ def record_command(F, counter, u, enable):
     F[F_U_KNOWN + old // 7, old % 7] = 0.0
 
 
+@njit(cache=True, inline="always")
+def _tick_diff(a, b):
+    """a - b of two node ticks (uint32 on the wire), as a signed number (the clock wraps)."""
+    return ((a - b + 0x80000000) & 0xFFFFFFFF) - 0x80000000
+
+
+@njit(cache=True)
+def echo_at(I, t, t_now, e_now):
+    """The counter of the ValveCommand the node had applied at ITS tick ``t`` (what ``SN_CmdEcho`` said,
+    or would have said, in the Sensors frame of that tick), from the pairs of the frames seen
+    (``I[I_H_*]``) and this frame's (``t_now``, ``e_now``), or NO_ECHO. A node tick whose frame was not
+    seen (lost, or bunched with a later one at the bridge) lies between two seen ones (t1, e1) and
+    (t2, e2): known when the echo did not change (no command between: e1) or advanced by exactly the
+    ticks between (one command a tick: e1 + t - t1), unknown otherwise, and before the oldest pair kept."""
+    if t == t_now:
+        return e_now
+    t2 = t_now
+    e2 = e_now
+    n = I[I_H_N]
+    for q in range(min(n, H_N)):
+        h = (n - 1 - q) % H_N
+        th = I[I_H_TICK + h]
+        d = _tick_diff(th, t)
+        if d == 0:
+            return I[I_H_ECHO + h]
+        if d < 0:  # the newest pair before t: (th, eh) .. (t2, e2) bracket it
+            eh = I[I_H_ECHO + h]
+            gap = _tick_diff(t2, th)
+            de = (e2 - eh) & 0xFF
+            if de == 0 and gap < 128:
+                return eh
+            if de == gap and gap < 128:
+                return (eh + _tick_diff(t, th)) & 0xFF
+            return NO_ECHO
+        t2 = th
+        e2 = I[I_H_ECHO + h]
+    return NO_ECHO
+
+
+@njit(cache=True)
+def push_echo(I, node_tick, cmd_echo):
+    """Keep this Sensors frame's (node_tick, cmd_echo) for :func:`echo_at`."""
+    n = I[I_H_N]
+    h = n % H_N
+    I[I_H_TICK + h] = node_tick
+    I[I_H_ECHO + h] = cmd_echo
+    I[I_H_N] = n + 1
+
+
 @njit(cache=True)
 def frame_step(F, I, mode, stroke_m, ref_rate_mps, v_mps, force_n, cmd_echo, node_tick, enabled):
     """One Sensors frame (its pressures kept by :func:`pressure_step`) of the stuck-encoder window
@@ -277,30 +333,49 @@ def frame_step(F, I, mode, stroke_m, ref_rate_mps, v_mps, force_n, cmd_echo, nod
                 flags |= STUCK
     if mode & VALVES:
         W = I[I_W]
-        j = (cmd_echo - I[I_DELAY]) & 0xFF
-        known = F[F_U_KNOWN + j // 7, j % 7] != 0.0
+        delay = I[I_DELAY]
+        tick_s = F[F_PAR, P_NODE_TICK]
         dt = F[F_PAR, P_DT]
+        nt = 1  # node ticks this frame covers (since the previous one, at most W)
         last = I[I_LAST_TICK]
         I[I_LAST_TICK] = node_tick
         if last != NO_TICK:
             d = (node_tick - last) & 0xFFFFFFFF
-            dt = min(max(d, 1), W) * F[F_PAR, P_NODE_TICK]
+            nt = min(max(d, 1), W)
+            dt = nt * tick_s
         force_rate_terms(F[F_C:F_C + N_CONST], stroke_m, v_mps, F[F_P1], F[F_P2], F[F_PRESS, Q_SUPPLY],
                          F[F_TERMS:F_TERMS + 3])
         k = I[I_VALVE_K]
         jr = F_RING + 3 * (k % W)
         jf = F_RING + 3 * W + k % (W + 1)
+        # each node tick the frame covers predicts with the command in force delay NODE ticks before it
+        # (what the node echoed at that tick): one command a tick in the regular case, any number (0, 2,
+        # ...) when a process bus delays or bunches them
+        for q in range(nt):
+            e = echo_at(I, (node_tick - nt + 1 + q - delay) & 0xFFFFFFFF, node_tick, cmd_echo)
+            if e == NO_ECHO:  # not known: one command a node tick, as before (judged all the same)
+                e = (cmd_echo - (nt - 1 - q) - delay) & 0xFF
+            known = F[F_U_KNOWN + e // 7, e % 7] != 0.0
+            for i in range(7):
+                u = F[F_U + e, i] if known else 0.0
+                f3 = F[F_TERMS, i]
+                gp = F[F_TERMS + 1, i]
+                gn = F[F_TERMS + 2, i]
+                g = gp if u >= 0.0 else gn
+                gu = g * u
+                if nt == 1:  # (the regular case, as it always was)
+                    F[jr, i] = (f3 + gu) * dt
+                    F[jr + 2, i] = (abs(f3) + abs(gu)) * dt
+                elif q == 0:
+                    F[jr, i] = (f3 + gu) * tick_s
+                    F[jr + 2, i] = (abs(f3) + abs(gu)) * tick_s
+                else:
+                    F[jr, i] += (f3 + gu) * tick_s
+                    F[jr + 2, i] += (abs(f3) + abs(gu)) * tick_s
         for i in range(7):
-            u = F[F_U + j, i] if known else 0.0
-            f3 = F[F_TERMS, i]
-            gp = F[F_TERMS + 1, i]
-            gn = F[F_TERMS + 2, i]
-            g = gp if u >= 0.0 else gn
-            gu = g * u
-            F[jr, i] = (f3 + gu) * dt
-            F[jr + 1, i] = max(gp, gn) * dt
-            F[jr + 2, i] = (abs(f3) + abs(gu)) * dt
+            F[jr + 1, i] = max(F[F_TERMS + 1, i], F[F_TERMS + 2, i]) * dt
             F[jf, i] = force_n[i]
+        push_echo(I, node_tick, cmd_echo)
         I[I_VALVE_K] = k + 1
         if k >= W and enabled:  # the force window needs W + 1 samples: full from k = W on
             newest = F_RING + 3 * W + k % (W + 1)
@@ -338,4 +413,5 @@ def frame_step(F, I, mode, stroke_m, ref_rate_mps, v_mps, force_n, cmd_echo, nod
 
 
 __all__ = ["N_CONST", "pack_models", "force_rate_terms", "valve_residual_step", "stuck_encoder_step",
-           "bad_pressures", "state_arrays", "pressure_step", "record_command", "frame_step"]
+           "bad_pressures", "state_arrays", "pressure_step", "record_command", "echo_at", "push_echo",
+           "frame_step"]

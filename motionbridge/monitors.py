@@ -50,8 +50,14 @@ Monitors here (name: what, threshold, the descent it asks for):
   enough: a valve stuck fully open is caught in 26 ms (+1.34 against 0.69 after 9 ms beyond it;
   20 ticks: 37 ms). The valves found go to :attr:`Monitors.faulty_valves`: the runtime has their
   supply isolated (docs/safety.md). The residual counts FRAMES and integrates each over the time it
-  covers on the node's clock (a lost or bunched frame is not a frozen force); its window restarts
-  when the bridge commands again after a silence.
+  covers on the node's clock (a lost or bunched frame is not a frozen force), each NODE tick of it with
+  the command the node had in force ``valve_delay_ticks`` node ticks before (:func:`MK.echo_at`: the
+  (``node_tick``, ``cmd_echo``) pairs of the frames seen; over a process bus the node gets 0, 1 or 2
+  commands a tick, and the bridge sees only the newest of bunched frames); where that is not known
+  (the echo advanced by neither 0 nor the ticks between two frames seen) the tick predicts with the
+  command ``valve_delay_ticks`` counters before (one command a tick) and the window is judged all the
+  same (skipping such windows left the monitor blind 98 % of the time under the jitter of
+  ``tests/test_bus_jitter.py``). Its window restarts when the bridge commands again after a silence.
 * ``node_timeout``: the valve node reports TIMEOUT (or ESTOP) in ``node_timeout_frames`` Sensors
   frames in a row while the bridge enables the valves (once per episode): its command stream is
   lost, the node runs its own descent; the supervisor follows it as an open-loop descent.
@@ -438,10 +444,16 @@ class Monitors:
         MK.record_command(self._F, counter, u, enable)
 
     def _applied_command(self, s) -> np.ndarray:
-        """The openings the valves now follow: the command the node applied ``valve_delay_ticks`` frames
-        before the one it echoes in this Sensors frame (the tube and the spool), zeros if not known
-        (:func:`MK.frame_step` does the same for the residual)."""
-        j = (int(s.cmd_echo) - self.params.valve_delay_ticks) & 0xFF
+        """The openings the valves now follow: the command the node had applied ``valve_delay_ticks`` of
+        ITS ticks before this Sensors frame's (the tube and the spool; :func:`MK.echo_at` from the
+        (``node_tick``, ``cmd_echo``) pairs of the frames seen, as :func:`MK.frame_step` does for the
+        residual); where that is not known, the command ``valve_delay_ticks`` counters before the echoed
+        one (one command a tick); zeros if that command is not known."""
+        d = self.params.valve_delay_ticks
+        e = int(s.cmd_echo)
+        j = MK.echo_at(self._I, (int(s.node_tick) - d) & 0xFFFFFFFF, int(s.node_tick), e)
+        if j == MK.NO_ECHO:
+            j = (e - d) & 0xFF
         return self._u_by_counter[j] if self._u_known[j] else self._zeros7
 
     def prepare(self, bridge) -> None:

@@ -165,21 +165,43 @@ def test_pressure_step_is_bad_pressures_with_the_highest_supply_seen(frames):
         assert F[MK.F_PRESS, MK.Q_SUPPLY] == ps or np.isnan(ps)
 
 
+def echo_reference(pairs, t, now):
+    """The readable form of MK.echo_at: ``pairs``: the (node tick, echo) of the frames seen, oldest first
+    (the last MK.H_N), ``now``: this frame's; the echo the node had at tick ``t`` or None (unknown)."""
+    seq = list(pairs[-MK.H_N:]) + [now]
+    same = [e for tk, e in seq if tk == t]
+    if same:
+        return same[-1]
+    before = [i for i, (tk, _) in enumerate(seq) if tk < t]
+    if not before:
+        return None
+    (t1, e1), (t2, e2) = seq[before[-1]], seq[before[-1] + 1]
+    gap, de = t2 - t1, (e2 - e1) % 256
+    if de == 0 and gap < 128:
+        return e1  # no command between: the last one held
+    if de == gap and gap < 128:
+        return (e1 + t - t1) % 256  # one command a node tick
+    return None
+
+
 class _SeparateKernels:
-    """The stuck-encoder and valve-residual monitors as they were before the fused kernel: the separate
-    compiled windows and the numpy statements around them (monitors._encoders / _valves / command_sent)."""
+    """The stuck-encoder and valve-residual monitors in readable form: the compiled stuck-encoder window,
+    the valve window in numpy (each node tick a frame covers predicts with the command in force
+    ``delay`` node ticks before it, :func:`echo_reference`, or where that is not known the one ``delay``
+    counters before the echoed one), the counters in numpy."""
 
     def __init__(self, W, n, dt, tick_s, delay, rmax, rel, ratio, slow, fast):
         self.W, self.n, self.dt, self.tick_s, self.delay = W, n, dt, tick_s, delay
         self.rmax, self.rel, self.ratio, self.slow, self.fast = rmax, rel, ratio, slow, fast
         self.ring, self.fring = np.zeros((W, 3, 7)), np.zeros((W + 1, 7))
-        self.terms, self.r, self.allowed = np.zeros((3, 7)), np.zeros(7), np.zeros(7)
+        self.terms = np.zeros((3, 7))
         self.k, self.last_tick = 0, None
         self.vb, self.vf = np.zeros(7, int), np.zeros(7, int)
         self.last_residual, self.last_allowed = np.zeros(7), np.full(7, rmax)
         self.u_by, self.known = np.zeros((256, 7)), np.zeros(256, bool)
         self.enc_last, self.eq, self.mov = np.zeros(7), np.zeros(7, np.int64), np.zeros(7, np.int64)
         self.stuck, self.enc_frame = np.zeros(7, np.bool_), 0
+        self.pairs, self.unknown = [], 0
 
     def sent(self, counter, u, enable):
         c = int(counter) & 0xFF
@@ -194,23 +216,42 @@ class _SeparateKernels:
         self.last_tick = None
 
     def frame(self, stroke, rate, v, p1, p2, force, ps, echo, tick, enabled):
+        """``tick``: the node's clock, unwrapped (the kernel gets it modulo 2**32)."""
         self.enc_frame += 1
         any_stuck = MK.stuck_encoder_step(stroke, rate, self.enc_last, self.eq, self.mov, self.n, 0.01,
                                           np.full(7, 1.15), 0.002, self.stuck)
-        j = (int(echo) - self.delay) & 0xFF
-        u = self.u_by[j] if self.known[j] else np.zeros(7)
-        dt = self.dt
+        nt, dt = 1, self.dt
         last, self.last_tick = self.last_tick, int(tick)
         if last is not None:
-            dt = min(max((int(tick) - last) & 0xFFFFFFFF, 1), self.W) * self.tick_s
-        full = MK.valve_residual_step(CONSTS, stroke, v, p1, p2, ps, u, force, self.ring, self.fring, self.k, dt,
-                                      self.rmax, self.rel, self.terms, self.r, self.allowed)
+            nt = min(max(int(tick) - last, 1), self.W)
+            dt = nt * self.tick_s
+        f3, gp, gn = _reference_terms(stroke, v, p1, p2, ps)
+        self.terms = np.array([f3, gp, gn])
+        pred, size = np.zeros(7), np.zeros(7)
+        for q in range(nt):
+            t = int(tick) - nt + 1 + q - self.delay
+            e = echo_reference(self.pairs, t, (int(tick), int(echo)))
+            if e is None:
+                self.unknown += 1
+                e = (int(echo) - (nt - 1 - q) - self.delay) & 0xFF
+            u = self.u_by[e] if self.known[e] else np.zeros(7)
+            gu = np.where(u >= 0, gp, gn) * u
+            pred += f3 + gu
+            size += np.abs(f3) + np.abs(gu)
+        self.ring[self.k % self.W] = (pred * (dt if nt == 1 else self.tick_s), np.maximum(gp, gn) * dt,
+                                      size * (dt if nt == 1 else self.tick_s))
+        self.fring[self.k % (self.W + 1)] = force
+        self.pairs.append((int(tick), int(echo)))
+        full = self.k >= self.W
         self.k += 1
         if not full or not enabled:
             self.vb[:] = 0
             self.vf[:] = 0
             return bool(any_stuck), False
-        r, allowed = self.r.copy(), self.allowed.copy()
+        g_int = np.maximum(self.ring[:, 1].sum(axis=0), 1e-9)
+        newest, oldest = self.fring[(self.k - 1) % (self.W + 1)], self.fring[self.k % (self.W + 1)]
+        r = (newest - oldest - self.ring[:, 0].sum(axis=0)) / g_int
+        allowed = self.rmax + self.rel * self.ring[:, 2].sum(axis=0) / g_int
         self.last_residual, self.last_allowed = r, allowed
         self.vb = np.where(np.abs(r) > allowed, self.vb + 1, 0)
         self.vf = np.where(np.abs(r) > self.ratio * allowed, self.vf + 1, 0)
@@ -218,61 +259,95 @@ class _SeparateKernels:
         return bool(any_stuck), bool(hit.any())
 
 
-def test_frame_step_is_the_separate_kernels_and_their_numpy_counters_bit_for_bit():
+def test_frame_step_is_the_readable_windows_and_their_numpy_counters():
+    """Frames lost or bunched at the bridge (node-tick gaps), commands bunched or held at the node (echo
+    steps of 0 to 2), the node's clock wrapping: the compiled path against :class:`_SeparateKernels`."""
     rng = np.random.default_rng(7)
     kw = dict(valve_residual_max=0.05, valve_residual_ticks=6, valve_residual_fast_ticks=3, valve_delay_ticks=3)
     m = _monitors(**kw)
     p = m.params
     ref = _SeparateKernels(m._valve_n, m._stuck_n, m.dt_s, m.node_params.tick_s, p.valve_delay_ticks,
-                           p.valve_residual_max, p.valve_model_rel_error, p.valve_residual_fast_ratio,
-                           p.valve_residual_ticks, p.valve_residual_fast_ticks)
+                           p.valve_residual_max, p.valve_model_rel_error,
+                           p.valve_residual_fast_ratio, p.valve_residual_ticks, p.valve_residual_fast_ticks)
     F, I = m._F, m._I
     s = rng.uniform(0.1, 1.0, 7).round(5)
-    tick, counter = 2**32 - 40, 0  # the node's clock wraps during the run
+    tick, counter, echo = 2**32 - 400, 0, 0  # the node's clock wraps during the run
     seen = {"stuck": 0, "hit": 0, "full": 0}
     for k in range(1500):
-        for _ in range(int(rng.integers(0, 3))):  # commands sent (0 to 2 a frame, some disabled)
-            u, en = rng.uniform(-1, 1, 7), bool(rng.uniform() < 0.9)
-            ref.sent(counter, u, en)
-            MK.record_command(F, counter, u, en)
-            counter += 1
         if rng.uniform() < 0.01:
             ref.interrupted()
             m._frames_interrupted()
+        step = int(rng.choice([1] * 12 + [2, 0, 3, 30]))  # node ticks since the last frame seen
+        for _ in range(step):  # the node's ticks: 0 to 2 commands each (mostly 1), some disabled
+            for _ in range(int(rng.choice([1] * 8 + [0, 2]))):
+                u, en = rng.uniform(-1, 1, 7), bool(rng.uniform() < 0.9)
+                ref.sent(counter, u, en)
+                MK.record_command(F, counter, u, en)
+                echo = counter & 0xFF
+                counter += 1
+        tick += step
         change = rng.uniform(size=7) < 0.1
         s = np.where(change, (s + rng.normal(0, 1e-3, 7)).round(5), s)
         rate = np.where(rng.uniform(size=7) < 0.97, 0.05, 0.0)
         v, force = rng.normal(0, 0.3, 7), rng.normal(0, 3000, 7)
         p1, p2 = rng.uniform(2e5, 8e5, 7), rng.uniform(2e5, 8e5, 7)
         ps = float(rng.uniform(7e5, 9.5e5))
-        tick = (tick + int(rng.choice([1, 1, 1, 1, 2, 0, 5, 30]))) & 0xFFFFFFFF
-        echo = int(rng.integers(0, 256))
         enabled = bool(rng.uniform() < 0.95)
+        applied = m._applied_command(SimpleNamespace(cmd_echo=echo, node_tick=tick & 0xFFFFFFFF))
+        e3 = echo_reference(ref.pairs, tick - 3, (tick, echo))
+        e3 = (echo - 3) & 0xFF if e3 is None else e3
+        np.testing.assert_array_equal(applied, ref.u_by[e3] if ref.known[e3] else np.zeros(7))
         stuck_ref, hit_ref = ref.frame(s, rate, v, p1, p2, force, ps, echo, tick, enabled)
         MK.pressure_step(p1, p2, np.zeros(7, np.bool_), np.zeros(7, np.bool_), ps, F)
-        flags = MK.frame_step(F, I, MK.ENC | MK.VALVES, s, rate, v, force, echo, tick, enabled)
+        flags = MK.frame_step(F, I, MK.ENC | MK.VALVES, s, rate, v, force, echo, tick & 0xFFFFFFFF, enabled)
         assert bool(flags & MK.STUCK) == stuck_ref and bool(flags & MK.VALVE_HIT) == hit_ref
         np.testing.assert_array_equal(m._enc_stuck, ref.stuck)
         np.testing.assert_array_equal(m._enc_eq_run, ref.eq)
         np.testing.assert_array_equal(m._enc_mov_run, ref.mov)
         np.testing.assert_array_equal(m._enc_last, ref.enc_last)
         assert I[MK.I_ENC_FRAME] == ref.enc_frame and I[MK.I_VALVE_K] == ref.k
-        assert I[MK.I_LAST_TICK] == (MK.NO_TICK if ref.last_tick is None else ref.last_tick)
-        np.testing.assert_array_equal(m._valve_ring, ref.ring)
+        assert I[MK.I_LAST_TICK] == (MK.NO_TICK if ref.last_tick is None else ref.last_tick & 0xFFFFFFFF)
+        np.testing.assert_allclose(m._valve_ring, ref.ring, rtol=1e-12, atol=1e-9)
         np.testing.assert_array_equal(m._force_ring, ref.fring)
-        np.testing.assert_array_equal(m._terms, ref.terms)
-        np.testing.assert_array_equal(m.last_residual, ref.last_residual)  # bit for bit: the same sums
-        np.testing.assert_array_equal(m.last_residual_allowed, ref.last_allowed)
+        np.testing.assert_allclose(m._terms, ref.terms, rtol=1e-12, atol=1e-6)
+        np.testing.assert_allclose(m.last_residual, ref.last_residual, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(m.last_residual_allowed, ref.last_allowed, rtol=1e-9)
         np.testing.assert_array_equal(m._valve_bad, ref.vb)
         np.testing.assert_array_equal(m._valve_bad_fast, ref.vf)
         np.testing.assert_array_equal(m._u_by_counter, ref.u_by)
         np.testing.assert_array_equal(m._u_known != 0, ref.known)
-        np.testing.assert_array_equal(m._applied_command(SimpleNamespace(cmd_echo=echo)),
-                                      ref.u_by[(echo - 3) & 0xFF] if ref.known[(echo - 3) & 0xFF] else np.zeros(7))
         seen["stuck"] += stuck_ref
         seen["hit"] += hit_ref
         seen["full"] += ref.k > ref.W
-    assert seen["stuck"] > 0 and seen["hit"] > 0 and seen["full"] > 1000
+    assert seen["stuck"] > 0 and seen["hit"] > 0 and seen["full"] > 1000 and ref.unknown > 0
+
+
+def test_frame_step_regular_stream_is_the_echo_minus_delay_bit_for_bit():
+    """One command a node tick and every frame seen (the in-process bus): the residual is the one of
+    ``cmd_echo - valve_delay_ticks`` with MK.valve_residual_step, bit for bit."""
+    rng = np.random.default_rng(11)
+    m = _monitors()
+    F, I = m._F, m._I
+    W = m._valve_n
+    ring, fring = np.zeros((W, 3, 7)), np.zeros((W + 1, 7))
+    terms, r, allowed = np.zeros((3, 7)), np.zeros(7), np.zeros(7)
+    u_by = np.zeros((256, 7))
+    for k in range(300):
+        u = rng.uniform(-1, 1, 7)
+        u_by[k & 0xFF] = u
+        MK.record_command(F, k, u, True)
+        stroke, v = rng.uniform(0.1, 1.0, 7), rng.normal(0, 0.3, 7)
+        p1, p2, force = rng.uniform(2e5, 8e5, 7), rng.uniform(2e5, 8e5, 7), rng.normal(0, 3000, 7)
+        MK.pressure_step(p1, p2, np.zeros(7, np.bool_), np.zeros(7, np.bool_), 8.5e5, F)
+        ud = u_by[(k - 3) & 0xFF] if k >= 3 else np.zeros(7)
+        dt = m.dt_s if k == 0 else m.node_params.tick_s
+        full = MK.valve_residual_step(CONSTS, stroke, v, p1, p2, 8.5e5, ud, force, ring, fring, k, dt, 0.5, 0.3,
+                                      terms, r, allowed)
+        MK.frame_step(F, I, MK.VALVES, stroke, stroke, v, force, k & 0xFF, 1000 + k, True)
+        np.testing.assert_array_equal(m._valve_ring, ring)
+        if full:
+            np.testing.assert_array_equal(m.last_residual, r)
+            np.testing.assert_array_equal(m.last_residual_allowed, allowed)
 
 
 def test_frame_step_modes_run_one_window_each():
