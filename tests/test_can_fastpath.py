@@ -544,8 +544,7 @@ def test_checker_counters_and_drops_equal_the_reference_over_random_streams(seed
             ref.resync(name)
             continue
         a = fast.check(fid, data, t, fd, ext, remote, False)
-        # (the reference gets bytes: given a numpy buffer, its counter arithmetic is uint8's, as before)
-        b = ref.check(fid, bytes(data), t, fd, ext, remote, False)
+        b = ref.check(fid, data, t, fd, ext, remote, False)  # the same buffer (bytes, memoryview, numpy)
         assert (a is None) == (b is None), k
         if a is not None:
             assert (a.counter, a.lost, a.frame_id, a.name) == (b.counter, b.lost, b.frame_id, b.name), k

@@ -1675,6 +1675,8 @@ class FrameChecker:
 
     def _check_reference(self, frame_id: int, data, t_s: float, slot: int, layout: FrameLayout) -> Accepted | None:
         """check() with the pure-Python reference codec (``codec._fast`` False), after the format."""
+        if not isinstance(data, (bytes, bytearray)):  # e.g. a numpy uint8 buffer: Python ints from here
+            data = bytes(data)  # (uint8 arithmetic wrapped the counter differences: LOST miscounted)
         if frame_crc(frame_id, data) != data[0]:
             self._drop(DropReason.BAD_CRC)
             return None
