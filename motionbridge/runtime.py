@@ -32,7 +32,7 @@ import numpy as np
 from motionbridge.config import check_range, from_table, section
 from motionbridge.conventions import G0_MPS2
 from motionbridge.cueing._kernels import blend
-from motionbridge.cueing.mca import CueingInput, build_cueing
+from motionbridge.cueing.mca import build_cueing
 from motionbridge.experiments._closed_loop import control_settings
 from motionbridge.flightmodel.errors import FlightModelError
 from motionbridge.flightmodel.model import FlightModel
@@ -320,10 +320,6 @@ class Bridge:
             blk[0] = g + self.intensity * (blk[0] - g)
             blk[1:3] *= self.intensity
         return blk
-
-    def _cueing_input(self, t: float) -> CueingInput:
-        """This tick's cueing input as a checked :class:`CueingInput` (the tick itself passes the block)."""
-        return CueingInput.from_block(self._cueing_block(t))
 
     def tick(self) -> None:
         """One control tick (see the module docstring)."""

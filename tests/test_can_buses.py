@@ -94,6 +94,9 @@ def test_fd_frame_is_the_constructors_frame():
     b = can.Message(arbitration_id=0x123, data=data, is_fd=True, bitrate_switch=True, is_extended_id=False)
     assert type(a) is can.Message and a.data is data
     assert {n: getattr(a, n) for n in _SLOTS} == {n: getattr(b, n) for n in _SLOTS}
+    c = fd_frame(0x124, b"\x01\x02")  # bytes: copied into a bytearray, as the constructor does
+    d = can.Message(arbitration_id=0x124, data=b"\x01\x02", is_fd=True, bitrate_switch=True, is_extended_id=False)
+    assert type(c.data) is bytearray and {n: getattr(c, n) for n in _SLOTS} == {n: getattr(d, n) for n in _SLOTS}
 
 
 def test_the_in_process_bus_copies_as_python_can_does():

@@ -329,3 +329,20 @@ def test_failed_step_keeps_the_state_and_the_noise():
     p._x[:] = x0
     a, b = p.step(np.zeros(7), 1e-3), q.step(np.zeros(7), 1e-3)
     assert a.p1_pa.tobytes() == b.p1_pa.tobytes() and a.stroke_m.tobytes() == b.stroke_m.tobytes()
+
+
+def test_a_copied_plant_keeps_its_state_consistent():
+    """The state arrays are views of the plant's double buffers: a deep copy (the fault runs may copy a
+    plant) steps on its own buffers, and its state, truth and readings follow its steps."""
+    import copy
+
+    p = plant(seed=3)
+    p.step(np.full(7, 0.1), 1e-3)
+    q = copy.deepcopy(p)
+    u = np.array([0.2, -0.1, 0.3, 0.0, -0.2, 0.1, 0.05])
+    for _ in range(6):
+        a, b = p.step(u, 1e-3), q.step(u, 1e-3)
+        assert np.array_equal(a.stroke_m, b.stroke_m) and np.array_equal(a.p1_pa, b.p1_pa)
+        assert np.array_equal(p.state_vector(), q.state_vector())
+        assert np.array_equal(p.truth().stroke_m, q.truth().stroke_m)
+    assert not np.shares_memory(p.state_vector(), q.state_vector())

@@ -276,8 +276,11 @@ _new = object.__new__
 def fd_frame(arbitration_id: int, data: bytearray):
     """``can.Message(arbitration_id=..., data=data, is_fd=True, bitrate_switch=True,
     is_extended_id=False)``: a CAN FD data frame with bit rate switch and an 11-bit id, the only kind
-    the message set sends. ``data`` is kept as it is (a bytearray, as the constructor keeps it)."""
+    the message set sends. A bytearray ``data`` is kept as it is, anything else is copied into one (as
+    the constructor does)."""
     M, known = _MESSAGE or _message_class()
+    if type(data) is not bytearray:  # as can.Message keeps its payload
+        data = bytearray(data)
     if not known:
         return M(arbitration_id=arbitration_id, data=data, is_fd=True, bitrate_switch=True, is_extended_id=False)
     m = _new(M)

@@ -1044,7 +1044,8 @@ Message = ValveCommand | Sensors | EStop | BridgeHeartbeat | NodeHeartbeat
 
 # ====================================================================== codec
 class Codec:
-    """Typed messages <-> payloads of the DBC's frames (SI at the API, raw units inside).
+    """Typed messages <-> payloads of the DBC's frames (SI at the API, raw units inside). One codec per
+    thread: the compiled encoders write into the codec's own scratch tables.
 
     ``encode(msg, counter) -> (frame_id, payload)``; ``decode_payload(layout, raws)`` builds the typed
     message of already unpacked raw values (used by :class:`FrameChecker`, which checks first).
@@ -1413,6 +1414,7 @@ class Accepted:
 
 class FrameChecker:
     """Checks received frames and drops the bad ones, counting a reason for each (:class:`DropReason`).
+    One checker per receiving side and thread (its per-id state and buffers are one table, ``_mem``).
 
     ``accept`` names the messages this side receives (others are UNKNOWN_ID). ``check(frame_id, data,
     t_s, is_fd=True, is_extended=False, is_remote=False, is_error=False)`` returns an

@@ -390,7 +390,7 @@ class PlantNode:
         self._zero = np.zeros(N_VALVES)
         self._safe_yes = np.ones(N_VALVES, dtype=bool)  # every valve's Safe bit (constants, never handed out)
         self._safe_no = np.zeros(N_VALVES, dtype=bool)
-        self._tx_counter = {"Sensors": 0, "NodeHeartbeat": 0}  # (Sensors' counter: _sn_counter, every tick)
+        self._tx_counter = {"NodeHeartbeat": 0}  # frames sent through _send (Sensors: _sn_counter, every tick)
         self._sn_counter = 0
         ms = self.codec.message_set
         self._fid_vc = ms["ValveCommand"].frame_id

@@ -628,7 +628,7 @@ def servo_tick(stroke, p1, p2, x, v1, v2, v3, pose_prev, theta, s_hat, v_hat, in
     """One platform tick (:meth:`PlatformServo.step`): measured strokes -> lengths -> forward
     kinematics from ``pose_prev`` -> pose estimate; reference -> cylinder references (eqs 55-57) and
     the force distribution with rates at the estimate (eq 70) -> the dual controller's tick
-    (:func:`_control_kernel.control_tick`, on a copy of the state). Results into out7, out6 and flags
+    (:func:`_control_kernel.control_tick_wk`, on a copy of the state, in the scratch ``wk``). Results into out7, out6 and flags
     (layouts R7_*, R6_*, C_*); nothing else is written. Returns SERVO_OK, or SERVO_SLOW for any input
     the readable path must judge: a wrong size, a non-finite number, a reference pitch beyond the
     limit, an invalid previous pose, an ill-conditioned Q (the outputs are then meaningless).

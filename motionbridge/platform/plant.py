@@ -776,8 +776,8 @@ class Plant:
         k = self._bank
         cur = banks[k][1]
         if (self._x is not cur[0] or self._u_play is not cur[1] or self._u_hist is not cur[2]
-                or self._target_now is not cur[3] or self._aux_now is not cur[4]):
-            self._bank_sync()  # a state array was replaced: start from it
+                or self._target_now is not cur[3] or self._aux_now is not cur[4] or cur[0].base is not banks[k][0]):
+            self._bank_sync()  # a state array was replaced (or the plant copied): start from it
             banks, k = self._banks, self._bank
         src = banks[k][0]
         k ^= 1
