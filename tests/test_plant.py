@@ -332,8 +332,8 @@ def test_failed_step_keeps_the_state_and_the_noise():
 
 
 def test_a_copied_plant_keeps_its_state_consistent():
-    """The state arrays are views of the plant's double buffers: a deep copy (the fault runs may copy a
-    plant) steps on its own buffers, and its state, truth and readings follow its steps."""
+    """The state arrays are views of the plant's double buffers: a deep copy steps on its own buffers,
+    and its state, truth and readings follow its steps."""
     import copy
 
     p = plant(seed=3)
