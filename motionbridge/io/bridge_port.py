@@ -214,7 +214,7 @@ class BridgeCanPort:
             elif isinstance(m, NodeHeartbeat):
                 self._node = m
         # = checker.age_s("Sensors", t_s), checker.age_s("NodeHeartbeat", t_s), by frame id (every tick)
-        last_t = self.checker._last_t
+        last_t = self.checker.last_times
         last = last_t[self._fid_sn]
         age = _INF if last is None else t_s - last
         last = last_t[self._fid_nh]

@@ -1555,6 +1555,12 @@ class FrameChecker:
             self._drops = DropCounts.from_list(self._counts)
         return self._drops
 
+    @property
+    def last_times(self) -> dict[int, float | None]:
+        """Frame id -> when its last valid frame was accepted (the caller's clock; None: none yet): the
+        checker's own dict, for the 1 kHz loops' stream ages by frame id (read it, never change it)."""
+        return self._last_t
+
     def last_time(self, name: str) -> float | None:
         """When the last valid frame of ``name`` was accepted (the caller's clock), or None."""
         return self._last_t[self.codec.message_set[name].frame_id]

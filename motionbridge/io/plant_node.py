@@ -433,7 +433,7 @@ class PlantNode:
 
     def _hb_live(self, t: float) -> bool:
         # = checker.age_s("BridgeHeartbeat", t) <= heartbeat_timeout_s (inf for none yet), by frame id
-        last = self.checker._last_t[self._fid_hb]
+        last = self.checker.last_times[self._fid_hb]
         return last is not None and t - last <= self.params.heartbeat_timeout_s
 
     def _stroke_rate(self) -> np.ndarray:
@@ -541,12 +541,9 @@ class PlantNode:
         checker = self.checker
         timed_out = checker.poll_timeouts(t)
         if self.state not in _UNSUPERVISED:
-            last_t = checker._last_t
-            last = last_t[self._fid_vc]  # = checker.age_s("ValveCommand", t)
+            last = checker.last_times[self._fid_vc]  # = checker.age_s("ValveCommand", t)
             cmd_age = _INF if last is None else t - last
-            hb = last_t[self._fid_hb]  # = self._hb_live(t)
-            if (timed_out or cmd_age > p.command_timeout_s
-                    or not (hb is not None and t - hb <= p.heartbeat_timeout_s)):
+            if timed_out or cmd_age > p.command_timeout_s or not self._hb_live(t):
                 if self.state != _TIMEOUT:
                     self._set_state(_TIMEOUT)
                 self._enable_run = 0
