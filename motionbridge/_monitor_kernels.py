@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from motionbridge._jit import NO_NRT
 from motionbridge.platform.control import RHO0_KG_M3
 
 # rows of the packed constants
@@ -47,7 +48,7 @@ def pack_models(outer, middle) -> np.ndarray:
     return np.ascontiguousarray(out)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", **NO_NRT)
 def _w(c_rho, b, p_up, p_down):
     """ISO 6358 mass flow per unit opening (control.mass_flow_per_opening)."""
     r = p_down / p_up
@@ -63,7 +64,7 @@ def _w(c_rho, b, p_up, p_down):
     return c_rho * p_up * ps
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def force_rate_terms(c, stroke_m, v_mps, p1_pa, p2_pa, p_supply_pa, out):
     """``out[0] = f3``, ``out[1] = g_pos``, ``out[2] = g_neg`` (7 each) of eq 42-47 at the measured
     supply (monitors._force_rate_at_supply)."""
@@ -85,7 +86,7 @@ def force_rate_terms(c, stroke_m, v_mps, p1_pa, p2_pa, p_supply_pa, out):
         out[2, i] = krt * (w_ex2 / len2 + w_fill1 / len1)
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def valve_residual_step(c, stroke_m, v_mps, p1_pa, p2_pa, p_supply_pa, u_delayed, force_n,
                         ring, force_ring, k, dt_s, residual_max, rel_error, terms, r_out, allowed_out):
     """One tick of the ``valve_residual`` monitor's window sums (monitors._valves).
@@ -125,7 +126,7 @@ def valve_residual_step(c, stroke_m, v_mps, p1_pa, p2_pa, p_supply_pa, u_delayed
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def stuck_encoder_step(stroke_m, ref_rate_mps, last_m, eq_run, mov_run, n, min_rate_mps, stroke_max_m,
                        end_margin_m, stuck_out):
     """One tick of the ``encoder_stuck`` window (monitors._encoders): ``eq_run`` counts the readings in a
@@ -151,7 +152,7 @@ def stuck_encoder_step(stroke_m, ref_rate_mps, last_m, eq_run, mov_run, n, min_r
     return anyst
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def bad_pressures(p1_pa, p2_pa, clip1, clip2, clip_top_pa, p_min_pa, p_hi_pa, out):
     """(7, 2) implausible chamber readings (monitors._bad_pressures_now); returns any."""
     anyb = False
@@ -212,7 +213,7 @@ def state_arrays(W: int) -> tuple[np.ndarray, np.ndarray]:
     return F, I
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def pressure_step(p1_pa, p2_pa, clip1, clip2, p_supply_pa, F):
     """:func:`bad_pressures` into ``F[F_BADP:F_BADP + 2]`` with the highest supply reading seen kept in
     ``F[F_PRESS, Q_SUPPLY_MAX]`` (updated first as Python's ``max(seen, supply)``: a NaN reading is
@@ -239,7 +240,7 @@ def pressure_step(p1_pa, p2_pa, clip1, clip2, p_supply_pa, F):
     return anyb
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def record_command(F, counter, u, enable):
     """The ValveCommand ``counter`` was sent with openings ``u`` (zeros unless ``enable``)."""
     c = counter & 0xFF
@@ -250,13 +251,13 @@ def record_command(F, counter, u, enable):
     F[F_U_KNOWN + old // 7, old % 7] = 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", **NO_NRT)
 def _tick_diff(a, b):
     """a - b of two node ticks (uint32 on the wire), as a signed number (the clock wraps)."""
     return ((a - b + 0x80000000) & 0xFFFFFFFF) - 0x80000000
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def echo_at(I, t, t_now, e_now):
     """The counter of the ValveCommand the node had applied at ITS tick ``t`` (what ``SN_CmdEcho`` said,
     or would have said, in the Sensors frame of that tick), from the pairs of the frames seen
@@ -289,7 +290,7 @@ def echo_at(I, t, t_now, e_now):
     return NO_ECHO
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def push_echo(I, node_tick, cmd_echo):
     """Keep this Sensors frame's (node_tick, cmd_echo) for :func:`echo_at`."""
     n = I[I_H_N]
@@ -299,7 +300,7 @@ def push_echo(I, node_tick, cmd_echo):
     I[I_H_N] = n + 1
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def frame_step(F, I, mode, stroke_m, ref_rate_mps, v_mps, force_n, cmd_echo, node_tick, enabled):
     """One Sensors frame (its pressures kept by :func:`pressure_step`) of the stuck-encoder window
     (``mode & ENC``: :func:`stuck_encoder_step` and the frame counter) and of the valve residual

@@ -161,6 +161,9 @@ def test_condition_guard_decides_as_the_two_norm_condition_number(seed, n, log_r
     A = _matrix_with_singular_values(rng, s * rng.uniform(0.01, 100))
     c2 = np.linalg.cond(A)
     cond, beta, _, _ = _guard(A, cond_max)
+    if np.isnan(cond):  # undecided: only within rounding of the limit, where the callers run the reference
+        assert abs(c2 - cond_max) <= 2 * K._COND_BAND * cond_max
+        return
     assert (cond <= cond_max) == (c2 <= cond_max)
     if cond <= cond_max:
         assert c2 * (1 - 1e-9) <= cond <= n * c2 * (1 + 1e-9)
@@ -181,10 +184,62 @@ def test_condition_guard_near_a_known_matrix_is_a_true_bound(seed, n, log_eps, l
     c2 = np.linalg.cond(A)
     for cond_max in (0.5 * c2, 0.99 * c2, 1.01 * c2, 2 * c2, 100 * c2):
         cond, beta, _, _ = _guard(A, cond_max, A0, beta0)
+        assert not np.isnan(cond)  # (1 % from the limit: always decided)
         assert (cond <= cond_max) == (c2 <= cond_max), cond_max / c2
         if cond <= cond_max:
             assert cond >= c2 * (1 - 1e-9)
             assert beta >= np.linalg.norm(np.linalg.inv(A), 2) * (1 - 1e-9)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.integers(0, 2**31), st.sampled_from([6, 7]), st.floats(0.0, 8.0), st.booleans())
+def test_cond2_matches_lapack_svd(seed, n, log_cond, dense):
+    """cond2 (one-sided Jacobi, no allocation) = np.linalg.cond (LAPACK's SVD) to about n eps cond_2
+    relative, over cond_2 from 1 to 1e8: random dense matrices and ones with set singular values."""
+    rng = np.random.default_rng(seed)
+    if dense:
+        A = rng.standard_normal((n, n))
+    else:
+        A = _matrix_with_singular_values(rng, np.logspace(0, -log_cond, n)) * rng.uniform(0.01, 100)
+    ref = np.linalg.cond(A)
+    got = K.cond2(A, n, np.empty((n, n)))
+    # both are backward stable: each singular value within about n eps s_max, so cond_2 within n eps cond_2^2
+    assert abs(got - ref) <= 8 * n * np.finfo(float).eps * ref * ref
+    assert abs(got - ref) <= K._COND_BAND * ref or ref > 1e5  # at the guard's limit (1e4): well inside the band
+
+
+def test_cond2_of_singular_non_finite_and_orthogonal_matrices():
+    U = np.empty((7, 7))
+    assert K.cond2(np.ones((7, 7)), 7, U) > 1e15 or K.cond2(np.ones((7, 7)), 7, U) == np.inf
+    assert K.cond2(np.zeros((6, 6)), 6, U[:6, :6].copy()) == np.inf
+    B = np.eye(6)
+    B[2, 3] = np.nan
+    assert K.cond2(B, 6, np.empty((6, 6))) == np.inf
+    Q, _ = np.linalg.qr(np.random.default_rng(0).standard_normal((7, 7)))
+    assert K.cond2(Q, 7, U) == pytest.approx(1.0, abs=1e-13)
+    assert K.cond2(np.diag([4.0, 2.0, 1.0, 0.5, 3.0, 1.5]), 6, np.empty((6, 6))) == pytest.approx(8.0, rel=1e-15)
+
+
+def test_a_condition_at_the_limit_within_rounding_is_decided_by_the_reference():
+    """factor_guarded reports NaN (undecided) for cond_2 within _COND_BAND of cond_max; the compiled
+    forward kinematics then returns status 7 and PlatformTick runs the reference's Newton-Raphson, whose
+    np.linalg.cond decides: the same result as kinematics.forward_kinematics, reason included."""
+    from motionbridge.platform.tick import PlatformTick
+
+    tick = PlatformTick(GEOM)
+    x = GEOM.neutral_pose + np.array([0.02, -0.01, 0.03, 0.02, -0.01, 0.05])
+    q = inverse_lengths(GEOM, x)
+    c = forward_kinematics(GEOM, q, x).condition_number  # at the solution, from the solution: one check
+    statuses = set()
+    for cond_max in (c * (1 + 1e-12), c * (1 - 1e-12), c * (1 + 1e-3), c * (1 - 1e-3)):
+        got = tick.forward_kinematics(q, x, cond_max=cond_max)
+        want = forward_kinematics(GEOM, q, x, cond_max=cond_max)
+        assert got.ok == want.ok and got.reason == want.reason, cond_max / c
+        assert got.ok == (cond_max >= c)
+        res = K.forward_kinematics(tick._base7, tick._top7, q, x, 1e-9, 12, cond_max, float(np.radians(80.0)),
+                                   tick._lim, np.empty(6), tick._wk, tick._piv)
+        statuses.add((round(cond_max / c - 1, 6), int(res[0])))
+    assert statuses == {(0.0, 7), (0.001, 0), (-0.001, 1)}
 
 
 def test_condition_guard_rejects_singular_and_non_finite_matrices():

@@ -86,6 +86,8 @@ def frame_crc(frame_id: int, data: bytes | bytearray | memoryview) -> int:
 # caller runs the reference, which raises the reference's error.
 from numba import njit  # noqa: E402
 
+from motionbridge._jit import NO_NRT  # noqa: E402
+
 _CRC_TABLE_NP = np.array(_CRC_TABLE, dtype=np.int64)  # a compile-time constant of the kernels
 _FAST_OK, _FAST_BAD_CRC, _FAST_OUT_OF_RANGE, _FAST_REJECTED = 0, 1, 2, 3
 # rows of FrameLayout._np, the compiled layout (one column per signal, in signal order)
@@ -262,7 +264,7 @@ def _crc8_slices(table) -> np.ndarray:
 _CRC_SLICE_NP = _crc8_slices(_CRC_TABLE)  # a compile-time constant of the kernels
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _k_crc_at(frame_id, t, wo, length):
     """_k_frame_crc of the frame of ``length`` bytes held as little-endian 64-bit words at ``t[wo:]``.
     (The helpers take one array and offsets: a slice costs a reference count, ~15 ns, in numba.)"""
@@ -286,7 +288,7 @@ def _k_crc_at(frame_id, t, wo, length):
     return crc ^ CRC8H2F_XOROUT
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _k_pack_at(t, lay, nsig, ro, wo):
     """FrameLayout.pack of the raw values ``t[ro:ro + nsig]`` (signal order; the layout, 5 x nsig
     row-major, at ``t[lay:]``) into the little-endian 64-bit words ``t[wo:wo + _N_WORDS]`` (zeroed here):
@@ -308,7 +310,7 @@ def _k_pack_at(t, lay, nsig, ro, wo):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _k_unpack_at(t, lay, nsig, wo, ro):
     """FrameLayout.unpack of the frame's words ``t[wo:]`` into ``t[ro:ro + nsig]`` (sign-extended);
     returns whether every raw value is in its range (FrameLayout.first_out_of_range is None)."""
@@ -331,7 +333,7 @@ def _k_unpack_at(t, lay, nsig, wo, ro):
     return ok
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _k_out_at(frame_id, t, wo, out):
     """The frame of the words ``t[wo:]`` into ``out`` (its length), its CRC into byte 0."""
     n = len(out)
@@ -387,7 +389,7 @@ _C_I8 = _nt.Array(_nt.int64, 1, "C")
 _BYTEARRAY = _nt.ByteArray(_nt.uint8, 1, "C")
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _k_put_raw(tab, lay, nsig, ro, i, r):
     """Store the rounded raw value ``r`` of signal ``i`` in the raw row at ``ro`` if it is within the
     signal's raw range (the encoders' numeric part); False if it is not."""
@@ -397,7 +399,7 @@ def _k_put_raw(tab, lay, nsig, ro, i, r):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _k_finish(tab, lay, nsig, ro, wo, out):
     """Pack the raw row into the frame's words (CRC included) and write the bytes: the encoders' end."""
     if not _k_pack_at(tab, lay, nsig, ro, wo):
@@ -406,7 +408,7 @@ def _k_finish(tab, lay, nsig, ro, wo, out):
     return _FAST_OK
 
 
-@njit([_nt.int64(_A_F8, _nt.int64, _nt.int64, _nt.int64, _nt.int64, _C_I8, _BYTEARRAY)], cache=True)
+@njit([_nt.int64(_A_F8, _nt.int64, _nt.int64, _nt.int64, _nt.int64, _C_I8, _BYTEARRAY)], cache=True, **NO_NRT)
 def _k_enc_vc(u, counter, mode, isolate, iso_reset, tab, out):
     """= _k_encode_vc (the ValveCommand's fixed signals, then ``rint(u / scale)`` for |u| <= 1, finite, in
     range) on the table ``tab`` (_kernel_table; extra = mode, isolate, reset signal indices): _FAST_OK
@@ -436,7 +438,7 @@ def _k_enc_vc(u, counter, mode, isolate, iso_reset, tab, out):
 
 
 @njit([_nt.int64(_A_F8, _A_F8, _A_F8, _nt.float64, _A_B1, _A_B1, _A_B1, _A_B1, _A_B1, _nt.int64, _nt.int64, _nt.int64,
-                 _nt.int64, _nt.int64, _C_I8, _BYTEARRAY)], cache=True)
+                 _nt.int64, _nt.int64, _C_I8, _BYTEARRAY)], cache=True, **NO_NRT)
 def _k_enc_sn(stroke, p1, p2, ps, p1c, p2c, sat, safe, iso, counter, cmd_echo, state, supply_low, node_tick, tab,
               out):
     """= _k_encode_sensors (clip, flag the clipped pressures, NaN rejected, ``rint(value * 1/scale)``) with
@@ -506,7 +508,7 @@ _CK_OK, _CK_OTHER, _CK_POOL, _CK_ENUM = -1, -2, -3, -4
 _DR_BAD_FORMAT, _DR_BAD_CRC, _DR_REPEATED, _DR_STALE, _DR_OUT_OF_RANGE = 0, 2, 3, 4, 5  # = DropReason
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _k_check(data, slot, mem):
     """FrameChecker.check's decisions for one frame of the right format, in its order: the length
     (_DR_BAD_FORMAT), the CRC, a repeated or stale counter, a raw value out of range (the decisions of

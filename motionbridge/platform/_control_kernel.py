@@ -11,6 +11,8 @@ import math
 import numpy as np
 from numba import njit
 
+from motionbridge._jit import NO_NRT
+
 RHO0 = 1.185
 # columns of P
 P_A1, P_A2, P_L1, P_L2, P_S, P_C, P_B = range(7)
@@ -21,7 +23,7 @@ N_P = 7
 N_G = 15
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _psi(r, b):
     if r <= b:
         return 1.0
@@ -32,7 +34,7 @@ def _psi(r, b):
     return math.sqrt(v) if v > 0.0 else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _flow(c, b, p_up, p_dn):
     if p_up <= 0.0:
         return 0.0
@@ -42,7 +44,7 @@ def _flow(c, b, p_up, p_dn):
     return c * RHO0 * p_up * _psi(r, b)
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _command(P, i, G, s, v, p1, p2, f_req, out_u, out_sat):
     A1, A2, L1, L2, S, C, b = P[i, 0], P[i, 1], P[i, 2], P[i, 3], P[i, 4], P[i, 5], P[i, 6]
     if s < 0.0:
@@ -82,7 +84,7 @@ def control_tick(s_meas, p1, p2, s_d, s_d1, s_d2, s_d3, f_ref, f_ref_d1, theta, 
                     initialised, P, M, G, out_u, out_sat, out_F, out_target, out_FR, np.empty(N_WK))
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def control_tick_wk(s_meas, p1, p2, s_d, s_d1, s_d2, s_d3, f_ref, f_ref_d1, theta, s_hat, v_hat, integ,
                     initialised, P, M, G, out_u, out_sat, out_F, out_target, out_FR, wk):
     """The control tick on caller-owned scratch ``wk`` (N_WK,): no allocation (the fused servo tick)."""

@@ -23,8 +23,8 @@ above and computes it only where the bound does not decide:
   cond_2(A) <= ||A||_F beta0 / (1 - beta0 ||E||_F) without forming A^-1.
 
 A bound <= cond_max certifies acceptance (the platform's J_x and Q have kappa_F < 15 across the
-workspace against cond_max = 1e4); otherwise the exact cond_2 (``np.linalg.cond``, as the reference)
-decides. The accept/reject decision is therefore the reference's; the condition number REPORTED on
+workspace against cond_max = 1e4); otherwise the exact cond_2 decides (:func:`cond2`, one-sided Jacobi,
+without allocation; the reference uses ``np.linalg.cond``, tested equal to 1e-11 relative). The accept/reject decision is therefore the reference's; the condition number REPORTED on
 acceptance is the bound (>= cond_2, about 2 times it here), on rejection cond_2 itself.
 
 Compiled with explicit signatures and ``cache=True``: loaded from numba's on-disk cache at import
@@ -41,6 +41,8 @@ import math
 
 import numpy as np
 from numba import boolean, float64, int64, njit, types
+
+from motionbridge._jit import NO_NRT
 
 from motionbridge.platform._control_kernel import N_WK as _N_WK_CONTROL, control_tick_wk
 
@@ -93,13 +95,13 @@ _vi = int64[::1]
 
 
 # ====================================================================== small helpers
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def euler_R(phi, theta, psi, R):
     """R_BC = Rz(psi) Ry(theta) Rx(phi) (conventions, eq 4) into R (3, 3)."""
     _euler_R_cs(math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi), R)
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _euler_R_cs(cf, sf, ct, st, cp, sp, R):
     """:func:`euler_R` from the cosines and sines of (phi, theta, psi) (shared with
     :func:`_omega_derivs_cs` and the Jacobian, which need those of theta and psi too)."""
@@ -114,7 +116,7 @@ def _euler_R_cs(cf, sf, ct, st, cp, sp, R):
     R[2, 2] = cf * ct
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def omega_derivs(theta, psi, b1_0, b1_1, b1_2, b2_0, b2_1, b2_2, b3_0, b3_1, b3_2):
     """omega_B, omega_B', omega_B'' (9 numbers) from (theta, psi) and the Euler angles' first three
     derivatives: w = W b', w' = W' b' + W b'', w'' = W'' b' + 2 W' b'' + W b''' (conventions'
@@ -123,7 +125,7 @@ def omega_derivs(theta, psi, b1_0, b1_1, b1_2, b2_0, b2_1, b2_2, b3_0, b3_1, b3_
                             b2_0, b2_1, b2_2, b3_0, b3_1, b3_2)
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _omega_derivs_cs(ct, st, cp, sp, b1_0, b1_1, b1_2, b2_0, b2_1, b2_2, b3_0, b3_1, b3_2):
     """:func:`omega_derivs` from cos/sin of theta and psi."""
     dt, dp = b1_1, b1_2
@@ -158,7 +160,7 @@ def _omega_derivs_cs(ct, st, cp, sp, b1_0, b1_1, b1_2, b2_0, b2_1, b2_2, b3_0, b
     return w_0, w_1, w_2, wd_0, wd_1, wd_2, wdd_0, wdd_1, wdd_2
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def all_finite(a):
     for v in a.flat:
         if not math.isfinite(v):
@@ -167,7 +169,7 @@ def all_finite(a):
 
 
 # ====================================================================== small dense solves
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def lu_factor(A, n, piv):
     """In-place LU factorisation with partial pivoting (row interchanges, first largest |pivot|, as
     LAPACK getrf): P A = L U, L unit lower (below the diagonal), U upper. False if a pivot column
@@ -198,7 +200,7 @@ def lu_factor(A, n, piv):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def lu_solve(LU, n, piv, b):
     """Solve A x = b in place (b becomes x) with the factors of :func:`lu_factor`."""
     for k in range(n):
@@ -219,18 +221,77 @@ def lu_solve(LU, n, piv, b):
         b[i] = s / LU[i, i]
 
 
-@njit(cache=True)
+# factor_guarded: |cond2 - cond_max| within this fraction of cond_max is left to np.linalg.cond
+_COND_BAND = 1e-9
+
+
+@njit(cache=True, **NO_NRT)
+def cond2(A, n, U):
+    """cond_2 of the n x n ``A`` (= ``np.linalg.cond(A)``: the largest singular value over the smallest;
+    inf if singular or not finite) by one-sided Jacobi (Hestenes) on the scratch ``U`` (n, n): plane
+    rotations of column pairs until every pair is orthogonal to working precision; the singular values
+    are then the column norms. No allocation (LAPACK's SVD behind ``np.linalg.cond`` allocates), so the
+    fused tick compiles without numba's runtime (motionbridge._jit). Tested against np.linalg.cond."""
+    for i in range(n):
+        for j in range(n):
+            a = A[i, j]
+            if not math.isfinite(a):
+                return np.inf
+            U[i, j] = a
+    for _sweep in range(80):
+        rotated = False
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                alpha = 0.0
+                beta = 0.0
+                gamma = 0.0
+                for i in range(n):
+                    up = U[i, p]
+                    uq = U[i, q]
+                    alpha += up * up
+                    beta += uq * uq
+                    gamma += up * uq
+                if gamma == 0.0 or abs(gamma) <= 1e-15 * math.sqrt(alpha * beta):
+                    continue
+                rotated = True
+                zeta = (beta - alpha) / (2.0 * gamma)
+                t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
+                c = 1.0 / math.sqrt(1.0 + t * t)
+                s = c * t
+                for i in range(n):
+                    up = U[i, p]
+                    uq = U[i, q]
+                    U[i, p] = c * up - s * uq
+                    U[i, q] = s * up + c * uq
+        if not rotated:
+            break
+    smax = 0.0
+    smin = np.inf
+    for j in range(n):
+        acc = 0.0
+        for i in range(n):
+            acc += U[i, j] * U[i, j]
+        sv = math.sqrt(acc)
+        smax = max(smax, sv)
+        smin = min(smin, sv)
+    if smin == 0.0:
+        return np.inf
+    return smax / smin
+
+
+@njit(cache=True, **NO_NRT)
 def factor_guarded(A, LU, piv, X, cond_max, A0, beta0, near):
     """Factor the square A (n = A.shape[0]) into LU/piv and judge its condition (module docstring);
     X (n, n) is scratch.
     Returns (cond, beta): cond as the guard sees it (accept iff cond <= cond_max; inf when A is
-    singular or not finite) and beta, an upper bound of ||A^-1||_2 for later ``near`` calls.
+    singular or not finite; NaN when cond_2 is within ``_COND_BAND`` of cond_max: undecided, the caller
+    defers to the reference) and beta, an upper bound of ||A^-1||_2 for later ``near`` calls.
 
     ``near``: A0 is a nearby matrix with ||A0^-1||_2 <= beta0 (the same matrix one Newton step or one
     difference step away). With E = A - A0 and beta0 ||E||_F < 1/2 the perturbation lemma gives
     ||A^-1||_2 <= beta = beta0 / (1 - beta0 ||E||_F), so cond_2(A) <= ||A||_F beta certifies
     acceptance without forming A^-1. Otherwise beta = ||A^-1||_F from n solves and the bound
-    ||A||_F ||A^-1||_F; only if that does not certify either, the exact cond_2 by SVD decides."""
+    ||A||_F ||A^-1||_F; only if that does not certify either, the exact cond_2 (:func:`cond2`) decides."""
     n = A.shape[0]
     fa = 0.0
     fe = 0.0
@@ -284,11 +345,17 @@ def factor_guarded(A, LU, piv, X, cond_max, A0, beta0, near):
     bound = math.sqrt(fa) * beta
     if bound <= limit:
         return bound, beta
-    return np.linalg.cond(A), beta  # rare: near or past the limit the exact value decides, as the reference
+    # rare: near or past the limit the exact value decides, as the reference; within cond2's rounding of
+    # the limit (about n eps cond_2 apart from LAPACK's SVD) it cannot decide as the reference would: NaN,
+    # "undecided", and the callers hand the case to the readable path (np.linalg.cond)
+    c2 = cond2(A, n, X)
+    if abs(c2 - cond_max) <= _COND_BAND * cond_max:
+        return np.nan, beta
+    return c2, beta
 
 
 # ====================================================================== references (eqs 55-57)
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _references(base, top, x, v1, v2, v3, out, R):
     """Lengths and three derivatives of n legs (rows of the joint arrays) -> out (4, n); R scratch."""
     ct, st, cp, sp = math.cos(x[4]), math.sin(x[4]), math.cos(x[5]), math.sin(x[5])
@@ -328,7 +395,7 @@ def _references(base, top, x, v1, v2, v3, out, R):
         out[3, i] = q3
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _strokes(out, lim, stroke, within):
     for i in range(7):
         s = out[0, i] - lim[L_RETR, i]
@@ -336,17 +403,17 @@ def _strokes(out, lim, stroke, within):
         within[i] = (s >= lim[L_SLO, i]) and (s <= lim[L_SHI, i])
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _pose_ok(x, pitch_max):
     return x.shape[0] == 6 and all_finite(x) and abs(x[4]) <= pitch_max
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _vec6_ok(v):
     return v.shape[0] == 6 and all_finite(v)
 
 
-@njit(int64(_r2, _r2, _r, _r, _r, _r, _r2, _r, _m, _v, _vb, _v), cache=True)
+@njit(int64(_r2, _r2, _r, _r, _r, _r, _r2, _r, _m, _v, _vb, _v), cache=True, **NO_NRT)
 def references_checked(base7, top7, x, v1, v2, v3, lim, sc, out, stroke, within, wk):
     """Eqs 55-57 for the seven cylinders into out (4, 7), stroke and within. Returns 0, or 1 if an
     input is not 6 finite numbers or the pitch is beyond the limit (nothing is computed then)."""
@@ -359,7 +426,7 @@ def references_checked(base7, top7, x, v1, v2, v3, lim, sc, out, stroke, within,
 
 
 # ====================================================================== force distribution (eqs 64-70)
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def q_and_rhs(base7, top7, mass, cg_C, I_O_C, xm, v1, v2, Q, rhs, R, IO):
     """Q(xm) of eq 69 (twist form) into Q (7, 7) and [M_w a + b - W_g; 0] into rhs (7,) for the
     reference's x', x'' at the measured pose (as :func:`forces.q_matrix` and
@@ -435,7 +502,7 @@ def q_and_rhs(base7, top7, mass, cg_C, I_O_C, xm, v1, v2, Q, rhs, R, IO):
     Q[6, 6] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _distribution(base7, top7, mass, cg_C, I_O_C, xm, v1, v2, cond_max, out, wk, wm, piv, near, beta0):
     """Eq 70 at pose xm for the reference's x', x'' -> out (7,). Returns (cond, beta) of Q as
     :func:`factor_guarded` (cond > cond_max: rejected, out untouched). ``near`` judges Q against
@@ -462,7 +529,7 @@ def _distribution(base7, top7, mass, cg_C, I_O_C, xm, v1, v2, cond_max, out, wk,
     return cond, beta
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _forces_with_rate(base7, top7, mass, cg_C, I_O_C, xm, v1, v2, v3, h, cond_max, out7, rate7, wk, wm, piv):
     """Forces at (xm; x', x'') into out7 and their rates into rate7 as :func:`forces.force_reference`:
     a central difference over +-h of the distribution on the reference's Taylor expansion (x', x''
@@ -503,7 +570,7 @@ def forces_checked(base7, top7, cg_C, I_O_C, sc, xm, x, v1, v2, v3, out7, rate7,
 
 
 # ====================================================================== forward kinematics (eq 5)
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def jacobian_x(base, top, x, J, q, R):
     """J_x (Euler rates; rows [n_i^T, (r_i x n_i)^T W]) and the leg lengths q at pose x; R scratch."""
     ct, st = math.cos(x[4]), math.sin(x[4])
@@ -532,11 +599,12 @@ def jacobian_x(base, top, x, J, q, R):
         J[i, 5] = k2
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _forward_kinematics(base, top, q_meas, x0, tol, max_iter, cond_max, pitch_max, x_out, wk, wm, piv):
     """Newton-Raphson of eq 5 from x0 (as :func:`kinematics.forward_kinematics`). Returns (status,
     iterations, residual, cond); status 0 = converged (pose in x_out), 1 = singular, 2 = no
-    convergence, 3 = diverged. x_out is the iterate (only meaningful with status 0). Scratch:
+    convergence, 3 = diverged, 7 = J_x's condition at the limit within rounding (the caller runs the
+    reference). x_out is the iterate (only meaningful with status 0). Scratch:
     wk[81:93] and the matrices wm (N_WM, 7, 7) (J, LU, R, X, J0 in their leading blocks)."""
     J = wm[0, :6, :6]
     LU = wm[1, :6, :6]
@@ -562,6 +630,8 @@ def _forward_kinematics(base, top, q_meas, x0, tol, max_iter, cond_max, pitch_ma
             break
         # checked at the solution too (the reference's order)
         cond, beta = factor_guarded(J, LU, piv, X, cond_max, J0, beta0, k > 0)
+        if cond != cond:  # undecided (factor_guarded): the reference decides
+            return 7, k, res, cond
         if not (cond <= cond_max):
             return 1, k, res, cond
         if res < tol:
@@ -579,7 +649,7 @@ def _forward_kinematics(base, top, q_meas, x0, tol, max_iter, cond_max, pitch_ma
     return 2, max_iter, res, cond
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _lengths_in_range(q, lim):
     """Index of the first length outside [min - 1 mm, max + 1 mm], or -1."""
     for i in range(6):
@@ -622,7 +692,7 @@ def pack_params(base7, top7, cg_C, I_O_C, lim, sc, P, M, G) -> np.ndarray:
 
 
 @njit(int64(_r, _r, _r, _r, _r, _r, _r, _r, _r, _r, _r, float64, boolean,
-            types.Array(float64, 3, "C", readonly=True), _m, _m, boolean[:, ::1], _v, _vi), cache=True)
+            types.Array(float64, 3, "C", readonly=True), _m, _m, boolean[:, ::1], _v, _vi), cache=True, **NO_NRT)
 def servo_tick(stroke, p1, p2, x, v1, v2, v3, pose_prev, theta, s_hat, v_hat, integral, initialised,
                par, out7, out6, flags, wk, piv):
     """One platform tick (:meth:`PlatformServo.step`): measured strokes -> lengths -> forward
@@ -663,6 +733,8 @@ def servo_tick(stroke, p1, p2, x, v1, v2, v3, pose_prev, theta, s_hat, v_hat, in
     else:
         st, it, res, cond = _forward_kinematics(base7, top7, q, pose_prev, sc[S_FKTOL], int(sc[S_FKITER]),
                                                 sc[S_FKCOND], sc[S_PITCH], pose, wk, wm, piv)
+        if st == 7:  # J_x's condition at the limit within rounding: the readable path decides
+            return SERVO_SLOW
     for i in range(6):
         if st != 0:
             pose[i] = pose_prev[i]

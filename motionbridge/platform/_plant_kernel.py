@@ -15,6 +15,8 @@ import math
 import numpy as np
 from numba import njit
 
+from motionbridge._jit import NO_NRT
+
 N_CYL = 7
 
 # ---------------------------------------------------------------- state vector
@@ -102,7 +104,7 @@ def series_c(ca, cb):
 N_WORK = 9 + 36 + 6 + 6 + 9 + 9 + 36 + 6 + 6
 
 
-@njit(cache=True, error_model="numpy", fastmath=True)
+@njit(cache=True, error_model="numpy", fastmath=True, **NO_NRT)
 def rhs(x, target, P, G, base, top, dx, aux, ws, iso_target):
     """dx += f(x, u) (dx must come zeroed): ``target`` (7) spool targets, ``base``/``top`` (7, 3)
     joints in B / C, ``aux`` (7, N_AUX) per-cylinder outputs, ``ws`` a work array of N_WORK floats,
@@ -466,7 +468,7 @@ def rhs_eval(x, target, P, G, base, top, iso_target):
     return dx, aux
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def delayed_target(hist, delay, u, i, k):
     """Spool target of cylinder i at substep k of this tick: the command ``delay[i]`` substeps ago.
 
@@ -477,7 +479,7 @@ def delayed_target(hist, delay, u, i, k):
     return hist[j, i] if j < dmax else u[i]
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def shift_history(hist, u, n):
     """Append n substeps of the command u to the history (keeping its length)."""
     dmax = hist.shape[0]
@@ -497,8 +499,21 @@ def shift_history(hist, u, n):
 RK4_OK, RK4_NON_PHYSICAL, RK4_BAD_COMMAND = 1, 0, -1
 
 
+# rk4_tick_into's scratch: k1..k4 and the stage state (N_STATE each), the RHS work array, the
+# substep's spool targets and the clipped, backlashed command (N_CYL each)
+N_RK_SCRATCH = 5 * N_STATE + N_WORK + 2 * N_CYL
+
+
 @njit(cache=True)
 def rk4_tick(x, u_cmd, play, width, sat, hist, delay, n, h_s, P, G, base, top, target_last, aux, iso_target):
+    """:func:`rk4_tick_into` with its scratch allocated here (for tests and one-off calls)."""
+    return rk4_tick_into(x, u_cmd, play, width, sat, hist, delay, n, h_s, P, G, base, top, target_last, aux,
+                         iso_target, np.empty(N_RK_SCRATCH))
+
+
+@njit(cache=True, **NO_NRT)
+def rk4_tick_into(x, u_cmd, play, width, sat, hist, delay, n, h_s, P, G, base, top, target_last, aux, iso_target,
+                  scratch):
     """Advance x in place by n RK4 substeps of h_s with the valve command u_cmd (7) and the shut-off
     poppets' targets ``iso_target`` (7, held over the tick).
 
@@ -510,20 +525,22 @@ def rk4_tick(x, u_cmd, play, width, sat, hist, delay, n, h_s, P, G, base, top, t
     ``hist``, then u); the history is updated. The quaternion is renormalised after each substep.
     On return ``aux`` holds the outputs at the final state and ``target_last`` the last targets.
     Returns RK4_OK, RK4_BAD_COMMAND (a command not finite: nothing touched) or RK4_NON_PHYSICAL as soon
-    as the state becomes non-finite or a pressure/temperature non-positive.
+    as the state becomes non-finite or a pressure/temperature non-positive. ``scratch``: N_RK_SCRATCH
+    floats, any content (every element is written before it is read).
     """
     for i in range(N_CYL):
         if not math.isfinite(u_cmd[i]):
             return RK4_BAD_COMMAND
     ns = x.shape[0]
-    k1 = np.zeros(ns)
-    k2 = np.zeros(ns)
-    k3 = np.zeros(ns)
-    k4 = np.zeros(ns)
-    xt = np.empty(ns)
-    ws = np.zeros(N_WORK)
-    tg = np.empty(N_CYL)
-    u = np.empty(N_CYL)
+    k1 = scratch[0:ns]
+    k2 = scratch[ns:2 * ns]
+    k3 = scratch[2 * ns:3 * ns]
+    k4 = scratch[3 * ns:4 * ns]
+    xt = scratch[4 * ns:5 * ns]
+    o = 5 * ns
+    ws = scratch[o:o + N_WORK]
+    tg = scratch[o + N_WORK:o + N_WORK + N_CYL]
+    u = scratch[o + N_WORK + N_CYL:o + N_WORK + 2 * N_CYL]
     for i in range(N_CYL):
         c = u_cmd[i]
         sat[i] = c > 1.0 or c < -1.0
@@ -570,7 +587,7 @@ def rk4_tick(x, u_cmd, play, width, sat, hist, delay, n, h_s, P, G, base, top, t
     return RK4_OK
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def read_sensors(x, aux, s_home, s_home_reading, res, quantise, noise, lo, hi, p_low,
                  stroke, p1, p2, flags):
     """Encoders (quantised relative to the homing reference) and pressure sensors (noise, range).
@@ -604,16 +621,17 @@ PT_H, PT_RES, PT_QUANT, PT_LO, PT_HI, PT_PLOW = 3 * N_CYL, 3 * N_CYL + 1, 3 * N_
 PT_N = 3 * N_CYL + 6
 
 
-@njit(cache=True)
-def plant_tick(src, dst, u_cmd, sat, C, delay, n, P, G, base, top, iso_target, noise, stroke, p1, p2, flags):
+@njit(cache=True, **NO_NRT)
+def plant_tick(src, dst, u_cmd, sat, C, delay, n, P, G, base, top, iso_target, noise, stroke, p1, p2, flags,
+               scratch):
     """One Plant.step in one call (the per-call cost of a compiled function grows with its arguments):
     copy the state part of the bank ``src`` into the bank ``dst``, :func:`rk4_tick` on ``dst``'s arrays,
     then, if it succeeded, :func:`read_sensors` into ``stroke``, ``p1``, ``p2``, ``flags``.
 
     A bank is one flat float64 array: x (N_STATE), the backlash play (7), the command history (d x 7),
     the last targets (7), then aux (7 x N_AUX), which is not copied (rk4_tick writes it). ``C``: the
-    constants (``PT_*``). The arrays handed to the two kernels have the types (and the values) of
-    separate arrays. Returns (rk4_tick's status, the supply reading: 0.0 unless RK4_OK).
+    constants (``PT_*``); ``scratch``: :data:`N_RK_SCRATCH` floats for rk4_tick_into. The arrays handed to
+    the two kernels have the types (and the values) of separate arrays. Returns (rk4_tick's status, the supply reading: 0.0 unless RK4_OK).
     """
     ns = N_STATE
     d = (src.shape[0] - ns - 2 * N_CYL - N_CYL * N_AUX) // N_CYL
@@ -627,8 +645,8 @@ def plant_tick(src, dst, u_cmd, sat, C, delay, n, P, G, base, top, iso_target, n
     hist = dst[o_hist:o_tgt].reshape((d, N_CYL))
     target = dst[o_tgt:o_aux]
     aux = dst[o_aux:].reshape((N_CYL, N_AUX))
-    ok = rk4_tick(x, u_cmd, play, C[PT_WIDTH:PT_WIDTH + N_CYL], sat, hist, delay, n, C[PT_H], P, G, base, top,
-                  target, aux, iso_target)
+    ok = rk4_tick_into(x, u_cmd, play, C[PT_WIDTH:PT_WIDTH + N_CYL], sat, hist, delay, n, C[PT_H], P, G, base,
+                       top, target, aux, iso_target, scratch)
     if ok != RK4_OK:
         return ok, 0.0
     ps = read_sensors(x, aux, C[PT_SHOME:PT_SHOME + N_CYL], C[PT_SHOMER:PT_SHOMER + N_CYL], C[PT_RES],

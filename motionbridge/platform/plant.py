@@ -564,6 +564,7 @@ class Plant:
         c[K.PT_H], c[K.PT_RES], c[K.PT_QUANT] = self._h, sn.encoder_resolution_m, 1.0 if sn.quantise else 0.0
         c[K.PT_LO], c[K.PT_HI], c[K.PT_PLOW] = self._p_lo, self._p_hi, self._p_low
         self._kconst = c
+        self._rk_scratch = np.empty(K.N_RK_SCRATCH)  # K.plant_tick's scratch (any content)
         self._x = np.zeros(K.N_STATE)
         self.reset()
 
@@ -798,7 +799,7 @@ class Plant:
         P, G, base, top = self._kparams
         # = x, play, hist, target copied, K.rk4_tick on the copies, then (on success) self._read()
         ok, ps = _plant_tick(src, dst, u, sat, self._kconst, self._delay_steps, n, P, G, base, top, self._iso_target,
-                             self._noise_rows[i], stroke, p1, p2, flags)
+                             self._noise_rows[i], stroke, p1, p2, flags, self._rk_scratch)
         if ok != _RK4_OK:
             if ok == _RK4_BAD_COMMAND:  # checked by the kernel before it touched anything
                 raise ValueError(f"u_cmd must be finite, got {u.tolist()}")

@@ -20,6 +20,7 @@ from motionbridge.platform import _kernels as K
 from motionbridge.platform.forces import ForceDistribution, ForceReference, force_reference
 from motionbridge.platform.geometry import PlatformGeometry
 from motionbridge.platform.kinematics import CylinderReferences, ForwardKinematicsResult
+from motionbridge.platform.kinematics import forward_kinematics as kinematics_forward_kinematics
 
 _PITCH_MAX = float(np.radians(80.0))
 _F64 = np.float64
@@ -121,6 +122,8 @@ class PlatformTick:
             res = K.forward_kinematics(self._base7, self._top7, q, x, float(tol_m), int(max_iter), float(cond_max),
                                        _PITCH_MAX, self._lim, out, self._wk, self._piv)
         status = int(res[0])
+        if status == 7:  # J_x's condition within rounding of cond_max: decided by the reference (np.linalg.cond)
+            return kinematics_forward_kinematics(self.geom, lengths_m, x0, tol_m, max_iter, cond_max)
         if status < 4:
             return fk_result(status, int(res[1]), res[2], res[3], out, int(max_iter))
         inf = float("inf")
