@@ -131,8 +131,8 @@ class CommandQueue:
 
     def drain(self) -> list[Command]:
         out = []
-        if not self._q.qsize():  # every tick, nearly always empty: no get and no queue.Empty
-            return out
+        if not self._q.queue:  # every tick, nearly always empty: no lock, no get, no queue.Empty (a command
+            return out  # posted meanwhile is taken at the next tick; get_nowait below takes the lock)
         while True:
             try:
                 out.append(self._q.get_nowait())

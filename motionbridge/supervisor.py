@@ -183,6 +183,8 @@ class Supervisor:
         self.park = park_pose(geom, self.params.park_clearance_m)
         self.state = State.OFF
         self.log: deque[Transition] = deque(maxlen=log_size)
+        self._events_key: tuple | None = None  # events(): (n, the last transition, the log's length)
+        self._events_lines: tuple[str, ...] = ()
         self.faults: dict[str, str] = {}  # latched faults: name -> detail
         self.warnings: dict[str, str] = {}
         self._move: Hermite7 | None = None
@@ -373,7 +375,7 @@ class Supervisor:
         0.8 s, raised the peak heave velocity from 0.320 to 0.343 m/s; the node's centred valves and
         its coupled descent hold the venting cylinder's decaying push better)."""
         if not self.node_isolated and not self.isolated_valves and type(isolated) is np.ndarray \
-                and not isolated.any():  # every tick: nothing isolated, nothing requested
+                and np.count_nonzero(isolated) == 0:  # every tick: nothing isolated, nothing requested
             self._isolation_reset = False
             return
         now = frozenset(int(i) for i in np.flatnonzero(np.asarray(isolated, dtype=bool)))
@@ -480,7 +482,16 @@ class Supervisor:
             self.state in (State.OFF, State.PRESSURISING)
 
     def events(self, n: int = 8) -> tuple[str, ...]:
-        return tuple(str(tr) for tr in list(self.log)[-n:])
+        """The last ``n`` transitions as lines (formatted again only when the log has changed: the
+        dashboard's snapshot asks every few ticks)."""
+        log = self.log
+        last = log[-1] if log else None
+        key = self._events_key
+        if key is not None and key[0] == n and key[1] is last and key[2] == len(log):
+            return self._events_lines
+        self._events_lines = tuple(str(tr) for tr in list(log)[-n:])
+        self._events_key = (n, last, len(log))
+        return self._events_lines
 
     def fault_lines(self) -> tuple[str, ...]:
         return tuple(f"FAULT {k}: {v}" for k, v in self.faults.items()) + tuple(

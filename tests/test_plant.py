@@ -346,3 +346,8 @@ def test_a_copied_plant_keeps_its_state_consistent():
         assert np.array_equal(p.state_vector(), q.state_vector())
         assert np.array_equal(p.truth().stroke_m, q.truth().stroke_m)
     assert not np.shares_memory(p.state_vector(), q.state_vector())
+    # each steps in its own block from now on, without installing it again every step
+    bp, bq = p._block, q._block
+    for _ in range(3):
+        p.step(u, 1e-3), q.step(u, 1e-3)
+    assert p._block is bp and q._block is bq and bp is not bq and not np.shares_memory(bp, bq)

@@ -353,7 +353,9 @@ def _fast_virtual_bus_class():
                     with bus_queue.mutex:  # steps, without its method layers
                         bus_queue.queue.append(copy)
                         bus_queue.unfinished_tasks += 1
-                        bus_queue.not_empty.notify()
+                        cond = bus_queue.not_empty
+                        if getattr(cond, "_waiters", True):  # = cond.notify(): a no-op with no reader waiting
+                            cond.notify()
                     continue
                 try:
                     bus_queue.put(copy, block=True, timeout=timeout)
@@ -367,7 +369,9 @@ def _fast_virtual_bus_class():
             filters) is answered without ``BusABC.recv``'s timing loop and without the ``queue.Empty``
             exception that ends every poll: an empty queue returns None at once. ``send`` and this
             poll take the ``queue.Queue``'s own lock and conditions, as its ``put``/``get`` do, so
-            python-can's blocking readers and writers on the same channel work unchanged."""
+            python-can's blocking readers and writers on the same channel work unchanged. Both
+            notify a condition only when a thread waits on it (``threading.Condition._waiters``,
+            read under the lock as ``notify`` reads it; without that attribute they always notify)."""
             if timeout == 0.0 and self._filters is None:
                 self._check_if_open()
                 q = self.queue
@@ -377,7 +381,9 @@ def _fast_virtual_bus_class():
                     if not q.queue:  # taken by another reader of this bus object in between
                         return None
                     msg = q.queue.popleft()
-                    q.not_full.notify()
+                    cond = q.not_full
+                    if getattr(cond, "_waiters", True):  # = cond.notify() (see send)
+                        cond.notify()
                     return msg
             return super().recv(timeout)
 

@@ -93,6 +93,17 @@ def flow_iso(c, pa, ta, pb, tb, b, rlam):
 
 
 @njit(cache=True, error_model="numpy")
+def flow_iso_r(c, pa, ta, ra, pb, tb, rb, b, rlam):
+    """:func:`flow_iso` with the roots ``ra`` = sqrt(T0 / ta), ``rb`` = sqrt(T0 / tb) given (the RHS
+    computes each chamber's once per evaluation instead of once per flow path)."""
+    if c <= 0.0:
+        return 0.0, ta
+    if pa >= pb:
+        return c * RHO0 * pa * ra * psi_iso(pb / pa, b, rlam), ta
+    return -c * RHO0 * pb * rb * psi_iso(pa / pb, b, rlam), tb
+
+
+@njit(cache=True, error_model="numpy")
 def series_c(ca, cb):
     if cb <= 0.0:
         return ca
@@ -101,7 +112,7 @@ def series_c(ca, cb):
     return ca * cb / math.sqrt(ca * ca + cb * cb)
 
 
-N_WORK = 9 + 36 + 6 + 6 + 9 + 9 + 36 + 6 + 6
+N_WORK = 9 + 36 + 6 + 6 + 9 + 9 + 36 + 6 + 6 + 6
 
 
 @njit(cache=True, error_model="numpy", fastmath=True, **NO_NRT)
@@ -149,6 +160,8 @@ def rhs(x, target, P, G, base, top, dx, aux, ws, iso_target):
     p_man = x[IX_PMAN] if G[G_LINE_ON] > 0.5 else p_res
     w_valves = 0.0
     iso_on = G[G_ISO_ON] > 0.5
+    r_s = math.sqrt(T0 / Ts)  # flow_iso's sqrt(T0 / T) of the supply and of the ambient air
+    r_amb = math.sqrt(T0 / Tamb)
 
     for i in range(N_CYL):
         # kinematics of leg i
@@ -218,16 +231,21 @@ def rhs(x, target, P, G, base, top, dx, aux, ws, iso_target):
         if iso_on:
             p_port = x[IX_PBR + i]
             t_port = Ts
+            r_port = r_s
         elif iso_target[i] >= 0.5:
             p_port = p_man
             t_port = Ts
+            r_port = r_s
         else:
             p_port = p0
             t_port = Tamb
-        w_p2, t_p2 = flow_iso(c_p2, p_port, t_port, p2, T2, bb, rl)
-        w_2r, t_2r = flow_iso(c_2r, p2, T2, p0, Tamb, bb, rl)
-        w_p1, t_p1 = flow_iso(c_p1, p_port, t_port, p1, T1, bb, rl)
-        w_1r, t_1r = flow_iso(c_1r, p1, T1, p0, Tamb, bb, rl)
+            r_port = r_amb
+        r1 = math.sqrt(T0 / T1)
+        r2 = math.sqrt(T0 / T2)
+        w_p2, t_p2 = flow_iso_r(c_p2, p_port, t_port, r_port, p2, T2, r2, bb, rl)
+        w_2r, t_2r = flow_iso_r(c_2r, p2, T2, r2, p0, Tamb, r_amb, bb, rl)
+        w_p1, t_p1 = flow_iso_r(c_p1, p_port, t_port, r_port, p1, T1, r1, bb, rl)
+        w_1r, t_1r = flow_iso_r(c_1r, p1, T1, r1, p0, Tamb, r_amb, bb, rl)
         w21 = P[i, C_PLEAK] * (p2 - p1)
         tl = T2 if w21 >= 0.0 else T1
         w1 = w_p1 - w_1r + w21
@@ -268,8 +286,8 @@ def rhs(x, target, P, G, base, top, dx, aux, ws, iso_target):
             ov = 0.0 if ov < 0.0 else (1.0 if ov > 1.0 else ov)
             ib = P[i, C_ISOB]
             irl = P[i, C_ISORL]
-            w_in, _t = flow_iso(P[i, C_ISOCIN] * oin, p_man, Ts, p_port, Ts, ib, irl)
-            w_v, _t = flow_iso(P[i, C_ISOCV] * ov, p_port, Ts, p0, Tamb, ib, irl)
+            w_in, _t = flow_iso_r(P[i, C_ISOCIN] * oin, p_man, Ts, r_s, p_port, Ts, r_s, ib, irl)
+            w_v, _t = flow_iso_r(P[i, C_ISOCV] * ov, p_port, Ts, r_s, p0, Tamb, r_amb, ib, irl)
             dx[IX_PBR + i] = R * Ts * (w_in - w_v - w_p1 - w_p2) / P[i, C_VBR]
             ydot = (iso_target[i] - y) / P[i, C_ISOTAU]
             yr = P[i, C_ISORATE]
@@ -417,30 +435,35 @@ def rhs(x, target, P, G, base, top, dx, aux, ws, iso_target):
     h[4] -= wc2 * iw0 - wc0 * iw2
     h[5] -= wc0 * iw1 - wc1 * iw0
 
-    # ---------------- solve M a = h (Cholesky, M is symmetric positive definite)
+    # ---------------- solve M a = h (Cholesky, M is symmetric positive definite); the diagonal's
+    # reciprocals once (inv), so that the 27 divisions of the factorisation and the two triangular
+    # solves, a serial chain of the RHS, are multiplications
     Lc = ws[75:111].reshape((6, 6))
     Lc[:, :] = 0.0
+    inv = ws[123:129]
     for a in range(6):
         for bcol in range(a + 1):
             acc = M[a, bcol]
             for k3 in range(bcol):
                 acc -= Lc[a, k3] * Lc[bcol, k3]
             if a == bcol:
-                Lc[a, a] = math.sqrt(acc)
+                d = math.sqrt(acc)
+                Lc[a, a] = d
+                inv[a] = 1.0 / d
             else:
-                Lc[a, bcol] = acc / Lc[bcol, bcol]
+                Lc[a, bcol] = acc * inv[bcol]
     yv = ws[111:117]
     for a in range(6):
         acc = h[a]
         for k3 in range(a):
             acc -= Lc[a, k3] * yv[k3]
-        yv[a] = acc / Lc[a, a]
+        yv[a] = acc * inv[a]
     av = ws[117:123]
     for a in range(5, -1, -1):
         acc = yv[a]
         for k3 in range(a + 1, 6):
             acc -= Lc[k3, a] * av[k3]
-        av[a] = acc / Lc[a, a]
+        av[a] = acc * inv[a]
 
     dx[IX_POS] = vx
     dx[IX_POS + 1] = vy

@@ -557,14 +557,11 @@ class Plant:
         self._noise_block = np.empty((_NOISE_BATCH, 2 * N_CYL + 1))
         self._noise_rows = list(self._noise_block)
         self._noise_i = _NOISE_BATCH
-        pk = self._packed
-        self._kparams = (pk.P, pk.G, pk.base_B_m, pk.top_C_m)
         c = np.zeros(K.PT_N)  # K.plant_tick's constants (the homing reference: set at reset)
         c[K.PT_WIDTH:K.PT_WIDTH + N_CYL] = self._hyst_width
         c[K.PT_H], c[K.PT_RES], c[K.PT_QUANT] = self._h, sn.encoder_resolution_m, 1.0 if sn.quantise else 0.0
         c[K.PT_LO], c[K.PT_HI], c[K.PT_PLOW] = self._p_lo, self._p_hi, self._p_low
         self._kconst = c
-        self._rk_scratch = np.empty(K.N_RK_SCRATCH)  # K.plant_tick's scratch (any content)
         self._x = np.zeros(K.N_STATE)
         self.reset()
 
@@ -709,16 +706,39 @@ class Plant:
         o_tgt = o_hist + d * N_CYL
         o_aux = o_tgt + N_CYL
         total = o_aux + N_CYL * K.N_AUX
+        # one block for everything the kernel reads and writes per tick: the two banks, its scratch, copies
+        # of the packed parameters and the shut-offs' targets. Separate allocations put these arrays at
+        # addresses that vary from run to run, and when a store to one and a load from another fall on
+        # the same offset within a 4 KiB page the processor stalls the load (4K aliasing): measured, the
+        # RHS ran 0.77 or 1.01 us by the work array's address alone; inside one block their relative
+        # offsets are fixed, and so is the cost (docs/performance.md, session 4)
+        pk = self._packed
+        n_par = pk.P.size + pk.G.size + pk.base_B_m.size + pk.top_C_m.size
+        block = np.zeros(2 * total + K.N_RK_SCRATCH + n_par + N_CYL)
         banks = []
-        for _ in range(2):
-            blk = np.zeros(total)
+        for b in range(2):
+            blk = block[b * total:(b + 1) * total]
             views = (blk[:ns], blk[o_play:o_hist], blk[o_hist:o_tgt].reshape(d, N_CYL), blk[o_tgt:o_aux],
                      blk[o_aux:].reshape(N_CYL, K.N_AUX))
             banks.append((blk, views))  # (the bank as K.plant_tick takes it, the five views)
+        o = 2 * total
+        self._rk_scratch = block[o:o + K.N_RK_SCRATCH]  # K.plant_tick's scratch (any content)
+        o += K.N_RK_SCRATCH
+        par = []
+        for a in (pk.P, pk.G, pk.base_B_m, pk.top_C_m):
+            v = block[o:o + a.size].reshape(a.shape)
+            v[...] = a
+            v.setflags(write=a.flags.writeable)  # (read-only as the packed arrays: the same compiled kernel)
+            par.append(v)
+            o += a.size
+        self._kparams = tuple(par)
+        self._k_iso = block[o:o + N_CYL]  # = self._iso_target, as the kernel reads it
+        self._k_iso[:] = self._iso_target
         cur = banks[0][1]
         for dst, src in zip(cur, (self._x, self._u_play, self._u_hist, self._target_now, self._aux_now)):
             dst[...] = src
         self._banks = banks
+        self._block = block  # (what every view's .base is: a deep copy's views own their data)
         self._bank = 0
         self._x, self._u_play, self._u_hist, self._target_now, self._aux_now = cur
 
@@ -758,6 +778,7 @@ class Plant:
         due = self._t - self._iso_switch_t >= self._iso_dead_s - 1e-12
         want = np.where(self._iso_cmd, 0.0, 1.0)
         self._iso_target = np.where(due, want, self._iso_target)
+        self._k_iso[:] = self._iso_target
         self._iso_pending = bool(np.any(self._iso_target != want))
 
     # ------------------------------------------------------------------ stepping
@@ -777,7 +798,7 @@ class Plant:
         k = self._bank
         cur = banks[k][1]
         if (self._x is not cur[0] or self._u_play is not cur[1] or self._u_hist is not cur[2]
-                or self._target_now is not cur[3] or self._aux_now is not cur[4] or cur[0].base is not banks[k][0]):
+                or self._target_now is not cur[3] or self._aux_now is not cur[4] or cur[0].base is not self._block):
             self._bank_sync()  # a state array was replaced (or the plant copied): start from it
             banks, k = self._banks, self._bank
         src = banks[k][0]
@@ -798,7 +819,7 @@ class Plant:
         flags = np.empty(_N2 + 1, dtype=np.bool_)
         P, G, base, top = self._kparams
         # = x, play, hist, target copied, K.rk4_tick on the copies, then (on success) self._read()
-        ok, ps = _plant_tick(src, dst, u, sat, self._kconst, self._delay_steps, n, P, G, base, top, self._iso_target,
+        ok, ps = _plant_tick(src, dst, u, sat, self._kconst, self._delay_steps, n, P, G, base, top, self._k_iso,
                              self._noise_rows[i], stroke, p1, p2, flags, self._rk_scratch)
         if ok != _RK4_OK:
             if ok == _RK4_BAD_COMMAND:  # checked by the kernel before it touched anything
