@@ -208,6 +208,29 @@ def test_heartbeats_and_estop_round_trip():
         assert CODEC.decode(fid, data) == NodeHeartbeat(ns, True, 2**32 - 1, drops)
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.sampled_from(list(NodeState)), st.booleans(), st.integers(0, 2**32 - 1),
+       st.lists(st.integers(0, 65535), min_size=8, max_size=8), st.integers(0, 255))
+def test_node_heartbeat_direct_encode_is_the_message_encode(state, low, tick, drops, counter):
+    """The valve node's direct heartbeat encoder = encode(NodeHeartbeat(...)), byte for byte, and cantools
+    reads the fields back from the payload."""
+    fid, data = CODEC.encode_node_heartbeat(state, low, tick, drops, counter)
+    fid2, data2 = CODEC.encode(NodeHeartbeat(state, low, tick, DropCounts(*drops)), counter)
+    assert fid == fid2 and bytes(data) == bytes(data2)
+    vals = DB.get_message_by_name("NodeHeartbeat").decode(bytes(data), decode_choices=False)
+    assert (vals["NH_State"], vals["NH_SupplyLow"], vals["NH_NodeTick"]) == (int(state), int(low), tick)
+    assert [vals[n] for n in DROP_SIGNALS] == drops
+
+
+def test_node_heartbeat_direct_encode_rejects_what_the_message_encode_rejects():
+    with pytest.raises(OutOfRange):
+        CODEC.encode_node_heartbeat(NodeState.ACTIVE, False, 1, [0] * 7 + [65536], 0)
+    with pytest.raises(OutOfRange):
+        CODEC.encode(NodeHeartbeat(NodeState.ACTIVE, False, 1, DropCounts(*([0] * 7 + [65536]))), 0)
+    with pytest.raises(ValueError, match="counter"):
+        CODEC.encode_node_heartbeat(NodeState.ACTIVE, False, 1, [0] * 8, 256)
+
+
 @pytest.mark.parametrize("u", [[1.0001] + [0.0] * 6, [0.0] * 6 + [-1.5]])
 def test_encode_rejects_command_out_of_range(u):
     with pytest.raises(OutOfRange, match="VC_U"):

@@ -1080,6 +1080,8 @@ class Codec:
                              *self._sn["Safe"].tolist(), *self._sn["Iso"].tolist()]
         self._sn_all_idx = np.array(self._sn_num_idx + self._sn_flag_idx)
         self._nh_drop = [self.nh.index(n) for n in DROP_SIGNALS]
+        self._nh_fixed = (self.nh.index("NH_State"), self.nh.index("NH_SupplyLow"), self.nh.index("NH_NodeTick"))
+        self._nh_n = len(self.nh.signals)
         for name in ("Pos", "P1_", "P2_"):  # one scale per group, checked (the vector path needs it)
             specs = [sn.spec(f"SN_{name}{i}") for i in range(N_VALVES)]
             if len({(s.scale, s.offset) for s in specs}) != 1 or specs[0].offset != 0.0:
@@ -1273,15 +1275,25 @@ class Codec:
         if isinstance(msg, BridgeHeartbeat):
             return self._finish(self.bh, [0, counter, int(msg.state), int(bool(msg.fault)), int(msg.overruns)])
         if isinstance(msg, NodeHeartbeat):
-            raws = [0] * len(self.nh.signals)
-            raws[1] = counter
-            raws[self.nh.index("NH_State")] = int(msg.state)
-            raws[self.nh.index("NH_SupplyLow")] = int(bool(msg.supply_low))
-            raws[self.nh.index("NH_NodeTick")] = int(msg.node_tick)
-            for i, c in zip(self._nh_drop, msg.drops.as_list()):
-                raws[i] = c
-            return self._finish(self.nh, raws)
+            return self.encode_node_heartbeat(msg.state, msg.supply_low, msg.node_tick, msg.drops.as_list(), counter)
         raise TypeError(f"not a message of this set: {type(msg).__name__}")
+
+    def encode_node_heartbeat(self, state, supply_low, node_tick: int, drops, counter: int) -> tuple[int, bytes]:
+        """= ``encode(NodeHeartbeat(state, supply_low, node_tick, DropCounts.from_list(drops)), counter)``
+        without the two message objects (the valve node sends one every 10 ms); ``drops`` in the order of
+        :meth:`DropCounts.as_list`. The same bytes, the same OutOfRange for a value beyond its signal."""
+        counter = int(counter)
+        if not 0 <= counter <= 255:
+            raise ValueError(f"counter must be in [0, 255], got {counter}")
+        raws = [0] * self._nh_n
+        raws[1] = counter
+        i_state, i_low, i_tick = self._nh_fixed
+        raws[i_state] = int(state)
+        raws[i_low] = 1 if supply_low else 0
+        raws[i_tick] = int(node_tick)
+        for i, c in zip(self._nh_drop, drops):
+            raws[i] = int(c)
+        return self._finish(self.nh, raws)
 
     def _encode_vc(self, msg: ValveCommand, counter: int) -> tuple[int, bytes]:
         u = msg.u

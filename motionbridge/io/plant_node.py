@@ -69,7 +69,6 @@ from motionbridge.io.messages import (
     DropCounts,
     EStop,
     FrameChecker,
-    NodeHeartbeat,
     NodeState,
     ValveCommand,
     ValveMode,
@@ -390,7 +389,7 @@ class PlantNode:
         self._zero = np.zeros(N_VALVES)
         self._safe_yes = np.ones(N_VALVES, dtype=bool)  # every valve's Safe bit (constants, never handed out)
         self._safe_no = np.zeros(N_VALVES, dtype=bool)
-        self._tx_counter = {"NodeHeartbeat": 0}  # frames sent through _send (Sensors: _sn_counter, every tick)
+        self._tx_counter = {"NodeHeartbeat": 0}  # the heartbeat's rolling counter (Sensors: _sn_counter)
         self._sn_counter = 0
         ms = self.codec.message_set
         self._fid_vc = ms["ValveCommand"].frame_id
@@ -419,13 +418,6 @@ class PlantNode:
         if s != self.state:
             self.state = s
             self.state_changes += 1
-
-    def _send(self, name: str, msg) -> None:
-        c = self._tx_counter[name]
-        fid, data = self.codec.encode(msg, c)
-        self._tx_counter[name] = (c + 1) & 0xFF
-        self.bus.send(self._frame(fid, data))
-        self.frames_sent += 1
 
     def _frame(self, fid: int, data):
         """``can.Message(arbitration_id=fid, data=data, is_fd=True, bitrate_switch=True, is_extended_id=False)``."""
@@ -586,10 +578,13 @@ class PlantNode:
         self._sn_counter = (c + 1) & 0xFF
         self.bus.send(self._frame(fid, data))  # (a bytearray from the compiled encoder: kept as it is)
         self.frames_sent += 1
-        if k % self._hb_every == 0:
-            d = [min(c, 0xFFFF) for c in checker.drops.as_list()]
-            self._send("NodeHeartbeat", NodeHeartbeat(state, bool(r.supply_low), k & 0xFFFFFFFF,
-                                                      DropCounts.from_list(d)))
+        if k % self._hb_every == 0:  # = codec.encode(NodeHeartbeat(...)), without the message objects
+            c = self._tx_counter["NodeHeartbeat"]
+            fid, data = self.codec.encode_node_heartbeat(state, r.supply_low, k & 0xFFFFFFFF,
+                                                         [min(n, 0xFFFF) for n in checker.drops.as_list()], c)
+            self._tx_counter["NodeHeartbeat"] = (c + 1) & 0xFF
+            self.bus.send(self._frame(fid, data))
+            self.frames_sent += 1
         # = NodeTick(k, self.t_s, state, np.array(u), r, n, acc_n), without the frozen dataclass' setattr
         nt = _new(NodeTick)
         dd = nt.__dict__
