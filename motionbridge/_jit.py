@@ -1,20 +1,56 @@
-"""numba options shared by the compiled hot kernels.
+"""numba options and one intrinsic shared by the compiled hot kernels.
 
 ``NO_NRT``: compile without numba's runtime (NRT). With it on, every array view a kernel makes
 (``ws[0:9].reshape((3, 3))``, ``dst[:ns]``) and every array handed to an inner compiled function
 takes and drops a reference on the array's ``MemInfo`` with an atomic instruction (``lock incq`` /
 ``lock decq``), which the refcount pruning pass removes only within simple blocks. In the engaged
 1 kHz closed loop those atomics were about a tenth of the wall time (``perf record`` of the offline
-loop, session 4, docs/performance.md); the plant's RHS alone runs 0.97 -> 0.81 us without them,
-bit for bit the same. A kernel compiled with ``NO_NRT`` cannot allocate an array or return one
-(numba refuses at compile time: "No implementation of function ... zeros"), so these kernels take
-their scratch space as arguments; the functions they call compile under the same flags.
-``_nrt`` is numba's own switch for this (``numba.core.options``), the one its developers use to
-measure refcount overhead (numba issue 2350).
+loop, session 4, docs/performance.md); the plant's RHS alone ran 0.97 -> 0.81 us without them.
+A kernel compiled with ``NO_NRT`` cannot allocate an array or return one (numba refuses at compile
+time: "No implementation of function ... zeros"), so these kernels take their scratch space as
+arguments; the functions they call compile under the same flags. ``_nrt`` is numba's own switch for
+this (``numba.core.options``), the one its developers use to measure refcount overhead (numba
+issue 2350).
+
+``dot_into(a, b, out)``: ``np.dot(a, b, out)`` without its return value. numba's ``np.dot`` with an
+``out`` returns ``out``, and returning an array needs NRT; this intrinsic emits the very lowering of
+``np.dot(a, b, out)`` (``numba.np.linalg.dot_3_vm`` / ``dot_3_mm``: the same BLAS ``gemv``/``gemm``
+call with the same arguments, so the same bits, tested) and drops the returned reference when NRT is
+on. Arrays must be C- or F-contiguous (as numba's own would copy an 'A' array, which allocates).
 """
 
 from __future__ import annotations
 
+from numba import types
+from numba.core.errors import TypingError
+from numba.extending import intrinsic
+from numba.np import linalg as _la
+
 NO_NRT = {"_nrt": False}
 
-__all__ = ["NO_NRT"]
+
+@intrinsic
+def dot_into(typingctx, a, b, out):
+    """``np.dot(a, b, out)`` (matrix-vector or matrix-matrix, float64), nothing returned."""
+    if not (isinstance(a, types.Array) and isinstance(b, types.Array) and isinstance(out, types.Array)):
+        raise TypingError("dot_into(a, b, out) takes three arrays")
+    if not (a.dtype == b.dtype == out.dtype):
+        raise TypingError("dot_into() arguments must all have the same dtype")
+    if {a.ndim, b.ndim} not in ({2}, {1, 2}) or any(t.layout not in "CF" for t in (a, b, out)):
+        raise TypingError(f"dot_into() needs contiguous matrix-vector or matrix-matrix arrays, got {(a, b, out)}")
+
+    def codegen(context, builder, sig, args):
+        _la.ensure_blas()
+        inner = out(a, b, out)  # the signature of np.dot(a, b, out)'s own lowering
+        if a.ndim == 2 and b.ndim == 2:
+            res = _la.dot_3_mm(context, builder, inner, args)
+        else:
+            res = _la.dot_3_vm(context, builder, inner, args)
+        if context.enable_nrt:  # (np.dot returned a new reference to out: dropped here)
+            context.nrt.decref(builder, out, res)
+        return context.get_dummy_value()
+
+    return types.none(a, b, out), codegen
+
+
+__all__ = ["NO_NRT", "dot_into"]

@@ -5,8 +5,9 @@ filters, fade, tilt limiter, workspace limiter and stroke guard), :mod:`motionbr
 (:class:`AxisLimiter`, the braking manoeuvre, viability, :class:`StrokeGuard`),
 :mod:`motionbridge.cueing.fade` and :mod:`motionbridge.cueing.scaling`. This module is a line-by-line
 port of that code to scalar loops over flat float64 arrays (same formulas, same order of the
-operations, same branches; its dense matrix-vector products are ``np.dot``, numpy's BLAS, as the
-reference's ``@``, into scratch; the products with one term per entry, Bd u, D u and R^T g, are
+operations, same branches; its dense matrix-vector products are ``np.dot``'s BLAS call, as the
+reference's ``@``, into scratch (:func:`motionbridge._jit.dot_into`: so that the kernels compile without
+numba's runtime); the products with one term per entry, Bd u, D u and R^T g, are
 written out, which is exact), so that one tick costs no Python objects and allocates no array (equal
 to the bit here); ``tests/test_cueing_kernels.py``
 checks the two against each other on long random, aggressive, fading and stroke-braking input
@@ -32,6 +33,8 @@ import math
 
 import numpy as np
 from numba import njit
+
+from motionbridge._jit import NO_NRT, dot_into
 
 from motionbridge.conventions import G0_MPS2
 from motionbridge.platform._kernels import euler_R  # conventions.R_from_euler, compiled
@@ -60,25 +63,25 @@ _G0 = float(G0_MPS2)
 
 
 # ---------------------------------------------------------------- small pieces
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _sat(x, m):
     """limiter._sat."""
     return m if x > m else (-m if x < -m else x)
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _pmax(a, b):
     """Python's max(a, b) for floats (the first of equals)."""
     return b if b > a else a
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _pmin(a, b):
     """Python's min(a, b) for floats (the first of equals)."""
     return b if b < a else a
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def scale(sc, k, x):
     """ChannelScaling.__call__ of channel k; ``sc[k]`` = (input_max, output_max, c1, c2, c3)."""
     a = abs(x)
@@ -91,7 +94,7 @@ def scale(sc, k, x):
     return 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def braking_peak(p, v, a, jb, ab):
     """limiter.braking_peak."""
     sigma = v + a * abs(a) / (2.0 * jb)
@@ -120,13 +123,13 @@ def braking_peak(p, v, a, jb, ab):
     return _pmax(p, p3)
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def braking_trough(p, v, a, jb, ab):
     """limiter.braking_trough."""
     return -braking_peak(-p, -v, -a, jb, ab)
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def viable_upper(p_hi, v_max, a_max, jb, p, v, a):
     """limiter.viable_upper."""
     if a > a_max:
@@ -138,7 +141,7 @@ def viable_upper(p_hi, v_max, a_max, jb, p, v, a):
     return braking_peak(p, v, a, jb, a_max) <= p_hi
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def viable_lower(p_lo, v_max, a_max, jb, p, v, a):
     """limiter.viable_lower."""
     if a < -a_max:
@@ -150,7 +153,7 @@ def viable_lower(p_lo, v_max, a_max, jb, p, v, a):
     return braking_trough(p, v, a, jb, a_max) >= p_lo
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def nominal_jerk(lp, e, ev, ea):
     """AxisLimiter.nominal_jerk (``lp`` one row of ``lim_p``)."""
     v_ref = -_sat(lp[LP_K_P] * e, 0.5 * lp[LP_V_MAX])
@@ -158,7 +161,7 @@ def nominal_jerk(lp, e, ev, ea):
     return _sat(lp[LP_K_A] * (a_ref - ea), lp[LP_J_BRAKE])
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def propose(lp, ls, dn_p, dn_v, dn_a, d_jerk, narrow, p_lo, p_hi, d_now_a, nxt):
     """AxisLimiter.propose with ``d_now_a`` given; ``narrow`` applies ``p_lo``/``p_hi`` (braking mode).
 
@@ -243,13 +246,13 @@ def propose(lp, ls, dn_p, dn_v, dn_a, d_jerk, narrow, p_lo, p_hi, d_now_a, nxt):
     return j, True, ok
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def tick_jerk(lp, ls, j, d_next_a):
     """AxisLimiter.tick_jerk."""
     return (d_next_a - ls[LS_D_A0]) / lp[LP_DT] + ls[LS_ABSORBED] + j
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def commit(lp, ls, counts, k, j, acted, feasible):
     """AxisLimiter.commit of limiter ``k``."""
     dt = lp[LP_DT]
@@ -266,7 +269,7 @@ def commit(lp, ls, counts, k, j, acted, feasible):
         counts[C_INFEASIBLE + k] += 1
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _box_margin(guard, top, neutral, lo, hi, R, tr):
     """:func:`box_margin` on caller-owned scratch: ``top`` (7, 3) C-contiguous copy of the top joints
     (``guard[:, 3:6]``), R (3, 3) and tr (7, 3)."""
@@ -284,7 +287,7 @@ def _box_margin(guard, top, neutral, lo, hi, R, tr):
     euler_R(0.5 * ((neutral[3] + lo[3]) + (neutral[3] + hi[3])), 0.5 * ((neutral[4] + lo[4]) + (neutral[4] + hi[4])),
             0.5 * ((neutral[5] + lo[5]) + (neutral[5] + hi[5])), R)
     # StrokeGuard.lengths: l = x[:3] + top @ R.T - base (BLAS, as the reference), |l| per row
-    np.dot(top, R.T, tr)
+    dot_into(top, R.T, tr)
     m_lo = math.inf
     m_hi = math.inf
     for i in range(7):
@@ -307,7 +310,7 @@ def box_margin(guard, neutral, lo, hi):
                        np.empty((7, 3)))
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def fade_state(coef, fact, t0, T, target, t, g):
     """Fade.state at ``t`` into g (4,); ``fact[n]`` = n! (the reference's c[n] * n! / (n - k)!)."""
     tau = t - t0
@@ -326,11 +329,11 @@ def fade_state(coef, fact, t0, T, target, t, g):
 
 
 # ---------------------------------------------------------------- one tick
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def filter_inputs(f, w, w1, beta_A, neutral, ref_s, sc, euler_transform, u, wk):
     """MotionCueing.inputs: the eight filter inputs (6 axes, 2 tilt) into ``u``; status OK or
     SINGULAR_PITCH (the Euler-rate transform at the platform's attitude, as conventions._check_pitch).
-    The dense matrix-vector products are ``np.dot`` (BLAS), as the reference's ``@``, into the scratch
+    The dense matrix-vector products are ``np.dot``'s BLAS call (``dot_into``), as the reference's ``@``, into the scratch
     ``wk`` (WK_FI_N,); R^T g with g = (0, 0, g0) has one term per entry and is written out (exact)."""
     R = wk[0:9].reshape((3, 3))
     euler_R(beta_A[0], beta_A[1], beta_A[2], R)
@@ -343,7 +346,7 @@ def filter_inputs(f, w, w1, beta_A, neutral, ref_s, sc, euler_transform, u, wk):
     RS = wk[12:21].reshape((3, 3))
     euler_R(phi, theta, psi, RS)
     a_I = wk[21:24]
-    np.dot(RS, a_sc, a_I)
+    dot_into(RS, a_sc, a_I)
     if euler_transform:
         if not math.isfinite(theta) or abs(math.cos(theta)) < 1e-6:
             return SINGULAR_PITCH
@@ -373,8 +376,8 @@ def filter_inputs(f, w, w1, beta_A, neutral, ref_s, sc, euler_transform, u, wk):
         T[2, 2] = cf / ct
         p = wk[42:45]
         q = wk[45:48]
-        np.dot(Td1, w, p)
-        np.dot(T, w1, q)
+        dot_into(Td1, w, p)
+        dot_into(T, w1, q)
         bd0, bd1, bd2 = p[0] + q[0], p[1] + q[1], p[2] + q[2]
     else:
         bd0, bd1, bd2 = w1[0], w1[1], w1[2]
@@ -404,7 +407,7 @@ def input_columns(Bd, D):
     return np.array(cols, dtype=np.int64)
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _one_term_product(M, cols, c0, u, out):
     """out[i] = M[i, cols[c0 + i]] u[cols[c0 + i]] (M u for a matrix with at most one nonzero per row)."""
     for i in range(M.shape[0]):
@@ -442,13 +445,13 @@ KS_LIMS, KS_BOX, KS_WK = 0, 8 * LS_N, 8 * LS_N + 12
 KS_N = KS_WK + WK_N
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def kp_size(n):
     """len(kp) for a stacked filter of order n and 8 inputs."""
     return KP_MAT + n * n + 8 * n + 32 * n + 32 * 8
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def blend(b0, b1, a, out):
     """``out = (1 - a) * b0 + a * b1`` elementwise over two (4, 3) input blocks: the runtime's
     first-order hold between two flight-model frames, the same IEEE operations in the same order as
@@ -459,12 +462,12 @@ def blend(b0, b1, a, out):
             out[i, j] = c * b0[i, j] + a * b1[i, j]
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def _finite3(a):
     return a.shape[0] == 3 and math.isfinite(a[0]) and math.isfinite(a[1]) and math.isfinite(a[2])
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_NRT)
 def cueing_step(inp, kp, ks, ucols, z, euler_transform, has_guard, coef, fade_t0, fade_T, fade_target,
                 t_now, t_next, ref_s, tilt_s, counts, out):
     """One MotionCueing.step (reference: ``MotionCueing._step_reference``).
@@ -518,18 +521,18 @@ def cueing_step(inp, kp, ks, ucols, z, euler_transform, has_guard, coef, fade_t0
         _one_term_product(D, ucols, n, u, Du)
         _one_term_product(Bd, ucols, 0, u, Bu)
     else:
-        np.dot(D, u, Du)
-        np.dot(Bd, u, Bu)
+        dot_into(D, u, Du)
+        dot_into(Bd, u, Bu)
     now = wk[WK_NOW:WK_NOW + 4 * m]  # now[4 k + r]: derivative r of input k
     nxt = wk[WK_NXT:WK_NXT + 4 * m]
-    np.dot(C, z, now)
+    dot_into(C, z, now)
     for i in range(4 * m):
         now[i] += Du[i]
     zn = wk[WK_ZN:WK_ZN + n]
-    np.dot(Ad, z, zn)
+    dot_into(Ad, z, zn)
     for i in range(n):
         z[i] = zn[i] + Bu[i]
-    np.dot(C, z, nxt)
+    dot_into(C, z, nxt)
     for i in range(4 * m):
         nxt[i] += Du[i]
     # ---- fade (product rule, fade.faded), only while the gain is not exactly 1

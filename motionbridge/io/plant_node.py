@@ -387,6 +387,7 @@ class PlantNode:
         self._cmd_echo = 0
         self._enable_run = 0
         self._zero = np.zeros(N_VALVES)
+        self._zero.setflags(write=False)  # (shared: handed out as NodeTick.u_applied)
         self._safe_yes = np.ones(N_VALVES, dtype=bool)  # every valve's Safe bit (constants, never handed out)
         self._safe_no = np.zeros(N_VALVES, dtype=bool)
         self._tx_counter = {"NodeHeartbeat": 0}  # the heartbeat's rolling counter (Sensors: _sn_counter)
@@ -591,7 +592,7 @@ class PlantNode:
         dd["tick"] = k
         dd["t_s"] = k * tick_s
         dd["state"] = state
-        dd["u_applied"] = np.array(u)
+        dd["u_applied"] = u  # never written after this (a command's row, a descent's fresh array, _zero)
         dd["readings"] = r
         dd["frames_read"] = n
         dd["frames_accepted"] = acc_n
