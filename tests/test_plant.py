@@ -331,6 +331,26 @@ def test_failed_step_keeps_the_state_and_the_noise():
     assert a.p1_pa.tobytes() == b.p1_pa.tobytes() and a.stroke_m.tobytes() == b.stroke_m.tobytes()
 
 
+def test_the_carried_first_stage_is_the_evaluation_it_replaces():
+    """rk4_tick_into carries the final RHS of a tick to the next tick's first stage only while the state
+    and the shut-off targets are bit for bit those it was computed at: a state written between ticks, a
+    changed target or fresh scratch evaluate again, and every step equals a fresh rk4_tick to the bit."""
+    p = plant(seed=5)
+    u = np.array([0.3, -0.2, 0.1, 0.0, -0.3, 0.2, 0.05])
+    flag = K.N_RK_SCRATCH + 2 * K.N_STATE + 7
+    for k in range(8):
+        if k == 3:
+            p._x[K.IX_VEL + 2] += 1e-4  # written between ticks: no carry
+        if k == 5:
+            p.set_isolation([False, True, False, False, False, False, False])
+        if p._iso_pending:
+            p._iso_update()
+        x_ref, aux_ref, *_ = _reference_step(p, u, 1e-3, np.zeros(15))
+        p.step(u, 1e-3)
+        assert p._rk_scratch[flag] == 1.0  # a carry left for the next tick
+        assert p.state_vector().tobytes() == x_ref.tobytes() and p._aux_now.tobytes() == aux_ref.tobytes(), k
+
+
 def test_a_copied_plant_keeps_its_state_consistent():
     """The state arrays are views of the plant's double buffers: a deep copy steps on its own buffers,
     and its state, truth and readings follow its steps."""

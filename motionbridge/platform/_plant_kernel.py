@@ -301,18 +301,7 @@ def rhs(x, target, P, G, base, top, dx, aux, ws, iso_target):
             w_valves += w_p1 + w_p2
 
         # spool
-        tgt = target[i]
-        if tgt > 1.0:
-            tgt = 1.0
-        elif tgt < -1.0:
-            tgt = -1.0
-        sdot = (tgt - xs) / P[i, C_TAU]
-        rmax = P[i, C_RATE]
-        if sdot > rmax:
-            sdot = rmax
-        elif sdot < -rmax:
-            sdot = -rmax
-        dx[IX_SPOOL + i] = sdot
+        dx[IX_SPOOL + i] = spool_rate(target[i], xs, P[i, C_TAU], P[i, C_RATE])
 
         # friction
         if P[i, C_STICTION] > 0.5:
@@ -523,15 +512,36 @@ RK4_OK, RK4_NON_PHYSICAL, RK4_BAD_COMMAND = 1, 0, -1
 
 
 # rk4_tick_into's scratch: k1..k4 and the stage state (N_STATE each), the RHS work array, the
-# substep's spool targets and the clipped, backlashed command (N_CYL each)
+# substep's spool targets and the clipped, backlashed command (N_CYL each); then what the last tick's
+# final evaluation leaves for the next tick's first stage: its RHS, its state, its shut-off targets
+# (N_STATE, N_STATE, N_CYL) and a flag (1.0: valid)
 N_RK_SCRATCH = 5 * N_STATE + N_WORK + 2 * N_CYL
+N_RK_CARRY = 2 * N_STATE + N_CYL + 1
+N_RK_SCRATCH_ALL = N_RK_SCRATCH + N_RK_CARRY
+
+
+@njit(cache=True, error_model="numpy", fastmath=True, **NO_NRT)
+def spool_rate(target, xs, tau, rate):
+    """The spool's rate of :func:`rhs` (its only use of the target): the clipped target approached with
+    time constant ``tau``, rate-limited (the same expression, compiled the same way: the same bits)."""
+    tgt = target
+    if tgt > 1.0:
+        tgt = 1.0
+    elif tgt < -1.0:
+        tgt = -1.0
+    sdot = (tgt - xs) / tau
+    if sdot > rate:
+        sdot = rate
+    elif sdot < -rate:
+        sdot = -rate
+    return sdot
 
 
 @njit(cache=True)
 def rk4_tick(x, u_cmd, play, width, sat, hist, delay, n, h_s, P, G, base, top, target_last, aux, iso_target):
     """:func:`rk4_tick_into` with its scratch allocated here (for tests and one-off calls)."""
     return rk4_tick_into(x, u_cmd, play, width, sat, hist, delay, n, h_s, P, G, base, top, target_last, aux,
-                         iso_target, np.empty(N_RK_SCRATCH))
+                         iso_target, np.zeros(N_RK_SCRATCH_ALL))
 
 
 @njit(cache=True, **NO_NRT)
@@ -548,8 +558,16 @@ def rk4_tick_into(x, u_cmd, play, width, sat, hist, delay, n, h_s, P, G, base, t
     ``hist``, then u); the history is updated. The quaternion is renormalised after each substep.
     On return ``aux`` holds the outputs at the final state and ``target_last`` the last targets.
     Returns RK4_OK, RK4_BAD_COMMAND (a command not finite: nothing touched) or RK4_NON_PHYSICAL as soon
-    as the state becomes non-finite or a pressure/temperature non-positive. ``scratch``: N_RK_SCRATCH
-    floats, any content (every element is written before it is read).
+    as the state becomes non-finite or a pressure/temperature non-positive.
+
+    ``scratch``: N_RK_SCRATCH_ALL floats, zeroed when allocated: the first N_RK_SCRATCH any content (every
+    element is written before it is read), then the carry. The final evaluation at the end of a tick (for
+    ``aux``) is the RHS at the state the next tick starts from; it is kept, with that state and the
+    shut-offs' targets, and the next tick's first stage takes it instead of evaluating the RHS again when
+    the state and the targets are bit for bit the same (anything that changed them between the ticks,
+    a reset, a copy, a test writing the state, makes it evaluate), with the spool rates recomputed for
+    the new targets: the only part of the RHS that depends on them (:func:`spool_rate`). The result is
+    the same to the bit; one evaluation of 17 per tick fewer.
     """
     for i in range(N_CYL):
         if not math.isfinite(u_cmd[i]):
@@ -564,6 +582,25 @@ def rk4_tick_into(x, u_cmd, play, width, sat, hist, delay, n, h_s, P, G, base, t
     ws = scratch[o:o + N_WORK]
     tg = scratch[o + N_WORK:o + N_WORK + N_CYL]
     u = scratch[o + N_WORK + N_CYL:o + N_WORK + 2 * N_CYL]
+    o = N_RK_SCRATCH
+    c_dx = scratch[o:o + ns]
+    c_x = scratch[o + ns:o + 2 * ns]
+    c_iso = scratch[o + 2 * ns:o + 2 * ns + N_CYL]
+    o_valid = o + 2 * ns + N_CYL
+    carry = scratch[o_valid] == 1.0
+    if carry:  # the state and the shut-offs' targets as the last tick left them, to the bit
+        xb, cb = x.view(np.int64), c_x.view(np.int64)
+        for j in range(ns):
+            if xb[j] != cb[j]:
+                carry = False
+                break
+        if carry:
+            ib, jb = iso_target.view(np.int64), c_iso.view(np.int64)
+            for i in range(N_CYL):
+                if ib[i] != jb[i]:
+                    carry = False
+                    break
+    scratch[o_valid] = 0.0
     for i in range(N_CYL):
         c = u_cmd[i]
         sat[i] = c > 1.0 or c < -1.0
@@ -574,8 +611,14 @@ def rk4_tick_into(x, u_cmd, play, width, sat, hist, delay, n, h_s, P, G, base, t
     for step in range(n):
         for i in range(N_CYL):
             tg[i] = delayed_target(hist, delay, u, i, step)
-        k1[:] = 0.0
-        rhs(x, tg, P, G, base, top, k1, aux, ws, iso_target)
+        if step == 0 and carry:  # = rhs(x, tg, ...): the carried RHS with this tick's spool rates
+            for j in range(ns):
+                k1[j] = c_dx[j]
+            for i in range(N_CYL):
+                k1[IX_SPOOL + i] = spool_rate(tg[i], x[IX_SPOOL + i], P[i, C_TAU], P[i, C_RATE])
+        else:
+            k1[:] = 0.0
+            rhs(x, tg, P, G, base, top, k1, aux, ws, iso_target)
         for j in range(ns):
             xt[j] = x[j] + 0.5 * h_s * k1[j]
         k2[:] = 0.0
@@ -607,6 +650,12 @@ def rk4_tick_into(x, u_cmd, play, width, sat, hist, delay, n, h_s, P, G, base, t
     shift_history(hist, u, n)
     k1[:] = 0.0
     rhs(x, target_last, P, G, base, top, k1, aux, ws, iso_target)
+    for j in range(ns):  # the carry for the next tick's first stage
+        c_dx[j] = k1[j]
+        c_x[j] = x[j]
+    for i in range(N_CYL):
+        c_iso[i] = iso_target[i]
+    scratch[o_valid] = 1.0
     return RK4_OK
 
 
@@ -653,7 +702,7 @@ def plant_tick(src, dst, u_cmd, sat, C, delay, n, P, G, base, top, iso_target, n
 
     A bank is one flat float64 array: x (N_STATE), the backlash play (7), the command history (d x 7),
     the last targets (7), then aux (7 x N_AUX), which is not copied (rk4_tick writes it). ``C``: the
-    constants (``PT_*``); ``scratch``: :data:`N_RK_SCRATCH` floats for rk4_tick_into. The arrays handed to
+    constants (``PT_*``); ``scratch``: :data:`N_RK_SCRATCH_ALL` floats for rk4_tick_into (zeroed when allocated). The arrays handed to
     the two kernels have the types (and the values) of separate arrays. Returns (rk4_tick's status, the supply reading: 0.0 unless RK4_OK).
     """
     ns = N_STATE

@@ -714,7 +714,7 @@ class Plant:
         # offsets are fixed, and so is the cost (docs/performance.md, session 4)
         pk = self._packed
         n_par = pk.P.size + pk.G.size + pk.base_B_m.size + pk.top_C_m.size
-        block = np.zeros(2 * total + K.N_RK_SCRATCH + n_par + N_CYL)
+        block = np.zeros(2 * total + K.N_RK_SCRATCH_ALL + n_par + N_CYL)
         banks = []
         for b in range(2):
             blk = block[b * total:(b + 1) * total]
@@ -722,8 +722,8 @@ class Plant:
                      blk[o_aux:].reshape(N_CYL, K.N_AUX))
             banks.append((blk, views))  # (the bank as K.plant_tick takes it, the five views)
         o = 2 * total
-        self._rk_scratch = block[o:o + K.N_RK_SCRATCH]  # K.plant_tick's scratch (any content)
-        o += K.N_RK_SCRATCH
+        self._rk_scratch = block[o:o + K.N_RK_SCRATCH_ALL]  # K.plant_tick's scratch and carry (zeroed: no carry)
+        o += K.N_RK_SCRATCH_ALL
         par = []
         for a in (pk.P, pk.G, pk.base_B_m, pk.top_C_m):
             v = block[o:o + a.size].reshape(a.shape)
