@@ -21,7 +21,8 @@ on. Arrays must be C- or F-contiguous (as numba's own would copy an 'A' array, w
 
 from __future__ import annotations
 
-from numba import types
+import numpy as np
+from numba import config, types
 from numba.core.errors import TypingError
 from numba.extending import intrinsic
 from numba.np import linalg as _la
@@ -30,14 +31,18 @@ NO_NRT = {"_nrt": False}
 
 
 @intrinsic
-def dot_into(typingctx, a, b, out):
+def _dot_into(typingctx, a, b, out):
     """``np.dot(a, b, out)`` (matrix-vector or matrix-matrix, float64), nothing returned."""
     if not (isinstance(a, types.Array) and isinstance(b, types.Array) and isinstance(out, types.Array)):
         raise TypingError("dot_into(a, b, out) takes three arrays")
-    if not (a.dtype == b.dtype == out.dtype):
-        raise TypingError("dot_into() arguments must all have the same dtype")
+    if not (a.dtype == b.dtype == out.dtype) or a.dtype not in (types.float64, types.float32):
+        raise TypingError(f"dot_into() arguments must all have the same float dtype, got {(a, b, out)}")
     if {a.ndim, b.ndim} not in ({2}, {1, 2}) or any(t.layout not in "CF" for t in (a, b, out)):
         raise TypingError(f"dot_into() needs contiguous matrix-vector or matrix-matrix arrays, got {(a, b, out)}")
+    mm = a.ndim == 2 and b.ndim == 2
+    if not out.mutable or out.ndim != (2 if mm else 1) or (mm and out.layout != "C"):
+        raise TypingError(f"dot_into() needs a writable out of the product's shape (C-ordered for a matrix), "
+                          f"got {out}")
 
     def codegen(context, builder, sig, args):
         _la.ensure_blas()
@@ -51,6 +56,13 @@ def dot_into(typingctx, a, b, out):
         return context.get_dummy_value()
 
     return types.none(a, b, out), codegen
+
+
+if config.DISABLE_JIT:  # (numba's debugging mode: the kernels run as Python, and so does this)
+    def dot_into(a, b, out):
+        np.dot(a, b, out)
+else:
+    dot_into = _dot_into
 
 
 __all__ = ["NO_NRT", "dot_into"]

@@ -229,6 +229,8 @@ def test_node_heartbeat_direct_encode_rejects_what_the_message_encode_rejects():
         CODEC.encode(NodeHeartbeat(NodeState.ACTIVE, False, 1, DropCounts(*([0] * 7 + [65536]))), 0)
     with pytest.raises(ValueError, match="counter"):
         CODEC.encode_node_heartbeat(NodeState.ACTIVE, False, 1, [0] * 8, 256)
+    with pytest.raises(ValueError, match="8 drop counters, got 9"):
+        CODEC.encode_node_heartbeat(NodeState.ACTIVE, False, 1, [0] * 9, 0)
 
 
 @pytest.mark.parametrize("u", [[1.0001] + [0.0] * 6, [0.0] * 6 + [-1.5]])

@@ -51,6 +51,12 @@ def test_dot_into_refuses_what_it_cannot_do_without_allocating():
         _into_no_nrt(np.ones((4, 6))[:, ::2], np.ones(3), np.empty(4))  # an 'A' array: np.dot would copy it
     with pytest.raises(TypingError, match="dtype"):
         _into_no_nrt(np.ones((2, 2)), np.ones(2, dtype=np.float32), np.empty(2))
+    with pytest.raises(TypingError, match="dtype"):
+        _into_no_nrt(np.ones((2, 2), dtype=np.int64), np.ones(2, dtype=np.int64), np.empty(2, dtype=np.int64))
+    with pytest.raises(TypingError, match="writable out"):
+        _into_no_nrt(np.ones((2, 2)), np.ones(2), np.frombuffer(bytes(16)))  # read-only: never written
+    with pytest.raises(TypingError, match="writable out"):
+        _into_no_nrt(np.ones((2, 2)), np.ones((2, 2)), np.empty((2, 2), order="F"))  # BLAS's C-ordered out
 
 
 def test_dot_into_under_the_runtime_leaves_reference_counts_balanced():

@@ -208,6 +208,24 @@ def test_cond2_matches_lapack_svd(seed, n, log_cond, dense):
     assert abs(got - ref) <= K._COND_BAND * ref or ref > 1e5  # at the guard's limit (1e4): well inside the band
 
 
+def test_the_guard_decides_as_lapack_or_not_at_all_for_a_large_cond_max():
+    """At cond_2 ~ 1e8 cond2 and LAPACK are ~1e-8 apart: a cond_max between the two must not be decided by
+    the kernel against the reference (the band widens with cond_max)."""
+    rng = np.random.default_rng(11)
+    decided = 0
+    for _ in range(60):
+        n = int(rng.choice([6, 7]))
+        A = _matrix_with_singular_values(rng, np.logspace(0, -8, n))
+        ref = np.linalg.cond(A)
+        got = K.cond2(A, n, np.empty((n, n)))
+        for cond_max in (0.5 * (ref + got), ref * (1 + 1e-7), ref * (1 - 1e-7), ref * 1.01, ref * 0.99):
+            cond, _, _, _ = _guard(A, cond_max)
+            if not np.isnan(cond):
+                decided += 1
+                assert (cond <= cond_max) == (ref <= cond_max), (ref, got, cond_max)
+    assert decided >= 120  # (1 % from the limit: always decided)
+
+
 def test_cond2_of_singular_non_finite_and_orthogonal_matrices():
     U = np.empty((7, 7))
     assert K.cond2(np.ones((7, 7)), 7, U) > 1e15 or K.cond2(np.ones((7, 7)), 7, U) == np.inf

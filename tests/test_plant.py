@@ -1,5 +1,6 @@
 """The seven-cylinder plant: kernel vs numpy reference, vs solve_ivp, conservation, energy, sensors."""
 
+import copy
 from dataclasses import replace
 
 import numpy as np
@@ -337,25 +338,58 @@ def test_the_carried_first_stage_is_the_evaluation_it_replaces():
     changed target or fresh scratch evaluate again, and every step equals a fresh rk4_tick to the bit."""
     p = plant(seed=5)
     u = np.array([0.3, -0.2, 0.1, 0.0, -0.3, 0.2, 0.05])
-    flag = K.N_RK_SCRATCH + 2 * K.N_STATE + 7
-    for k in range(8):
+    o = K.N_RK_SCRATCH
+    c_dx, flag = slice(o, o + K.N_STATE), o + 2 * K.N_STATE + 7
+    iso_seen = set()
+    for k in range(24):  # (the shut-off's dead time is 10 ms: its target changes at about k = 15)
         if k == 3:
             p._x[K.IX_VEL + 2] += 1e-4  # written between ticks: no carry
         if k == 5:
             p.set_isolation([False, True, False, False, False, False, False])
         if p._iso_pending:
             p._iso_update()
+        iso_seen.add(float(p._k_iso[1]))
         x_ref, aux_ref, *_ = _reference_step(p, u, 1e-3, np.zeros(15))
         p.step(u, 1e-3)
         assert p._rk_scratch[flag] == 1.0  # a carry left for the next tick
         assert p.state_vector().tobytes() == x_ref.tobytes() and p._aux_now.tobytes() == aux_ref.tobytes(), k
+    assert iso_seen == {0.0, 1.0}  # the target did change within the run
+    # the carry is really taken: poisoned, it changes the next step ...
+    x_ref, *_ = _reference_step(p, u, 1e-3, np.zeros(15))
+    q = copy.deepcopy(p)
+    p._rk_scratch[c_dx] += 1.0
+    p.step(u, 1e-3)
+    assert p.state_vector().tobytes() != x_ref.tobytes()
+    # ... and a changed state or shut-off target drops it (poisoned, it changes nothing)
+    for change in ("state", "iso"):
+        r = copy.deepcopy(q)
+        r.step(u, 1e-3)  # (a copy installs a new block: one step to leave a carry again)
+        r._rk_scratch[c_dx] += 1.0
+        if change == "state":
+            r._x[K.IX_VEL] += 1e-6
+        else:
+            r._k_iso[3] = 0.5
+            r._iso_target = r._k_iso.copy()
+        x_ref, *_ = _reference_step(r, u, 1e-3, np.zeros(15))
+        r.step(u, 1e-3)
+        assert r.state_vector().tobytes() == x_ref.tobytes(), change
+
+
+def test_the_rk4_kernel_refuses_a_short_scratch_or_a_wrong_state():
+    p = plant()
+    x = p.state_vector()
+    args = (np.zeros(7), p._u_play.copy(), p._hyst_width, np.empty(7, dtype=bool), p._u_hist.copy(),
+            p._delay_steps, 4, p.substep_s, p.packed.P, p.packed.G, p.packed.base_B_m, p.packed.top_C_m,
+            p._target_now.copy(), np.empty((7, K.N_AUX)), np.ones(7))
+    assert K.rk4_tick_into(x, *args, np.zeros(K.N_RK_SCRATCH_ALL - 1)) == K.RK4_BAD_SCRATCH
+    assert K.rk4_tick_into(np.append(x, 0.0), *args, np.zeros(K.N_RK_SCRATCH_ALL + 64)) == K.RK4_BAD_SCRATCH
+    assert x.tobytes() == p.state_vector().tobytes()
+    assert K.rk4_tick_into(x, *args, np.zeros(K.N_RK_SCRATCH_ALL)) == K.RK4_OK
 
 
 def test_a_copied_plant_keeps_its_state_consistent():
     """The state arrays are views of the plant's double buffers: a deep copy steps on its own buffers,
     and its state, truth and readings follow its steps."""
-    import copy
-
     p = plant(seed=3)
     p.step(np.full(7, 0.1), 1e-3)
     q = copy.deepcopy(p)

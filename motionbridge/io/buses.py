@@ -342,8 +342,8 @@ def _fast_virtual_bus_class():
         (:func:`_copy_frame`)."""
 
         def send(self, msg, timeout=None) -> None:
-            if not self._open:  # = self._check_if_open() (python-can's own test, inline: every frame)
-                self._check_if_open()
+            if not getattr(self, "_open", False):  # = self._check_if_open() (python-can's test, inline; should
+                self._check_if_open()  # python-can rename its flag, its own check runs every time)
             timestamp = msg.timestamp if self.preserve_timestamps else time.time()
             all_sent = True
             for bus_queue in self.channel:
@@ -374,7 +374,7 @@ def _fast_virtual_bus_class():
             notify a condition only when a thread waits on it (``threading.Condition._waiters``,
             read under the lock as ``notify`` reads it; without that attribute they always notify)."""
             if timeout == 0.0 and self._filters is None:
-                if not self._open:  # = self._check_if_open() (raises CanOperationError)
+                if not getattr(self, "_open", False):  # = self._check_if_open() (see send)
                     self._check_if_open()
                 q = self.queue
                 if not q.queue:  # the deque behind the queue.Queue: nothing waiting

@@ -1285,6 +1285,8 @@ class Codec:
         counter = int(counter)
         if not 0 <= counter <= 255:
             raise ValueError(f"counter must be in [0, 255], got {counter}")
+        if len(drops) > len(self._nh_drop):
+            raise ValueError(f"NodeHeartbeat has {len(self._nh_drop)} drop counters, got {len(drops)}")
         raws = [0] * self._nh_n
         raws[1] = counter
         i_state, i_low, i_tick = self._nh_fixed

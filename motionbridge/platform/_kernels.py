@@ -24,7 +24,9 @@ above and computes it only where the bound does not decide:
 
 A bound <= cond_max certifies acceptance (the platform's J_x and Q have kappa_F < 15 across the
 workspace against cond_max = 1e4); otherwise the exact cond_2 decides (:func:`cond2`, one-sided Jacobi,
-without allocation; the reference uses ``np.linalg.cond``, tested equal to 1e-11 relative). The accept/reject decision is therefore the reference's; the condition number REPORTED on
+without allocation; the reference uses ``np.linalg.cond``: the two within 8 n eps cond_2^2 of each other,
+tested, about 1e-12 relative at 1e4; within that band of cond_max the kernel leaves the decision to the
+reference). The accept/reject decision is therefore the reference's; the condition number REPORTED on
 acceptance is the bound (>= cond_2, about 2 times it here), on rejection cond_2 itself.
 
 Compiled with explicit signatures and ``cache=True``: loaded from numba's on-disk cache at import
@@ -221,8 +223,10 @@ def lu_solve(LU, n, piv, b):
         b[i] = s / LU[i, i]
 
 
-# factor_guarded: |cond2 - cond_max| within this fraction of cond_max is left to np.linalg.cond
+# factor_guarded: |cond2 - cond_max| within this fraction of cond_max (or within 16 n eps cond_max, cond2's
+# and LAPACK's rounding apart grows with the condition: ~1e-12 at 1e4, ~1e-8 at 1e8) is left to np.linalg.cond
 _COND_BAND = 1e-9
+_COND_BAND_EPS = 16.0 * 2.220446049250313e-16
 
 
 @njit(cache=True, **NO_NRT)
@@ -284,7 +288,8 @@ def factor_guarded(A, LU, piv, X, cond_max, A0, beta0, near):
     """Factor the square A (n = A.shape[0]) into LU/piv and judge its condition (module docstring);
     X (n, n) is scratch.
     Returns (cond, beta): cond as the guard sees it (accept iff cond <= cond_max; inf when A is
-    singular or not finite; NaN when cond_2 is within ``_COND_BAND`` of cond_max: undecided, the caller
+    singular or not finite; NaN when cond_2 is within the band of cond_max (``_COND_BAND`` relative, wider
+    for a large cond_max: cond2's rounding) where cond2 cannot decide as LAPACK would: undecided, the caller
     defers to the reference) and beta, an upper bound of ||A^-1||_2 for later ``near`` calls.
 
     ``near``: A0 is a nearby matrix with ||A0^-1||_2 <= beta0 (the same matrix one Newton step or one
@@ -349,7 +354,7 @@ def factor_guarded(A, LU, piv, X, cond_max, A0, beta0, near):
     # the limit (about n eps cond_2 apart from LAPACK's SVD) it cannot decide as the reference would: NaN,
     # "undecided", and the callers hand the case to the readable path (np.linalg.cond)
     c2 = cond2(A, n, X)
-    if abs(c2 - cond_max) <= _COND_BAND * cond_max:
+    if abs(c2 - cond_max) <= max(_COND_BAND, _COND_BAND_EPS * n * cond_max) * cond_max:
         return np.nan, beta
     return c2, beta
 

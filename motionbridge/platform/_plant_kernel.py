@@ -508,7 +508,7 @@ def shift_history(hist, u, n):
             hist[j, i] = u[i]
 
 
-RK4_OK, RK4_NON_PHYSICAL, RK4_BAD_COMMAND = 1, 0, -1
+RK4_OK, RK4_NON_PHYSICAL, RK4_BAD_COMMAND, RK4_BAD_SCRATCH = 1, 0, -1, -2
 
 
 # rk4_tick_into's scratch: k1..k4 and the stage state (N_STATE each), the RHS work array, the
@@ -557,8 +557,9 @@ def rk4_tick_into(x, u_cmd, play, width, sat, hist, delay, n, h_s, P, G, base, t
     Cylinder i's spool target at substep k is the command ``delay[i]`` substeps earlier (from
     ``hist``, then u); the history is updated. The quaternion is renormalised after each substep.
     On return ``aux`` holds the outputs at the final state and ``target_last`` the last targets.
-    Returns RK4_OK, RK4_BAD_COMMAND (a command not finite: nothing touched) or RK4_NON_PHYSICAL as soon
-    as the state becomes non-finite or a pressure/temperature non-positive.
+    Returns RK4_OK, RK4_BAD_COMMAND (a command not finite: nothing touched), RK4_BAD_SCRATCH (a state or
+    scratch of the wrong size: nothing touched) or RK4_NON_PHYSICAL as soon as the state becomes
+    non-finite or a pressure/temperature non-positive.
 
     ``scratch``: N_RK_SCRATCH_ALL floats, zeroed when allocated: the first N_RK_SCRATCH any content (every
     element is written before it is read), then the carry. The final evaluation at the end of a tick (for
@@ -569,6 +570,8 @@ def rk4_tick_into(x, u_cmd, play, width, sat, hist, delay, n, h_s, P, G, base, t
     the new targets: the only part of the RHS that depends on them (:func:`spool_rate`). The result is
     the same to the bit; one evaluation of 17 per tick fewer.
     """
+    if x.shape[0] != N_STATE or scratch.shape[0] < N_RK_SCRATCH_ALL:  # (no bounds checks below)
+        return RK4_BAD_SCRATCH
     for i in range(N_CYL):
         if not math.isfinite(u_cmd[i]):
             return RK4_BAD_COMMAND
@@ -697,7 +700,7 @@ PT_N = 3 * N_CYL + 6
 def plant_tick(src, dst, u_cmd, sat, C, delay, n, P, G, base, top, iso_target, noise, stroke, p1, p2, flags,
                scratch):
     """One Plant.step in one call (the per-call cost of a compiled function grows with its arguments):
-    copy the state part of the bank ``src`` into the bank ``dst``, :func:`rk4_tick` on ``dst``'s arrays,
+    copy the state part of the bank ``src`` into the bank ``dst``, :func:`rk4_tick_into` on ``dst``'s arrays,
     then, if it succeeded, :func:`read_sensors` into ``stroke``, ``p1``, ``p2``, ``flags``.
 
     A bank is one flat float64 array: x (N_STATE), the backlash play (7), the command history (d x 7),

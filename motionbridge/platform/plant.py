@@ -58,7 +58,7 @@ N_CYL = K.N_CYL
 _SHAPE7 = (N_CYL,)
 _N2 = 2 * N_CYL
 _plant_tick, _read_sensors = K.plant_tick, K.read_sensors
-_RK4_OK, _RK4_BAD_COMMAND = K.RK4_OK, K.RK4_BAD_COMMAND
+_RK4_OK, _RK4_BAD_COMMAND, _RK4_BAD_SCRATCH = K.RK4_OK, K.RK4_BAD_COMMAND, K.RK4_BAD_SCRATCH
 _new = object.__new__
 _NOISE_BATCH = 64  # sensor reads per block of noise draws (Plant._read)
 
@@ -818,10 +818,13 @@ class Plant:
         p2 = np.empty(N_CYL)
         flags = np.empty(_N2 + 1, dtype=np.bool_)
         P, G, base, top = self._kparams
-        # = x, play, hist, target copied, K.rk4_tick on the copies, then (on success) self._read()
+        # = x, play, hist, target copied, K.rk4_tick_into on the copies, then (on success) self._read()
         ok, ps = _plant_tick(src, dst, u, sat, self._kconst, self._delay_steps, n, P, G, base, top, self._k_iso,
                              self._noise_rows[i], stroke, p1, p2, flags, self._rk_scratch)
         if ok != _RK4_OK:
+            if ok == _RK4_BAD_SCRATCH:  # (the plant's own block: never, unless its layout is broken)
+                raise RuntimeError(f"plant kernel refused its state or scratch (sizes {self._x.shape}, "
+                                   f"{self._rk_scratch.shape}, want ({K.N_STATE},), >= {K.N_RK_SCRATCH_ALL})")
             if ok == _RK4_BAD_COMMAND:  # checked by the kernel before it touched anything
                 raise ValueError(f"u_cmd must be finite, got {u.tolist()}")
             raise FloatingPointError(
