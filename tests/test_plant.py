@@ -348,7 +348,7 @@ def test_the_carried_first_stage_is_the_evaluation_it_replaces():
             p.set_isolation([False, True, False, False, False, False, False])
         if p._iso_pending:
             p._iso_update()
-        iso_seen.add(float(p._k_iso[1]))
+        iso_seen.add(float(p._iso_target[1]))
         x_ref, aux_ref, *_ = _reference_step(p, u, 1e-3, np.zeros(15))
         p.step(u, 1e-3)
         assert p._rk_scratch[flag] == 1.0  # a carry left for the next tick
@@ -368,8 +368,7 @@ def test_the_carried_first_stage_is_the_evaluation_it_replaces():
         if change == "state":
             r._x[K.IX_VEL] += 1e-6
         else:
-            r._k_iso[3] = 0.5
-            r._iso_target = r._k_iso.copy()
+            r._iso_target[3] = 0.5
         x_ref, *_ = _reference_step(r, u, 1e-3, np.zeros(15))
         r.step(u, 1e-3)
         assert r.state_vector().tobytes() == x_ref.tobytes(), change

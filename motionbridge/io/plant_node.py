@@ -390,7 +390,7 @@ class PlantNode:
         self._zero.setflags(write=False)  # (shared: handed out as NodeTick.u_applied)
         self._safe_yes = np.ones(N_VALVES, dtype=bool)  # every valve's Safe bit (constants, never handed out)
         self._safe_no = np.zeros(N_VALVES, dtype=bool)
-        self._tx_counter = {"NodeHeartbeat": 0}  # the heartbeat's rolling counter (Sensors: _sn_counter)
+        self._hb_counter = 0  # the NodeHeartbeat's rolling counter (Sensors: _sn_counter)
         self._sn_counter = 0
         ms = self.codec.message_set
         self._fid_vc = ms["ValveCommand"].frame_id
@@ -580,10 +580,10 @@ class PlantNode:
         self.bus.send(self._frame(fid, data))  # (a bytearray from the compiled encoder: kept as it is)
         self.frames_sent += 1
         if k % self._hb_every == 0:  # = codec.encode(NodeHeartbeat(...)), without the message objects
-            c = self._tx_counter["NodeHeartbeat"]
+            c = self._hb_counter
             fid, data = self.codec.encode_node_heartbeat(state, r.supply_low, k & 0xFFFFFFFF,
                                                          [min(n, 0xFFFF) for n in checker.drops.as_list()], c)
-            self._tx_counter["NodeHeartbeat"] = (c + 1) & 0xFF
+            self._hb_counter = (c + 1) & 0xFF
             self.bus.send(self._frame(fid, data))
             self.frames_sent += 1
         # = NodeTick(k, self.t_s, state, np.array(u), r, n, acc_n), without the frozen dataclass' setattr

@@ -226,7 +226,7 @@ def lu_solve(LU, n, piv, b):
 # factor_guarded: |cond2 - cond_max| within this fraction of cond_max (or within 16 n eps cond_max, cond2's
 # and LAPACK's rounding apart grows with the condition: ~1e-12 at 1e4, ~1e-8 at 1e8) is left to np.linalg.cond
 _COND_BAND = 1e-9
-_COND_BAND_EPS = 16.0 * 2.220446049250313e-16
+_COND_BAND_EPS = 16.0 * float(np.finfo(np.float64).eps)
 
 
 @njit(cache=True, **NO_NRT)

@@ -732,8 +732,9 @@ class Plant:
             par.append(v)
             o += a.size
         self._kparams = tuple(par)
-        self._k_iso = block[o:o + N_CYL]  # = self._iso_target, as the kernel reads it
-        self._k_iso[:] = self._iso_target
+        iso = block[o:o + N_CYL]  # the shut-offs' targets live in the block (written in place)
+        iso[:] = self._iso_target
+        self._iso_target = iso
         cur = banks[0][1]
         for dst, src in zip(cur, (self._x, self._u_play, self._u_hist, self._target_now, self._aux_now)):
             dst[...] = src
@@ -777,8 +778,7 @@ class Plant:
         """Apply the commands whose dead time has elapsed to the poppets' targets."""
         due = self._t - self._iso_switch_t >= self._iso_dead_s - 1e-12
         want = np.where(self._iso_cmd, 0.0, 1.0)
-        self._iso_target = np.where(due, want, self._iso_target)
-        self._k_iso[:] = self._iso_target
+        self._iso_target[:] = np.where(due, want, self._iso_target)  # (in place: a view of the kernel's block)
         self._iso_pending = bool(np.any(self._iso_target != want))
 
     # ------------------------------------------------------------------ stepping
@@ -819,7 +819,7 @@ class Plant:
         flags = np.empty(_N2 + 1, dtype=np.bool_)
         P, G, base, top = self._kparams
         # = x, play, hist, target copied, K.rk4_tick_into on the copies, then (on success) self._read()
-        ok, ps = _plant_tick(src, dst, u, sat, self._kconst, self._delay_steps, n, P, G, base, top, self._k_iso,
+        ok, ps = _plant_tick(src, dst, u, sat, self._kconst, self._delay_steps, n, P, G, base, top, self._iso_target,
                              self._noise_rows[i], stroke, p1, p2, flags, self._rk_scratch)
         if ok != _RK4_OK:
             if ok == _RK4_BAD_SCRATCH:  # (the plant's own block: never, unless its layout is broken)
