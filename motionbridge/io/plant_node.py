@@ -62,11 +62,14 @@ import numpy as np
 from motionbridge.config import check_range, from_table, require, section
 from motionbridge.io.buses import fd_frame
 from motionbridge.io.messages import (
+    _FAST_OK,
     _NO_ISOLATION,
+    _NODE_STATE_INT,
     N_VALVES,
     BridgeHeartbeat,
     Codec,
     DropCounts,
+    DropReason,
     EStop,
     FrameChecker,
     NodeState,
@@ -82,8 +85,11 @@ _INIT, _SAFE, _ACTIVE, _TIMEOUT, _ESTOP = (NodeState.INIT, NodeState.SAFE, NodeS
 _RESUMABLE = (_INIT, _SAFE, _TIMEOUT)  # the states an enable stream takes to ACTIVE
 _UNSUPERVISED = (_ESTOP, _INIT)  # the states the stream timeouts do not touch
 _MODE_SAFE = ValveMode.SAFE
+_LOST = DropReason.LOST
 _INF = math.inf
 _new = object.__new__
+_Plant = None  # motionbridge.platform.plant.Plant, imported with the node (the fused tick runs on it only)
+_node_tick_fast = None  # motionbridge.io._node_kernel.node_tick_fast, compiled with the first node
 
 
 @dataclass(frozen=True)
@@ -404,6 +410,35 @@ class PlantNode:
         self._stroke_hist: list[np.ndarray] = []
         self.isolated = np.zeros(N_VALVES, dtype=bool)  # latched supply isolations (VC_Isolate)
         self.isolation_log: list[tuple[float, str]] = []
+        self._tick_s = p.tick_s
+        self._setup_fast()
+
+    def _setup_fast(self) -> None:
+        """The fused tick's constants (:mod:`motionbridge.io._node_kernel`), and its compilation now (a
+        declined call: a frame of the wrong length changes nothing), not at the first deadline."""
+        global _Plant, _node_tick_fast
+        from motionbridge.platform.plant import Plant
+
+        if _node_tick_fast is None:
+            from motionbridge.io._node_kernel import node_tick_fast
+
+            _Plant, _node_tick_fast = Plant, node_tick_fast
+        codec, checker = self.codec, self.checker
+        slot = checker._slot_of.get(self._fid_vc)
+        self._fast = bool(codec._fast) and slot is not None
+        if not self._fast:
+            return
+        self._vc_slot = slot[0]
+        self._mode_enable = int(ValveMode.ENABLE)
+        self._active_code = _NODE_STATE_INT[_ACTIVE]
+        self._sn_fid, self._sn_len, self._sn_tab = codec._sn_fid, codec._sn_len, codec._sn_tab
+        self._u_fast = np.zeros(N_VALVES)  # the fused tick's command (the frame's, copied from the pool row)
+        self._fast_out = np.zeros(4, dtype=np.int64)
+        if type(self.plant) is _Plant:
+            for data in (bytearray(1), bytes(1)):
+                r = self.plant.tick_with(_node_tick_fast, self._u_fast, self._tick_s, self._fast_args(data, 0, 0))
+                if r is not None:
+                    raise RuntimeError("the valve node's fused tick accepted a 1-byte frame")
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -505,10 +540,11 @@ class PlantNode:
         elif isinstance(m, BridgeHeartbeat):
             pass  # its arrival time is what counts (FrameChecker keeps it)
 
-    def _read_bus(self, t: float) -> tuple[int, int]:
+    def _read_bus(self, t: float, first: tuple = ()) -> tuple[int, int]:
+        """Check and handle every frame waiting (``first``: those already taken from the bus, first)."""
         n = acc_n = 0
         recv = self.bus.recv
-        msg = recv(0.0)
+        msg = first[0] if first else recv(0.0)
         if msg is None:  # (most ticks of a quiet bus; one frame or two otherwise)
             return 0, 0
         check = self.checker.check  # (frame_id, data, t_s, is_fd, is_extended, is_remote, is_error)
@@ -520,17 +556,35 @@ class PlantNode:
             if acc is not None:
                 acc_n += 1
                 handle(acc, t)
-            msg = recv(0.0)
+            msg = first[n] if n < len(first) else recv(0.0)
         self.frames_read += n
         return n, acc_n
 
     # ------------------------------------------------------------------ one tick
     def tick(self) -> NodeTick:
-        """Read the bus, update the state, step the plant one tick, send Sensors (and the heartbeat)."""
+        """Read the bus, update the state, step the plant one tick, send Sensors (and the heartbeat).
+
+        An ACTIVE node whose only frame this tick is a ValveCommand tries the fused tick first
+        (:meth:`_tick_fast`); whatever it declines, and every other tick, takes the general path
+        (:meth:`_tick_general`), with the frames already read."""
+        t = self.tick_count * self._tick_s  # = self.t_s
+        if self.state is _ACTIVE and self._fast and type(self.plant) is _Plant:
+            recv = self.bus.recv
+            msg = recv(0.0)
+            if msg is None:
+                return self._tick_general(t, ())
+            second = recv(0.0)
+            if second is not None:
+                return self._tick_general(t, (msg, second))
+            nt = self._tick_fast(msg, t)
+            return nt if nt is not None else self._tick_general(t, (msg,))
+        return self._tick_general(t, ())
+
+    def _tick_general(self, t: float, first: tuple) -> NodeTick:
+        """The tick, every case: ``first`` the frames already taken from the bus (handled first, in order)."""
         p = self.params
         tick_s = p.tick_s
-        t = self.tick_count * tick_s  # = self.t_s
-        n, acc_n = self._read_bus(t)
+        n, acc_n = self._read_bus(t, first)
         checker = self.checker
         timed_out = checker.poll_timeouts(t)
         if self.state not in _UNSUPERVISED:
@@ -564,25 +618,84 @@ class PlantNode:
             if self.descent.active:
                 self.descent.stop()
         r = self.plant.step(u, tick_s)
+        return self._finish(r, u, state, active, n, acc_n, None)
+
+    def _fast_args(self, data, c: int, k: int) -> tuple:
+        """node_tick_fast's arguments after plant_tick's (see motionbridge.io._node_kernel)."""
+        return (data, self._vc_slot, self.checker._mem, self._fast_out, self._mode_enable, self._safe_no,
+                self.isolated, c, self._active_code, k, self._sn_tab, bytearray(self._sn_len))
+
+    def _tick_fast(self, msg, t: float) -> NodeTick | None:
+        """The ACTIVE node's tick when its only frame is ``msg``: if it is a valid plain ENABLE command
+        (and nothing times out now), check, plant step and Sensors encode in one compiled call, with the
+        same effects as the general path; None (nothing changed) for anything else."""
+        if (msg.arbitration_id != self._fid_vc or msg.is_fd is not True or msg.is_extended_id
+                or msg.is_remote_frame or msg.is_error_frame or self.descent.active):
+            return None  # (FrameChecker.check's format tests, in Python before its kernel)
+        data = msg.data
+        if type(data) is not bytearray and type(data) is not bytes:
+            return None
+        # the general path's timeouts at t, given that this frame is accepted (the command's age is 0 then):
+        # none unless the bridge's heartbeat is overdue
+        last = self.checker.last_times[self._fid_hb]
+        if last is None or t - last > self.params.heartbeat_timeout_s:
+            return None
+        k = self.tick_count + 1
+        c = self._sn_counter
+        oi = self._fast_out
+        oi[0] = -1  # (the kernel writes the frame's counter once it has accepted it)
+        args = self._fast_args(data, c, k)
+        try:
+            r = self.plant.tick_with(_node_tick_fast, self._u_fast, self._tick_s, args)
+        except Exception:
+            if oi[0] >= 0:  # accepted, then the plant failed: the frame's effects stand, as in the general path
+                self._fast_accept(t, int(oi[0]), int(oi[1]), int(oi[2]))
+            raise
+        if r is None:
+            return None
+        c_vc, lost, row, enc = oi.tolist()
+        self._fast_accept(t, c_vc, lost, row)
+        return self._finish(r, self._u_cmd, _ACTIVE, True, 1, 1, args[-1] if enc == _FAST_OK else None)
+
+    def _fast_accept(self, t: float, counter: int, lost: int, row: int) -> None:
+        """The accepted command's effects outside the kernel: FrameChecker.check's bookkeeping and
+        :meth:`_handle`'s for a plain ENABLE command (an ACTIVE node stays ACTIVE)."""
+        checker = self.checker
+        if lost:  # = FrameChecker.check after its kernel
+            checker._drop(_LOST, lost)
+        checker._last_t[self._fid_vc] = t
+        checker.accepted += 1
+        self.frames_read += 1  # = _read_bus
+        self._cmd_echo = counter  # = _handle
+        self._enable_run = self._enable_run + 1 if lost == 0 else 1
+        self._u_cmd = checker._FR[row]
+        self._timeout_since = None  # = _tick_general, ACTIVE
+
+    def _finish(self, r, u, state: NodeState, active: bool, n: int, acc_n: int, data) -> NodeTick:
+        """After the plant's step: the readings kept, the Sensors frame (``data``: already encoded, or
+        None) and the heartbeat sent, the NodeTick."""
         self.readings = r
         hist = self._stroke_hist
         hist.append(np.asarray(r.stroke_m, dtype=float))
         if len(hist) > self._vel_n:
             del hist[0]
         k = self.tick_count = self.tick_count + 1
-        # = codec.encode(codec.sensors_from_si(...)), compiled, as the bytearray python-can keeps as is
         c = self._sn_counter
-        fid, data = self.codec.encode_sensors_si(
-            r.stroke_m, r.p1_pa, r.p2_pa, r.p_supply_pa, r.p1_clipped, r.p2_clipped, r.command_saturated,
-            self._safe_no if active else self._safe_yes, self._cmd_echo, state, r.supply_low, k, c,
-            self.isolated)
+        if data is None:
+            # = codec.encode(codec.sensors_from_si(...)), compiled, as the bytearray python-can keeps as is
+            fid, data = self.codec.encode_sensors_si(
+                r.stroke_m, r.p1_pa, r.p2_pa, r.p_supply_pa, r.p1_clipped, r.p2_clipped, r.command_saturated,
+                self._safe_no if active else self._safe_yes, self._cmd_echo, state, r.supply_low, k, c,
+                self.isolated)
+        else:
+            fid = self._sn_fid
         self._sn_counter = (c + 1) & 0xFF
         self.bus.send(self._frame(fid, data))  # (a bytearray from the compiled encoder: kept as it is)
         self.frames_sent += 1
         if k % self._hb_every == 0:  # = codec.encode(NodeHeartbeat(...)), without the message objects
             c = self._hb_counter
             fid, data = self.codec.encode_node_heartbeat(state, r.supply_low, k & 0xFFFFFFFF,
-                                                         [min(n, 0xFFFF) for n in checker.drops.as_list()], c)
+                                                         [min(x, 0xFFFF) for x in self.checker.drops.as_list()], c)
             self._hb_counter = (c + 1) & 0xFF
             self.bus.send(self._frame(fid, data))
             self.frames_sent += 1
@@ -590,7 +703,7 @@ class PlantNode:
         nt = _new(NodeTick)
         dd = nt.__dict__
         dd["tick"] = k
-        dd["t_s"] = k * tick_s
+        dd["t_s"] = k * self._tick_s
         dd["state"] = state
         dd["u_applied"] = u  # never written after this (a command's row, a descent's fresh array, _zero)
         dd["readings"] = r

@@ -509,6 +509,8 @@ def shift_history(hist, u, n):
 
 
 RK4_OK, RK4_NON_PHYSICAL, RK4_BAD_COMMAND, RK4_BAD_SCRATCH = 1, 0, -1, -2
+# a kernel standing in for plant_tick (Plant.tick_with) that did not run it: nothing touched
+TICK_DECLINED = 100
 
 
 # rk4_tick_into's scratch: k1..k4 and the stage state (N_STATE each), the RHS work array, the
