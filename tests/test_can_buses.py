@@ -124,6 +124,36 @@ def test_the_in_process_bus_copies_as_python_can_does():
             bus.shutdown()
 
 
+def test_send_fd_is_send_of_fd_frame():
+    """``send_fd(id, data)`` delivers what ``send(fd_frame(id, data))`` does, to every other receiver
+    (python-can's own virtual bus among them), each its own copy; a closed bus refuses it as send does."""
+    from can.interfaces.virtual import VirtualBus
+
+    from motionbridge.io.buses import is_fast_virtual
+
+    a, b, c = (open_bus("virtual", "test-send-fd") for _ in range(3))
+    plain = VirtualBus(channel="test-send-fd", protocol=can.CanProtocol.CAN_FD)
+    try:
+        assert is_fast_virtual(a) and not is_fast_virtual(plain)
+        payload = bytearray(range(20))
+        a.send(fd_frame(0x33, bytearray(payload)))
+        a.send_fd(0x33, payload)
+        payload[0] = 99  # the sender's buffer stays its own
+        for rx in (b, c, plain):
+            m1, m2 = rx.recv(0.0) if rx is not plain else rx.recv(1.0), rx.recv(0.0) if rx is not plain else rx.recv(1.0)
+            assert m1 is not None and m2 is not None and m1 is not m2 and m1.data is not m2.data
+            for n in _SLOTS:
+                if n != "timestamp":
+                    assert getattr(m1, n) == getattr(m2, n), n
+            assert bytes(m2.data) == bytes(range(20)) and abs(m2.timestamp - m1.timestamp) < 1.0
+        assert a.recv(0.0) is None  # not to itself
+    finally:
+        for bus in (a, b, c, plain):
+            bus.shutdown()
+    with pytest.raises(can.CanOperationError):
+        a.send_fd(0x33, bytearray(2))
+
+
 def test_a_blocked_reader_in_another_thread_is_woken_by_a_send():
     import threading
 

@@ -325,6 +325,11 @@ def _copy_frame(msg, timestamp: float, channel, is_rx: bool):
 
 
 # ====================================================================== the in-process bus
+def is_fast_virtual(bus) -> bool:
+    """Whether ``bus`` is exactly :func:`open_bus`'s in-process bus (with ``send_fd``), not a wrapper of it."""
+    return _FAST_VIRTUAL is not None and type(bus) is _FAST_VIRTUAL
+
+
 def _fast_virtual_bus_class():
     """:class:`FastVirtualBus`, defined on first use (python-can is imported lazily)."""
     global _FAST_VIRTUAL
@@ -364,6 +369,47 @@ def _fast_virtual_bus_class():
                     all_sent = False
             if not all_sent:
                 raise can.CanOperationError("Could not send message to one or more recipients")
+
+        def send_fd(self, arbitration_id: int, data: bytearray) -> None:
+            """= ``send(fd_frame(arbitration_id, data))`` without building the sender's frame: each
+            receiver's copy (its own payload, stamped, ``channel`` and ``is_rx`` set) made directly
+            from the id and the payload (the 1 kHz loops' frames: CAN FD, bit rate switch, 11-bit id)."""
+            M, known = _MESSAGE or _message_class()
+            if not known or not getattr(self, "_open", False):
+                self.send(fd_frame(arbitration_id, data))  # (the general path: python-can's own checks)
+                return
+            timestamp = 0.0 if self.preserve_timestamps else time.time()
+            own = self.queue
+            channel_id = self.channel_id
+            n = len(data)
+            for bus_queue in self.channel:
+                if bus_queue is own and not self.receive_own_messages:
+                    continue
+                if bus_queue.maxsize > 0:  # a bounded queue: python-can's blocking put, via send
+                    self.send(fd_frame(arbitration_id, data))
+                    return
+            for bus_queue in self.channel:
+                if bus_queue is own and not self.receive_own_messages:
+                    continue
+                c = _new(M)  # = _copy_frame(fd_frame(arbitration_id, data), timestamp, channel_id, ...)
+                c.timestamp = timestamp
+                c.arbitration_id = arbitration_id
+                c.is_extended_id = False
+                c.is_remote_frame = False
+                c.is_error_frame = False
+                c.channel = channel_id
+                c.dlc = n
+                c.data = bytearray(data)
+                c.is_fd = True
+                c.is_rx = bus_queue is not own
+                c.bitrate_switch = True
+                c.error_state_indicator = False
+                with bus_queue.mutex:  # = queue.Queue.put on an unbounded queue (see send)
+                    bus_queue.queue.append(c)
+                    bus_queue.unfinished_tasks += 1
+                    cond = bus_queue.not_empty
+                    if getattr(cond, "_waiters", True):
+                        cond.notify()
 
         def recv(self, timeout=None):
             """python-can's ``recv``; the non-blocking poll of the 1 kHz loops (``timeout`` 0, no

@@ -60,7 +60,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from motionbridge.config import check_range, from_table, require, section
-from motionbridge.io.buses import fd_frame
+from motionbridge.io.buses import fd_frame, is_fast_virtual
 from motionbridge.io.messages import (
     _FAST_OK,
     _NO_ISOLATION,
@@ -411,6 +411,9 @@ class PlantNode:
         self.isolated = np.zeros(N_VALVES, dtype=bool)  # latched supply isolations (VC_Isolate)
         self.isolation_log: list[tuple[float, str]] = []
         self._tick_s = p.tick_s
+        # the in-process bus' class (its send_fd: one frame object less a send); a wrapper put around the
+        # bus later (motionbridge.faults) is another type and gets plain sends
+        self._fv_type = type(bus) if is_fast_virtual(bus) else None
         self._setup_fast()
 
     def _setup_fast(self) -> None:
@@ -690,14 +693,18 @@ class PlantNode:
         else:
             fid = self._sn_fid
         self._sn_counter = (c + 1) & 0xFF
-        self.bus.send(self._frame(fid, data))  # (a bytearray from the compiled encoder: kept as it is)
+        bus = self.bus
+        if type(bus) is self._fv_type:  # = bus.send(self._frame(fid, data)), see buses.FastVirtualBus.send_fd
+            bus.send_fd(fid, data)
+        else:
+            bus.send(self._frame(fid, data))  # (a bytearray from the compiled encoder: kept as it is)
         self.frames_sent += 1
         if k % self._hb_every == 0:  # = codec.encode(NodeHeartbeat(...)), without the message objects
             c = self._hb_counter
             fid, data = self.codec.encode_node_heartbeat(state, r.supply_low, k & 0xFFFFFFFF,
                                                          [min(x, 0xFFFF) for x in self.checker.drops.as_list()], c)
             self._hb_counter = (c + 1) & 0xFF
-            self.bus.send(self._frame(fid, data))
+            bus.send(self._frame(fid, data))
             self.frames_sent += 1
         # = NodeTick(k, self.t_s, state, np.array(u), r, n, acc_n), without the frozen dataclass' setattr
         nt = _new(NodeTick)
