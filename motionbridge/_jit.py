@@ -141,4 +141,19 @@ def cache_with(own_file: str, *dependency_files: str) -> bool:
     return True
 
 
-__all__ = ["NO_NRT", "dot_into", "cache_with"]
+def entry_point(dispatcher, args: tuple):
+    """``(fn, signature)``: the compiled entry point of ``dispatcher`` for the numba types of ``args``
+    (compiled or loaded now if needed), and those types. Calling ``fn`` skips the dispatcher's
+    resolution of the argument types (about 80 ns an argument: 2.4 us for 30, against 0.5-1 us),
+    so it is ONLY for arguments whose numba types are those of ``signature`` by construction (the
+    caller's own buffers, of fixed dtype, dimensions and layout): nothing checks them. If numba has
+    no such entry point (another release), ``(dispatcher, signature)``."""
+    sig = tuple(dispatcher.typeof_pyval(a) for a in args)
+    try:
+        dispatcher.compile(sig)
+        return dispatcher.overloads[sig].entry_point, sig
+    except (AttributeError, KeyError, TypeError):
+        return dispatcher, sig
+
+
+__all__ = ["NO_NRT", "dot_into", "cache_with", "entry_point"]

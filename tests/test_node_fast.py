@@ -189,6 +189,31 @@ def _committed(checker):
             checker.accepted, checker.drops)
 
 
+def test_the_entry_point_gets_the_types_it_was_compiled_for():
+    """The fused kernel is called through its entry point, without the dispatcher's type resolution:
+    every argument of every call in a run (pool renewals, isolation, e-stop and timeouts included)
+    must have the numba type of the signature it was taken for."""
+    from motionbridge.io import plant_node as PN
+
+    side = Side(True)
+    try:
+        node = side.node
+        assert set(node._fast_entry) == {bytearray, bytes}
+        assert all(node._fast_entry[t] is not PN._node_tick_fast for t in node._fast_entry)  # (this numba has them)
+        calls = []
+        for t, entry in list(node._fast_entry.items()):
+            def checked(*args, _entry=entry, _sig=node._fast_sig[t]):
+                calls.append(tuple(PN._node_tick_fast.typeof_pyval(a) for a in args) == _sig)
+                return _entry(*args)
+
+            node._fast_entry[t] = checked
+        for frames in _script():
+            side.tick(frames)
+        assert len(calls) > 150 and all(calls)
+    finally:
+        side.close()
+
+
 def test_fused_tick_declines_without_a_trace():
     """A declined call (here: every kind of frame it does not take) leaves the checker's words and the
     plant exactly as they were: the general path decides the frame as if it had not happened."""

@@ -59,6 +59,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from motionbridge import _jit
 from motionbridge.config import check_range, from_table, require, section
 from motionbridge.io.buses import fd_frame, is_fast_virtual
 from motionbridge.io.messages import (
@@ -437,11 +438,24 @@ class PlantNode:
         self._sn_fid, self._sn_len, self._sn_tab = codec._sn_fid, codec._sn_len, codec._sn_tab
         self._u_fast = np.zeros(N_VALVES)  # the fused tick's command (the frame's, copied from the pool row)
         self._fast_out = np.zeros(4, dtype=np.int64)
+        # the kernel's entry point per payload type (bytearray, bytes), taken from a declined call's
+        # arguments: every other argument is the plant's, the checker's or the node's own buffer, whose
+        # dtype, dimensions and layout are fixed where it is made, so the types stay those of this call
+        # (tests/test_node_fast.py checks each call's); _tick_fast tests the payload's type itself
+        self._fast_entry: dict[type, Any] = {}
+        self._fast_sig: dict[type, tuple] = {}
         if type(self.plant) is _Plant:
             for data in (bytearray(1), bytes(1)):
-                r = self.plant.tick_with(_node_tick_fast, self._u_fast, self._tick_s, self._fast_args(data, 0, 0))
+                seen = []
+
+                def declined(*args, _seen=seen):
+                    _seen.append(args)
+                    return _node_tick_fast(*args)
+
+                r = self.plant.tick_with(declined, self._u_fast, self._tick_s, self._fast_args(data, 0, 0))
                 if r is not None:
                     raise RuntimeError("the valve node's fused tick accepted a 1-byte frame")
+                self._fast_entry[type(data)], self._fast_sig[type(data)] = _jit.entry_point(_node_tick_fast, seen[0])
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -648,8 +662,9 @@ class PlantNode:
         oi = self._fast_out
         oi[0] = -1  # (the kernel writes the frame's counter once it has accepted it)
         args = self._fast_args(data, c, k)
+        kernel = self._fast_entry.get(type(data), _node_tick_fast)
         try:
-            r = self.plant.tick_with(_node_tick_fast, self._u_fast, self._tick_s, args)
+            r = self.plant.tick_with(kernel, self._u_fast, self._tick_s, args)
         except Exception:
             if oi[0] >= 0:  # accepted, then the plant failed: the frame's effects stand, as in the general path
                 self._fast_accept(t, int(oi[0]), int(oi[1]), int(oi[2]))
