@@ -51,6 +51,12 @@ from motionbridge.supervisor import State, Supervisor, SupervisorParams, valves_
 
 LATENESS_WINDOW_TICKS = 5000  # the live figure "lateness p99" is over the last 5 s
 
+_new = object.__new__
+_ZERO7 = np.zeros(7)  # (the snapshot's arrays before the first sensors: read-only, shared)
+_ZERO7.setflags(write=False)
+_LIMITS_LO, _LIMITS_HI = TABLE1.lo, TABLE1.hi  # (Table 1's bounds as arrays once: read-only, shared)
+_LIMITS_LO.setflags(write=False)
+_LIMITS_HI.setflags(write=False)
 _CODES = {
     State.OFF: SupervisorCode.OFF, State.PRESSURISING: SupervisorCode.PRESSURISING, State.PARKED: SupervisorCode.PARKED,
     State.RAISING: SupervisorCode.RAISING, State.NEUTRAL: SupervisorCode.NEUTRAL, State.ENGAGED: SupervisorCode.ENGAGED,
@@ -529,20 +535,26 @@ class Bridge:
         return v
 
     def snapshot(self) -> Snapshot:
+        """The dashboard's view now (every ``1 / snapshot_hz``). Built as ``Snapshot(...)`` and
+        ``AircraftView(...)`` with every field given, without the frozen dataclasses' setattr per field
+        (30 of them; tests/test_runtime.py checks that every field is there)."""
         s, out, sup, m = self._sensors, self._last_out, self._last_sup, self.motion
-        z7 = np.zeros(7)
+        z7 = _ZERO7
         cmd = self.pilot.read(self.t_s) if self.pilot is not None else PilotCommand()
-        aircraft = AircraftView(m.ias_mps, m.altitude_m, np.asarray(m.euler_rad), m.load_factor,
-                                np.array([cmd.pitch, cmd.roll, cmd.yaw]), cmd.throttle,
-                                np.asarray(m.f_pilot_B_mps2), np.asarray(m.omega_B_radps))
-        return Snapshot(
+        aircraft = _new(AircraftView)
+        aircraft.__dict__.update(
+            ias_mps=m.ias_mps, altitude_m=m.altitude_m, euler_rad=np.asarray(m.euler_rad), load_factor=m.load_factor,
+            stick=np.array([cmd.pitch, cmd.roll, cmd.yaw]), throttle=cmd.throttle,
+            f_pilot_B_mps2=np.asarray(m.f_pilot_B_mps2), omega_B_radps=np.asarray(m.omega_B_radps))
+        snap = _new(Snapshot)
+        snap.__dict__.update(
             t_s=self.t_s, wall_ns=time.perf_counter_ns(), state=self.supervisor.state.value,
             faults=self.supervisor.fault_lines(), events=self.supervisor.events(),
             motion_fade=self.cueing.fade_gain, intensity=self.intensity,
             cueing_algorithm=self.cueing.params.algorithm, aircraft=aircraft,
             pose_ref=sup.x if sup is not None else self.supervisor.park,
             pose_meas=self.servo.pose_meas.copy(),
-            pose_limits_lo=TABLE1.lo, pose_limits_hi=TABLE1.hi,
+            pose_limits_lo=_LIMITS_LO, pose_limits_hi=_LIMITS_HI,
             stroke_m=s.stroke_m if s is not None else z7,
             stroke_ref_m=out.references.stroke_m if out is not None else z7,
             stroke_max_m=self.geom.stroke_m,
@@ -554,6 +566,7 @@ class Bridge:
             bus_load_percent=self.bus_load_percent(), bad_frames=self.port.checker.drops.dropped,
             delay=self.delay, joystick_connected=getattr(self.pilot, "connected", False),
         )
+        return snap
 
     def bus_load_percent(self) -> float:
         if not hasattr(self, "_bus_load"):

@@ -38,8 +38,8 @@ class Side:
         self.fused = 0
         real = self.node._tick_fast
 
-        def counted(msg, t):
-            nt = real(msg, t)
+        def counted(msg, t, *counts):
+            nt = real(msg, t, *counts)
             self.fused += nt is not None
             return nt
 
@@ -170,7 +170,7 @@ def test_fused_tick_equals_the_general_path_frame_for_frame():
         # the script went through every state, the fused tick took most ticks and the general path none
         assert states == {NodeState.INIT, NodeState.SAFE, NodeState.ACTIVE, NodeState.TIMEOUT, NodeState.ESTOP}
         assert general.fused == 0
-        assert fast.fused > 150
+        assert fast.fused > 250  # (the heartbeat ticks among them: heartbeat, then the fused command)
         assert fast.node.drops.as_dict()["lost"] >= 1 and fast.node.drops.as_dict()["bad_crc"] == 1
         assert fast.node.isolated[2]
     finally:

@@ -6,12 +6,14 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from motionbridge.commands.report import write_report
 from motionbridge.commands.run import DelayedScript, resolve_script
 from motionbridge.config import load_config
 from motionbridge.flightmodel.pilot_input import ScriptedInput
 from motionbridge.io.recording import Recorder, read_can_log, read_telemetry
+from motionbridge.platform.limits import TABLE1
 from motionbridge.runtime import Bridge
 from motionbridge.snapshot import Command
 from motionbridge.supervisor import State
@@ -57,6 +59,34 @@ def test_offline_raise_engage_park_through_the_bus(tmp_path):
         # the bridge talked to the plant only through frames
         assert b.port.frames_sent >= b.k and b.node.frames_read >= b.k and b.port.frames_read >= b.k
         assert b.port.checker.drops.dropped == 0
+    finally:
+        b.close()
+
+
+def test_the_snapshot_has_every_field_of_its_dataclasses():
+    """snapshot() fills the frozen dataclasses' dicts directly: every field, nothing else, the values
+    of the bridge now (before the first sensor frame too)."""
+    import dataclasses
+
+    from motionbridge.snapshot import AircraftView, Snapshot
+
+    b = _bridge("rt-snapshot")
+    try:
+        for _ in range(2):
+            snap = b.snapshot()
+            assert set(vars(snap)) == {f.name for f in dataclasses.fields(Snapshot)}
+            assert set(vars(snap.aircraft)) == {f.name for f in dataclasses.fields(AircraftView)}
+            assert snap.t_s == b.t_s and snap.state == b.supervisor.state.value
+            np.testing.assert_array_equal(snap.pose_limits_lo, TABLE1.lo)
+            np.testing.assert_array_equal(snap.pose_limits_hi, TABLE1.hi)
+            assert snap.aircraft.ias_mps == b.motion.ias_mps
+            with pytest.raises(dataclasses.FrozenInstanceError):
+                snap.t_s = 0.0
+            for _ in range(50):
+                b.tick()
+        snap = b.snapshot()
+        np.testing.assert_array_equal(snap.stroke_m, b._sensors.stroke_m)
+        np.testing.assert_array_equal(snap.valve_u, b._last_u)
     finally:
         b.close()
 

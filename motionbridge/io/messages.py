@@ -844,6 +844,9 @@ class SupervisorCode(enum.IntEnum):
     FAULT = 9
 
 
+_SUPERVISOR_CODES = {int(m): m for m in SupervisorCode}
+
+
 class EStopReason(enum.IntEnum):
     NONE = 0
     OPERATOR = 1
@@ -997,6 +1000,7 @@ class DropReason(enum.IntEnum):
     TIMEOUTS = 7  # stream timeouts (no valid frame of a supervised id within its timeout)
 
 
+_DROP_FIELDS = ("bad_format", "unknown_id", "bad_crc", "repeated", "stale", "out_of_range", "lost", "timeouts")
 DROP_SIGNALS = ("NH_DropBadFormat", "NH_DropUnknownId", "NH_DropBadCrc", "NH_DropRepeated", "NH_DropStale",
                 "NH_DropOutOfRange", "NH_DropLost", "NH_DropTimeouts")
 
@@ -1016,6 +1020,12 @@ class DropCounts:
 
     @classmethod
     def from_list(cls, counts: Sequence[int]) -> "DropCounts":
+        if cls is DropCounts and type(counts) is list and len(counts) == len(_DROP_FIELDS):
+            # = cls(*(int(c) for c in counts)) without the frozen dataclass' setattr per field (the
+            # checkers' snapshot after a drop, every NodeHeartbeat decoded)
+            d = object.__new__(cls)
+            d.__dict__.update(zip(_DROP_FIELDS, map(int, counts)))
+            return d
         return cls(*(int(c) for c in counts))
 
     def as_list(self) -> list[int]:
@@ -1390,12 +1400,22 @@ class Codec:
                                 bool(raws[self._vc_reset]))
         if layout is self.es:
             return EStop(bool(raws[2]), EStopReason(raws[3]))
-        if layout is self.bh:
-            return BridgeHeartbeat(SupervisorCode(raws[2]), bool(raws[3]), raws[4])
-        if layout is self.nh:
-            return NodeHeartbeat(NodeState(raws[self.nh.index("NH_State")]), bool(raws[self.nh.index("NH_SupplyLow")]),
-                                 raws[self.nh.index("NH_NodeTick")],
-                                 DropCounts.from_list([raws[i] for i in self._nh_drop]))
+        if layout is self.bh:  # (every BridgeHeartbeat the node receives: 100 Hz)
+            code = _SUPERVISOR_CODES.get(raws[2])
+            if code is None:
+                code = SupervisorCode(raws[2])  # (not a member: its ValueError)
+            m = _new(BridgeHeartbeat)  # = BridgeHeartbeat(code, bool(...), raws[4]), no setattr per field
+            m.__dict__.update(state=code, fault=bool(raws[3]), overruns=raws[4])
+            return m
+        if layout is self.nh:  # (every NodeHeartbeat the bridge receives: 100 Hz)
+            i_state, i_low, i_tick = self._nh_fixed
+            state = _NODE_STATES.get(raws[i_state])
+            if state is None:
+                state = NodeState(raws[i_state])  # (not a member: its ValueError)
+            m = _new(NodeHeartbeat)  # = NodeHeartbeat(state, bool(...), ..., DropCounts.from_list(...))
+            m.__dict__.update(state=state, supply_low=bool(raws[i_low]), node_tick=raws[i_tick],
+                              drops=DropCounts.from_list([raws[i] for i in self._nh_drop]))
+            return m
         raise KeyError(f"no typed message for {layout.name}")
 
     def decode(self, frame_id: int, data: bytes) -> Message:

@@ -89,6 +89,10 @@ _MODE_SAFE = ValveMode.SAFE
 _LOST = DropReason.LOST
 _INF = math.inf
 _new = object.__new__
+def _nothing(timeout: float):
+    return None
+
+
 _Plant = None  # motionbridge.platform.plant.Plant, imported with the node (the fused tick runs on it only)
 _node_tick_fast = None  # motionbridge.io._node_kernel.node_tick_fast, compiled with the first node
 
@@ -557,10 +561,11 @@ class PlantNode:
         elif isinstance(m, BridgeHeartbeat):
             pass  # its arrival time is what counts (FrameChecker keeps it)
 
-    def _read_bus(self, t: float, first: tuple = ()) -> tuple[int, int]:
-        """Check and handle every frame waiting (``first``: those already taken from the bus, first)."""
+    def _read_bus(self, t: float, first: tuple = (), more: bool = True) -> tuple[int, int]:
+        """Check and handle every frame waiting (``first``: those already taken from the bus, first;
+        ``more`` False: only those)."""
         n = acc_n = 0
-        recv = self.bus.recv
+        recv = self.bus.recv if more else _nothing
         msg = first[0] if first else recv(0.0)
         if msg is None:  # (most ticks of a quiet bus; one frame or two otherwise)
             return 0, 0
@@ -581,9 +586,10 @@ class PlantNode:
     def tick(self) -> NodeTick:
         """Read the bus, update the state, step the plant one tick, send Sensors (and the heartbeat).
 
-        An ACTIVE node whose only frame this tick is a ValveCommand tries the fused tick first
-        (:meth:`_tick_fast`); whatever it declines, and every other tick, takes the general path
-        (:meth:`_tick_general`), with the frames already read."""
+        An ACTIVE node whose only frame this tick is a ValveCommand (or a BridgeHeartbeat and then one
+        more frame: the heartbeat is checked and handled first, as the general path does) tries the
+        fused tick first on that frame (:meth:`_tick_fast`); whatever it declines, and every other tick,
+        takes the general path (:meth:`_tick_general`), with the frames already read."""
         t = self.tick_count * self._tick_s  # = self.t_s
         if self.state is _ACTIVE and self._fast and type(self.plant) is _Plant:
             recv = self.bus.recv
@@ -591,17 +597,29 @@ class PlantNode:
             if msg is None:
                 return self._tick_general(t, ())
             second = recv(0.0)
+            n0 = a0 = 0
             if second is not None:
-                return self._tick_general(t, (msg, second))
-            nt = self._tick_fast(msg, t)
-            return nt if nt is not None else self._tick_general(t, (msg,))
+                if msg.arbitration_id != self._fid_hb:
+                    return self._tick_general(t, (msg, second))
+                third = recv(0.0)
+                if third is not None:
+                    return self._tick_general(t, (msg, second, third))
+                # the bridge's heartbeat, then (every heartbeat period) its command: the heartbeat checked
+                # and handled first, as the general path does, then the command as the only frame
+                n0, a0 = self._read_bus(t, (msg,), more=False)
+                msg = second
+            nt = self._tick_fast(msg, t, n0, a0)
+            return nt if nt is not None else self._tick_general(t, (msg,), n0, a0)
         return self._tick_general(t, ())
 
-    def _tick_general(self, t: float, first: tuple) -> NodeTick:
-        """The tick, every case: ``first`` the frames already taken from the bus (handled first, in order)."""
+    def _tick_general(self, t: float, first: tuple, n0: int = 0, a0: int = 0) -> NodeTick:
+        """The tick, every case: ``first`` the frames already taken from the bus (handled first, in order);
+        ``n0``/``a0``: frames this tick already checked (read, accepted) before them."""
         p = self.params
         tick_s = p.tick_s
         n, acc_n = self._read_bus(t, first)
+        n += n0
+        acc_n += a0
         checker = self.checker
         timed_out = checker.poll_timeouts(t)
         if self.state not in _UNSUPERVISED:
@@ -642,10 +660,11 @@ class PlantNode:
         return (data, self._vc_slot, self.checker._mem, self._fast_out, self._mode_enable, self._safe_no,
                 self.isolated, c, self._active_code, k, self._sn_tab, bytearray(self._sn_len))
 
-    def _tick_fast(self, msg, t: float) -> NodeTick | None:
-        """The ACTIVE node's tick when its only frame is ``msg``: if it is a valid plain ENABLE command
-        (and nothing times out now), check, plant step and Sensors encode in one compiled call, with the
-        same effects as the general path; None (nothing changed) for anything else."""
+    def _tick_fast(self, msg, t: float, n0: int = 0, a0: int = 0) -> NodeTick | None:
+        """The ACTIVE node's tick when its only frame left is ``msg`` (``n0``/``a0``: the frames this tick
+        already read and accepted before it): if it is a valid plain ENABLE command (and nothing times
+        out now), check, plant step and Sensors encode in one compiled call, with the same effects as
+        the general path; None (nothing changed) for anything else."""
         if (msg.arbitration_id != self._fid_vc or msg.is_fd is not True or msg.is_extended_id
                 or msg.is_remote_frame or msg.is_error_frame or self.descent.active):
             return None  # (FrameChecker.check's format tests, in Python before its kernel)
@@ -673,7 +692,7 @@ class PlantNode:
             return None
         c_vc, lost, row, enc = oi.tolist()
         self._fast_accept(t, c_vc, lost, row)
-        return self._finish(r, self._u_cmd, _ACTIVE, True, 1, 1, args[-1] if enc == _FAST_OK else None)
+        return self._finish(r, self._u_cmd, _ACTIVE, True, 1 + n0, 1 + a0, args[-1] if enc == _FAST_OK else None)
 
     def _fast_accept(self, t: float, counter: int, lost: int, row: int) -> None:
         """The accepted command's effects outside the kernel: FrameChecker.check's bookkeeping and
