@@ -371,7 +371,7 @@ class Bridge:
                 sup = self._ref_delay[0]
         self._last_sup = sup
         self.last_cueing_ref = ref
-        u = np.zeros(7)
+        u = _ZERO7  # (read-only: every consumer reads it, none writes)
         enable = False
         if s is not None:
             st, p1, p2 = self.monitors.trusted_readings(self, s)  # issue 8: failed sensors' readings replaced
@@ -405,9 +405,13 @@ class Bridge:
             sent_ns = sent.sent_ns
             self.monitors.command_sent(sent.counter, u, enable and sent.mode == ValveMode.ENABLE)
         compute_ns = time.perf_counter_ns() - t0
-        lt = object.__new__(TickTiming)  # = TickTiming(input_ns, sent_ns, ...), every tick
-        lt.__dict__.update(input_ns=self._input_ns, sent_ns=sent_ns, received_ns=ss.received_ns,
-                           compute_ns=compute_ns, flight_model_ns=fm_ns)
+        lt = _new(TickTiming)  # = TickTiming(input_ns, sent_ns, ...), every tick
+        d = lt.__dict__
+        d["input_ns"] = self._input_ns
+        d["sent_ns"] = sent_ns
+        d["received_ns"] = ss.received_ns
+        d["compute_ns"] = compute_ns
+        d["flight_model_ns"] = fm_ns
         self.last_timing = lt
         if self.node is not None:
             self.node.tick()

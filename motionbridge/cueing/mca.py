@@ -143,10 +143,8 @@ class PoseReference:
         """The reference whose rows are a read-only (4, 6) block the compiled step has already checked
         finite (it owns the block: nobody else holds a reference to it)."""
         ref = object.__new__(cls)
-        object.__setattr__(ref, "x", block[0])
-        object.__setattr__(ref, "x_d1", block[1])
-        object.__setattr__(ref, "x_d2", block[2])
-        object.__setattr__(ref, "x_d3", block[3])
+        d = ref.__dict__  # (the frozen dataclass' fields, without object.__setattr__ per field)
+        d["x"], d["x_d1"], d["x_d2"], d["x_d3"] = block
         return ref
 
 
