@@ -128,7 +128,11 @@ class BridgeCanPort:
         c = self._counter[name]
         fid, data = self.codec.encode(msg, c)
         self._counter[name] = (c + 1) & 0xFF
-        self.bus.send(fd_frame(fid, data))
+        bus = self.bus
+        if type(bus) is self._fv_type:  # = bus.send(fd_frame(fid, data)), see send_commands
+            bus.send_fd(fid, data)
+        else:
+            bus.send(fd_frame(fid, data))
         self.frames_sent += 1
         return c
 

@@ -738,7 +738,10 @@ class PlantNode:
             fid, data = self.codec.encode_node_heartbeat(state, r.supply_low, k & 0xFFFFFFFF,
                                                          [min(x, 0xFFFF) for x in self.checker.drops.as_list()], c)
             self._hb_counter = (c + 1) & 0xFF
-            bus.send(self._frame(fid, data))
+            if type(bus) is self._fv_type:
+                bus.send_fd(fid, data)
+            else:
+                bus.send(self._frame(fid, data))
             self.frames_sent += 1
         # = NodeTick(k, self.t_s, state, np.array(u), r, n, acc_n), without the frozen dataclass' setattr
         nt = _new(NodeTick)
