@@ -48,7 +48,13 @@ C_FS, C_FC, C_VISC, C_VS, C_SIG0, C_SIG1, C_VSIG1, C_VSMOOTH, C_STICTION = 20, 2
 C_KSTOP, C_CSTOP = 29, 30
 # the supply shut-off (3/2 valve) and its branch (pneumatics.IsolationValveParams)
 C_ISOCIN, C_ISOCV, C_ISOB, C_ISORL, C_VBR, C_ISOTAU, C_ISORATE = 31, 32, 33, 34, 35, 36, 37
-N_CPAR = 38
+N_CPAR_BASE = 38
+# derived columns: constants of the columns above that the RHS would otherwise divide by or evaluate at
+# every call (:func:`derive_columns` fills them from those; the RHS's divisions and square roots share
+# one divider, and these were about half of them: RHS 0.76 -> 0.61 us, session 5, docs/performance.md)
+C_VINV1B, C_VLAMK, C_INVSPAN, C_SLEAK, C_LEN01, C_LEN02 = 38, 39, 40, 41, 42, 43
+C_INVVS, C_INVVSIG1, C_INVVSMOOTH, C_IINV1B, C_ILAMK, C_INVISOTAU, C_INVVBR = 44, 45, 46, 47, 48, 49, 50
+N_CPAR = 51
 
 # ---------------------------------------------------------------- global parameters
 G_R, G_KAPPA, G_TS, G_TW, G_TAMB, G_P0 = 0, 1, 2, 3, 4, 5
@@ -103,6 +109,62 @@ def flow_iso_r(c, pa, ta, ra, pb, tb, rb, b, rlam):
     return -c * RHO0 * pb * rb * psi_iso(pa / pb, b, rlam), tb
 
 
+def _lam_slope(b, rlam):
+    """psi_iso's laminar tail, psi(r) = k (1 - r) for r > r_lam: k = psi(r_lam) / (1 - r_lam)."""
+    xl = (rlam - b) / (1.0 - b)
+    return np.sqrt(1.0 - xl * xl) / (1.0 - rlam)
+
+
+def derive_columns(P: np.ndarray) -> None:
+    """Fill the derived columns of the per-cylinder parameters ``P`` (7, N_CPAR) from its base columns
+    (in place): 1 / (1 - b) and the laminar tail's slope of the valve's and the shut-off's ISO 6358
+    flows, 1 / (1 - dead zone), the leak-only path's series conductance series_c(C_leak, C_tube), the
+    dead volumes as lengths V0 / A, and the reciprocals of the friction's velocity scales, the poppet's
+    time constant and the branch volume. (A zero base value gives inf, as the division would.)"""
+    b, rl = P[:, C_B], P[:, C_RLAM]
+    ib, irl = P[:, C_ISOB], P[:, C_ISORL]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        P[:, C_VINV1B] = 1.0 / (1.0 - b)
+        P[:, C_VLAMK] = _lam_slope(b, rl)
+        P[:, C_INVSPAN] = 1.0 / (1.0 - P[:, C_DZ])
+        for i in range(P.shape[0]):
+            P[i, C_SLEAK] = series_c(P[i, C_CLEAK], P[i, C_CTUBE])
+        P[:, C_LEN01] = P[:, C_V01] / P[:, C_A1]
+        P[:, C_LEN02] = P[:, C_V02] / P[:, C_A2]
+        P[:, C_INVVS] = 1.0 / P[:, C_VS]
+        P[:, C_INVVSIG1] = 1.0 / P[:, C_VSIG1]
+        P[:, C_INVVSMOOTH] = 1.0 / P[:, C_VSMOOTH]
+        P[:, C_IINV1B] = 1.0 / (1.0 - ib)
+        P[:, C_ILAMK] = _lam_slope(ib, irl)
+        P[:, C_INVISOTAU] = 1.0 / P[:, C_ISOTAU]
+        P[:, C_INVVBR] = 1.0 / P[:, C_VBR]
+
+
+@njit(cache=True, error_model="numpy", fastmath=True)
+def psi_iso_k(r, b, inv1b, rlam, klam):
+    """:func:`psi_iso` with ``inv1b`` = 1 / (1 - b) and ``klam`` = its laminar tail's slope
+    psi(r_lam) / (1 - r_lam) given (:func:`derive_columns`): no division, no square root in the tail."""
+    if r <= b:
+        return 1.0
+    if r <= rlam:
+        x = (r - b) * inv1b
+        v = 1.0 - x * x
+        return math.sqrt(v) if v > 0.0 else 0.0
+    rr = r if r < 1.0 else 1.0
+    return klam * (1.0 - rr)
+
+
+@njit(cache=True, error_model="numpy", fastmath=True)
+def flow_iso_k(c, pa, ia, ta, ra, pb, ib, tb, rb, b, inv1b, rlam, klam):
+    """:func:`flow_iso_r` with the reciprocals ``ia`` = 1 / pa, ``ib`` = 1 / pb given (the pressure
+    ratio a product) and :func:`psi_iso_k`'s constants."""
+    if c <= 0.0:
+        return 0.0, ta
+    if pa >= pb:
+        return c * RHO0 * pa * ra * psi_iso_k(pb * ia, b, inv1b, rlam, klam), ta
+    return -c * RHO0 * pb * rb * psi_iso_k(pa * ib, b, inv1b, rlam, klam), tb
+
+
 @njit(cache=True, error_model="numpy")
 def series_c(ca, cb):
     if cb <= 0.0:
@@ -132,7 +194,8 @@ def rhs(x, target, P, G, base, top, dx, aux, ws, iso_target):
     # ---------------- attitude
     qw, qx, qy, qz = x[IX_QUAT], x[IX_QUAT + 1], x[IX_QUAT + 2], x[IX_QUAT + 3]
     qn = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-    a_, b_, c_, d_ = qw / qn, qx / qn, qy / qn, qz / qn
+    iqn = 1.0 / qn
+    a_, b_, c_, d_ = qw * iqn, qx * iqn, qy * iqn, qz * iqn
     Rm = ws[0:9].reshape((3, 3))
     Rm[0, 0] = 1.0 - 2.0 * (c_ * c_ + d_ * d_)
     Rm[0, 1] = 2.0 * (b_ * c_ - a_ * d_)
@@ -162,6 +225,8 @@ def rhs(x, target, P, G, base, top, dx, aux, ws, iso_target):
     iso_on = G[G_ISO_ON] > 0.5
     r_s = math.sqrt(T0 / Ts)  # flow_iso's sqrt(T0 / T) of the supply and of the ambient air
     r_amb = math.sqrt(T0 / Tamb)
+    ip0 = 1.0 / p0
+    i_man = 1.0 / p_man
 
     for i in range(N_CYL):
         # kinematics of leg i
@@ -172,7 +237,8 @@ def rhs(x, target, P, G, base, top, dx, aux, ws, iso_target):
         ly = x[IX_POS + 1] + ry - base[i, 1]
         lz = x[IX_POS + 2] + rz - base[i, 2]
         L = math.sqrt(lx * lx + ly * ly + lz * lz)
-        nx, ny, nz = lx / L, ly / L, lz / L
+        invL = 1.0 / L
+        nx, ny, nz = lx * invL, ly * invL, lz * invL
         # joint velocity v + w_B x r
         jvx = vx + wb1 * rz - wb2 * ry
         jvy = vy + wb2 * rx - wb0 * rz
@@ -185,7 +251,7 @@ def rhs(x, target, P, G, base, top, dx, aux, ws, iso_target):
         ccx = wb1 * cz - wb2 * cy
         ccy = wb2 * cx - wb0 * cz
         ccz = wb0 * cy - wb1 * cx
-        bias = nx * ccx + ny * ccy + nz * ccz + (jvx * jvx + jvy * jvy + jvz * jvz - Ld * Ld) / L
+        bias = nx * ccx + ny * ccy + nz * ccz + (jvx * jvx + jvy * jvy + jvz * jvz - Ld * Ld) * invL
         # J row: [n, c x R^T n]
         ncx = Rm[0, 0] * nx + Rm[1, 0] * ny + Rm[2, 0] * nz
         ncy = Rm[0, 1] * nx + Rm[1, 1] * ny + Rm[2, 1] * nz
@@ -216,17 +282,27 @@ def rhs(x, target, P, G, base, top, dx, aux, ws, iso_target):
 
         # valve
         dz = P[i, C_DZ]
-        span = 1.0 - dz
-        op = (xs - dz) / span if xs > dz else 0.0
-        on = (-xs - dz) / span if -xs > dz else 0.0
         cl = P[i, C_CLEAK]
         ct = P[i, C_CTUBE]
         bb = P[i, C_B]
         rl = P[i, C_RLAM]
-        c_p2 = series_c(P[i, C_CSUP] * op + cl, ct)
-        c_1r = series_c(P[i, C_CEXH] * op + cl, ct)
-        c_p1 = series_c(P[i, C_CSUP] * on + cl, ct)
-        c_2r = series_c(P[i, C_CEXH] * on + cl, ct)
+        ib1 = P[i, C_VINV1B]
+        kl = P[i, C_VLAMK]
+        sleak = P[i, C_SLEAK]  # = series_c(cl, ct): a path whose spool side is closed
+        if xs > dz:
+            op = (xs - dz) * P[i, C_INVSPAN]
+            c_p2 = series_c(P[i, C_CSUP] * op + cl, ct)
+            c_1r = series_c(P[i, C_CEXH] * op + cl, ct)
+        else:
+            c_p2 = sleak
+            c_1r = sleak
+        if -xs > dz:
+            on = (-xs - dz) * P[i, C_INVSPAN]
+            c_p1 = series_c(P[i, C_CSUP] * on + cl, ct)
+            c_2r = series_c(P[i, C_CEXH] * on + cl, ct)
+        else:
+            c_p1 = sleak
+            c_2r = sleak
         # the P port: the supply branch behind the shut-off valve
         if iso_on:
             p_port = x[IX_PBR + i]
@@ -242,10 +318,13 @@ def rhs(x, target, P, G, base, top, dx, aux, ws, iso_target):
             r_port = r_amb
         r1 = math.sqrt(T0 / T1)
         r2 = math.sqrt(T0 / T2)
-        w_p2, t_p2 = flow_iso_r(c_p2, p_port, t_port, r_port, p2, T2, r2, bb, rl)
-        w_2r, t_2r = flow_iso_r(c_2r, p2, T2, r2, p0, Tamb, r_amb, bb, rl)
-        w_p1, t_p1 = flow_iso_r(c_p1, p_port, t_port, r_port, p1, T1, r1, bb, rl)
-        w_1r, t_1r = flow_iso_r(c_1r, p1, T1, r1, p0, Tamb, r_amb, bb, rl)
+        ip1 = 1.0 / p1
+        ip2 = 1.0 / p2
+        i_port = 1.0 / p_port
+        w_p2, t_p2 = flow_iso_k(c_p2, p_port, i_port, t_port, r_port, p2, ip2, T2, r2, bb, ib1, rl, kl)
+        w_2r, t_2r = flow_iso_k(c_2r, p2, ip2, T2, r2, p0, ip0, Tamb, r_amb, bb, ib1, rl, kl)
+        w_p1, t_p1 = flow_iso_k(c_p1, p_port, i_port, t_port, r_port, p1, ip1, T1, r1, bb, ib1, rl, kl)
+        w_1r, t_1r = flow_iso_k(c_1r, p1, ip1, T1, r1, p0, ip0, Tamb, r_amb, bb, ib1, rl, kl)
         w21 = P[i, C_PLEAK] * (p2 - p1)
         tl = T2 if w21 >= 0.0 else T1
         w1 = w_p1 - w_1r + w21
@@ -261,18 +340,20 @@ def rhs(x, target, P, G, base, top, dx, aux, ws, iso_target):
         if hw > 0.0:
             bore = P[i, C_BORE]
             rod = P[i, C_ROD]
-            len1 = P[i, C_V01] / A1 + S - s
-            len2 = P[i, C_V02] / A2 + s
+            len1 = P[i, C_LEN01] + S - s
+            len2 = P[i, C_LEN02] + s
             aw1 = math.pi * (bore + rod) * len1 + 2.0 * A1
             aw2 = math.pi * bore * len2 + 2.0 * A2
             q1 = hw * aw1 * (Tw - T1)
             q2 = hw * aw2 * (Tw - T2)
-        p1d = (kap * R * wt1 + (kap - 1.0) * q1 - kap * p1 * V1d) / V1
-        p2d = (kap * R * wt2 + (kap - 1.0) * q2 - kap * p2 * V2d) / V2
+        iV1 = 1.0 / V1
+        iV2 = 1.0 / V2
+        p1d = (kap * R * wt1 + (kap - 1.0) * q1 - kap * p1 * V1d) * iV1
+        p2d = (kap * R * wt2 + (kap - 1.0) * q2 - kap * p2 * V2d) * iV2
         dx[IX_P1 + i] = p1d
         dx[IX_P2 + i] = p2d
-        dx[IX_T1 + i] = T1 * (p1d / p1 + V1d / V1) - R * T1 * T1 * w1 / (p1 * V1)
-        dx[IX_T2 + i] = T2 * (p2d / p2 + V2d / V2) - R * T2 * T2 * w2 / (p2 * V2)
+        dx[IX_T1 + i] = T1 * (p1d * ip1 + V1d * iV1) - R * T1 * T1 * w1 * (ip1 * iV1)
+        dx[IX_T2 + i] = T2 * (p2d * ip2 + V2d * iV2) - R * T2 * T2 * w2 * (ip2 * iV2)
         dx[IX_M1 + i] = w1
         dx[IX_M2 + i] = w2
         dx[IX_QOUT] -= q1 + q2
@@ -286,10 +367,13 @@ def rhs(x, target, P, G, base, top, dx, aux, ws, iso_target):
             ov = 0.0 if ov < 0.0 else (1.0 if ov > 1.0 else ov)
             ib = P[i, C_ISOB]
             irl = P[i, C_ISORL]
-            w_in, _t = flow_iso_r(P[i, C_ISOCIN] * oin, p_man, Ts, r_s, p_port, Ts, r_s, ib, irl)
-            w_v, _t = flow_iso_r(P[i, C_ISOCV] * ov, p_port, Ts, r_s, p0, Tamb, r_amb, ib, irl)
-            dx[IX_PBR + i] = R * Ts * (w_in - w_v - w_p1 - w_p2) / P[i, C_VBR]
-            ydot = (iso_target[i] - y) / P[i, C_ISOTAU]
+            iib1 = P[i, C_IINV1B]
+            ikl = P[i, C_ILAMK]
+            w_in, _t = flow_iso_k(P[i, C_ISOCIN] * oin, p_man, i_man, Ts, r_s, p_port, i_port, Ts, r_s, ib, iib1, irl,
+                                  ikl)
+            w_v, _t = flow_iso_k(P[i, C_ISOCV] * ov, p_port, i_port, Ts, r_s, p0, ip0, Tamb, r_amb, ib, iib1, irl, ikl)
+            dx[IX_PBR + i] = R * Ts * (w_in - w_v - w_p1 - w_p2) * P[i, C_INVVBR]
+            ydot = (iso_target[i] - y) * P[i, C_INVISOTAU]
             yr = P[i, C_ISORATE]
             if ydot > yr:
                 ydot = yr
@@ -308,14 +392,22 @@ def rhs(x, target, P, G, base, top, dx, aux, ws, iso_target):
             Fs = P[i, C_FS]
             Fc = P[i, C_FC]
             vs = P[i, C_VS]
-            g = Fc + (Fs - Fc) * math.exp(-(sd / vs) * (sd / vs))
+            i_vs = P[i, C_INVVS]
+            i_v1 = P[i, C_INVVSIG1]
+            sv = sd * i_vs
+            e_s = math.exp(-sv * sv)
+            g = Fc + (Fs - Fc) * e_s
             sig0 = P[i, C_SIG0]
             zd = sd - sig0 * abs(sd) * z / g
-            vv = sd / P[i, C_VSIG1]
-            ff = sig0 * z + P[i, C_SIG1] * math.exp(-vv * vv) * zd + P[i, C_VISC] * sd
+            if i_v1 == i_vs:  # the same velocity scale (the default): the same exponential
+                e_1 = e_s
+            else:
+                vv = sd * i_v1
+                e_1 = math.exp(-vv * vv)
+            ff = sig0 * z + P[i, C_SIG1] * e_1 * zd + P[i, C_VISC] * sd
         else:
             zd = 0.0
-            ff = P[i, C_FC] * math.tanh(sd / P[i, C_VSMOOTH]) + P[i, C_VISC] * sd
+            ff = P[i, C_FC] * math.tanh(sd * P[i, C_INVVSMOOTH]) + P[i, C_VISC] * sd
         dx[IX_Z + i] = zd
 
         # end stops

@@ -238,6 +238,7 @@ def pack(params: PlantParams, geom: PlatformGeometry) -> PackedModel:
         row[K.C_ISOCIN], row[K.C_ISOCV] = iso.c_supply_m3_per_spa, iso.c_vent_m3_per_spa
         row[K.C_ISOB], row[K.C_ISORL], row[K.C_VBR] = iso.b_critical, iso.ratio_laminar, iso.branch_volume_m3
         row[K.C_ISOTAU], row[K.C_ISORATE] = iso.tau_s, iso.rate_max_per_s
+    K.derive_columns(P)
     g, s, fx = params.gas, params.supply, params.effects
     G = np.zeros(K.N_GPAR)
     G[K.G_R], G[K.G_KAPPA], G[K.G_TS] = g.r_j_per_kgk, g.kappa, g.t_supply_k
