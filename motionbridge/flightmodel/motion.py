@@ -11,6 +11,8 @@ terms omega' x r + omega x (omega x r)); in steady level flight it is about (0, 
 
 from __future__ import annotations
 
+import functools
+
 import math
 from dataclasses import dataclass, fields
 
@@ -151,13 +153,21 @@ def jsbsim_controls(cmd: PilotCommand, flap_detents_norm, n_engines: int) -> dic
         "fcs/flap-cmd-norm": float(flap_detents_norm[cmd.flaps]),
         "gear/gear-cmd-norm": float(cmd.gear),
     }
-    for i in range(n_engines):
-        out[f"fcs/throttle-cmd-norm[{i}]"] = float(cmd.throttle)
+    throttle = float(cmd.throttle)
+    for thr, mix, adv in _engine_keys(n_engines):
+        out[thr] = throttle
         # single-lever operation of aircraft without a FADEC: mixture rich, propeller lever forward
         # (an aircraft's own FCS, like the DA42's FADEC channel, may override these properties)
-        out[f"fcs/mixture-cmd-norm[{i}]"] = 1.0
-        out[f"fcs/advance-cmd-norm[{i}]"] = 1.0
+        out[mix] = 1.0
+        out[adv] = 1.0
     return out
+
+
+@functools.lru_cache(maxsize=8)
+def _engine_keys(n_engines: int) -> tuple[tuple[str, str, str], ...]:
+    """Each engine's throttle, mixture and propeller-lever property names (formatted once, not every frame)."""
+    return tuple((f"fcs/throttle-cmd-norm[{i}]", f"fcs/mixture-cmd-norm[{i}]", f"fcs/advance-cmd-norm[{i}]")
+                 for i in range(n_engines))
 
 
 def air_start_properties(altitude_m: float, ias_mps: float, gamma_rad: float, heading_rad: float = 0.0,
