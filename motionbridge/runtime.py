@@ -329,26 +329,27 @@ class Bridge:
 
     def tick(self) -> None:
         """One control tick (see the module docstring)."""
-        t0 = time.perf_counter_ns()
+        clock = time.perf_counter_ns
+        t0 = clock()
         t = self.t_s
         self._apply_commands(t)
-        t_fm = time.perf_counter_ns()
+        t_fm = clock()
         self._flight_model(t)
-        fm_ns = time.perf_counter_ns() - t_fm
-        sup_state = self.supervisor.state
+        fm_ns = clock() - t_fm
+        supervisor, cueing = self.supervisor, self.cueing
         # cueing: fade follows the supervisor's wish
-        target = 1.0 if sup_state is State.ENGAGED else 0.0
-        fade_s = self.supervisor.params.fade_s
-        if target > 0.5 and self.cueing.fade.target < 0.5:
-            self.cueing.engage(fade_s)
-        elif target < 0.5 and self.cueing.fade.target > 0.5:
-            self.cueing.disengage(fade_s)
+        engaged = supervisor.state is State.ENGAGED
+        fade_target = cueing.fade.target
+        if engaged and fade_target < 0.5:
+            cueing.engage(supervisor.params.fade_s)
+        elif not engaged and fade_target > 0.5:
+            cueing.disengage(supervisor.params.fade_s)
         try:
-            ref = self.cueing.step_block(self._cueing_block(t))
+            ref = cueing.step_block(self._cueing_block(t))
         except ValueError as exc:
-            self.supervisor.fault("cueing_input", str(exc), t)
-            ref = self.cueing.last_reference
-        faded_out = self.cueing.fade.target < 0.5 and self.cueing.fade_gain == 0.0 and self.cueing.fade.done(t + 1e-9)
+            supervisor.fault("cueing_input", str(exc), t)
+            ref = cueing.last_reference
+        faded_out = cueing.fade.target < 0.5 and cueing.fade_gain == 0.0 and cueing.fade.done(t + 1e-9)
         # sensors from the node
         ss = self.port.receive(t)
         if ss.sensors is not None:
@@ -356,13 +357,12 @@ class Bridge:
         if ss.stale and self.k > 5:
             self._stale_ticks += 1
             if self._stale_ticks >= self.params.sensor_fault_ticks:
-                self.supervisor.fault("sensors_stale", f"no valid sensor frame for {ss.age_s * 1e3:.1f} ms", t)
+                supervisor.fault("sensors_stale", f"no valid sensor frame for {ss.age_s * 1e3:.1f} ms", t)
         else:
             self._stale_ticks = 0
         s = self._sensors
         supply_gauge = None if s is None else s.p_supply_pa - 101325.0
-        sup = self.supervisor.step(t, ref, faded_out, supply_gauge,
-                                   sensors_ok=s is not None and not ss.stale)
+        sup = supervisor.step(t, ref, faded_out, supply_gauge, s is not None and not ss.stale)
         if self.params.extra_reference_delay_ticks:
             self._ref_delay.append(sup)
             if len(self._ref_delay) > self.params.extra_reference_delay_ticks:
@@ -373,38 +373,38 @@ class Bridge:
         self.last_cueing_ref = ref
         u = _ZERO7  # (read-only: every consumer reads it, none writes)
         enable = False
+        monitors = self.monitors
         if s is not None:
-            st, p1, p2 = self.monitors.trusted_readings(self, s)  # issue 8: failed sensors' readings replaced
+            st, p1, p2 = monitors.trusted_readings(self, s)  # issue 8: failed sensors' readings replaced
             out = self.servo.step(st, p1, p2, sup.x, sup.x_d1, sup.x_d2, sup.x_d3)
             if sup.state is State.PRESSURISING and out.fk_ok:
-                self.supervisor.found_at(out.pose_meas)
+                supervisor.found_at(out.pose_meas)
             self._last_out = out
             if out.fk_ok:
                 self._fk_fail_ticks = 0
             else:
                 self._fk_fail_ticks += 1
                 if self._fk_fail_ticks >= self.params.fk_fault_ticks:
-                    self.supervisor.fault("forward_kinematics", f"failed {self._fk_fail_ticks} ticks in a row", t)
+                    supervisor.fault("forward_kinematics", f"failed {self._fk_fail_ticks} ticks in a row", t)
             if sup.valves_enabled:
                 u, enable = out.u, True
-        for ev in self.monitors.check(self, t, ss):  # issue 8: monitors -> faults; no feedback: silent
-            self.supervisor.fault(ev.name, ev.detail, t, open_loop=ev.open_loop)
-            if ev.name == "valve_residual" and not self.monitors.silent:
+        for ev in monitors.check(self, t, ss):  # issue 8: monitors -> faults; no feedback: silent
+            supervisor.fault(ev.name, ev.detail, t, open_loop=ev.open_loop)
+            if ev.name == "valve_residual" and not monitors.silent:
                 # a valve not following: shut off and vent its supply (sent with this tick's command)
-                self.supervisor.isolate(valves_to_isolate(self.monitors), t)
+                supervisor.isolate(valves_to_isolate(monitors), t)
         if ss.new and ss.sensors is not None:
-            self.supervisor.node_isolation(ss.sensors.isolated, t)
-        u, enable = self.monitors.valve_override(self, ss, u, enable)
+            supervisor.node_isolation(ss.sensors.isolated, t)
+        u, enable = monitors.valve_override(self, ss, u, enable)
         self._last_u = u
-        if self.monitors.silent:  # issue 8: no feedback: silent on purpose, the node's own descent takes over
-            sent_ns = time.perf_counter_ns()
+        if monitors.silent:  # issue 8: no feedback: silent on purpose, the node's own descent takes over
+            sent_ns = clock()
         else:
-            sent = self.port.send_commands(u, enable, t, _CODES[sup.state], fault=bool(self.supervisor.faults),
-                                           overruns=self.overruns, isolate=self.supervisor.isolation_mask,
-                                           iso_reset=self.supervisor.isolation_reset_request)
+            sent = self.port.send_commands(u, enable, t, _CODES[sup.state], bool(supervisor.faults), self.overruns,
+                                           supervisor.isolation_mask, supervisor.isolation_reset_request)
             sent_ns = sent.sent_ns
-            self.monitors.command_sent(sent.counter, u, enable and sent.mode == ValveMode.ENABLE)
-        compute_ns = time.perf_counter_ns() - t0
+            monitors.command_sent(sent.counter, u, enable and sent.mode == ValveMode.ENABLE)
+        compute_ns = clock() - t0
         lt = _new(TickTiming)  # = TickTiming(input_ns, sent_ns, ...), every tick
         d = lt.__dict__
         d["input_ns"] = self._input_ns
@@ -418,7 +418,7 @@ class Bridge:
         if self.recorder is not None:
             self.recorder.drain_can()
             self.recorder.row(self._telemetry_row(t, ref, sup))
-        for h in list(self.hooks):
+        for h in tuple(self.hooks):  # (a copy: a hook may remove itself)
             h(self)
         if self.k % self._snap_every == 0:
             snap = self.snapshot()
