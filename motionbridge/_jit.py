@@ -88,6 +88,7 @@ def _dependency_locator_class():
         def __init__(self, inner, dependencies: tuple[str, ...]) -> None:
             self._inner = inner
             self._dependencies = dependencies
+            self._py_file = getattr(inner, "_py_file", None)  # (numba reads it on its "cannot cache" path)
 
         def ensure_cache_path(self):
             return self._inner.ensure_cache_path()
@@ -110,6 +111,8 @@ def _dependency_locator_class():
             deps = _DEPENDENCIES.get(os.path.abspath(py_file))
             if deps is None:
                 return None  # (not one of ours: numba's own locators decide)
+            if not all(os.path.isfile(d) for d in deps):
+                return None  # (a dependency not a file on disk, e.g. in a zip: no stamp to add; numba decides)
             for other in caching.CacheImpl._locator_classes:
                 if other is not cls:
                     inner = other.from_function(py_func, py_file)
@@ -126,6 +129,8 @@ _LOCATOR = None
 def cache_with(own_file: str, *dependency_files: str) -> bool:
     """The ``cache`` option for kernels of ``own_file`` that call kernels of ``dependency_files`` (see above)."""
     global _LOCATOR
+    if getattr(config, "CACHE_LOCATOR_CLASSES", None):
+        return False  # (numba then uses only the locators named there, not ours: no disk cache, never stale)
     try:
         from numba.core import caching
 
@@ -147,8 +152,12 @@ def entry_point(dispatcher, args: tuple):
     resolution of the argument types (about 80 ns an argument: 2.4 us for 30, against 0.5-1 us),
     so it is ONLY for arguments whose numba types are those of ``signature`` by construction (the
     caller's own buffers, of fixed dtype, dimensions and layout): nothing checks them. If numba has
-    no such entry point (another release), ``(dispatcher, signature)``."""
-    sig = tuple(dispatcher.typeof_pyval(a) for a in args)
+    no such entry point (another release), ``(dispatcher, signature)``; under NUMBA_DISABLE_JIT,
+    ``(dispatcher, None)``."""
+    typeof = getattr(dispatcher, "typeof_pyval", None)
+    if typeof is None:  # (NUMBA_DISABLE_JIT: the kernel is its Python function)
+        return dispatcher, None
+    sig = tuple(typeof(a) for a in args)
     try:
         dispatcher.compile(sig)
         return dispatcher.overloads[sig].entry_point, sig

@@ -371,7 +371,7 @@ class Bridge:
                 sup = self._ref_delay[0]
         self._last_sup = sup
         self.last_cueing_ref = ref
-        u = _ZERO7  # (read-only: every consumer reads it, none writes)
+        u = None
         enable = False
         monitors = self.monitors
         if s is not None:
@@ -388,6 +388,8 @@ class Bridge:
                     supervisor.fault("forward_kinematics", f"failed {self._fk_fail_ticks} ticks in a row", t)
             if sup.valves_enabled:
                 u, enable = out.u, True
+        if u is None:  # the idle command: a fresh writable array, as the servo's (one type for the kernels)
+            u = np.zeros(7)
         for ev in monitors.check(self, t, ss):  # issue 8: monitors -> faults; no feedback: silent
             supervisor.fault(ev.name, ev.detail, t, open_loop=ev.open_loop)
             if ev.name == "valve_residual" and not monitors.silent:

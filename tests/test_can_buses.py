@@ -152,6 +152,14 @@ def test_send_fd_is_send_of_fd_frame():
             bus.shutdown()
     with pytest.raises(can.CanOperationError):
         a.send_fd(0x33, bytearray(2))
+    own = open_bus("virtual", "test-send-fd-own")
+    own.receive_own_messages = True  # (python-can's option: the sender's own queue gets a copy too)
+    try:
+        own.send_fd(0x34, bytearray(b"\x05"))
+        m = own.recv(0.0)
+        assert m is not None and m.arbitration_id == 0x34 and not m.is_rx and bytes(m.data) == b"\x05"
+    finally:
+        own.shutdown()
 
 
 def test_a_blocked_reader_in_another_thread_is_woken_by_a_send():

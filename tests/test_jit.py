@@ -104,7 +104,8 @@ def test_cache_with_compiles_afresh_when_a_dependency_changes(tmp_path):
 
         print(f(1), sum(f.stats.cache_hits.values()))
     """))
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path)] + sys.path))
+    # (no bytecode cache: the edited dependency must be read again even within the same second)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path)] + sys.path), PYTHONDONTWRITEBYTECODE="1")
 
     def run():
         out = subprocess.run([sys.executable, "-c", "import main_mod"], cwd=tmp_path, env=env, capture_output=True,
@@ -115,6 +116,6 @@ def test_cache_with_compiles_afresh_when_a_dependency_changes(tmp_path):
 
     assert run() == (2, 0)  # compiled, written to the cache
     assert run() == (2, 1)  # loaded from it
-    (tmp_path / "dep_mod.py").write_text("from numba import njit\n\n@njit(cache=True)\ndef g(x):\n    return x + 2\n")
+    (tmp_path / "dep_mod.py").write_text("from numba import njit\n\n@njit(cache=True)\ndef g(x):\n    return x + 2  # edited\n")
     assert run() == (3, 0)  # the dependency changed: compiled afresh, not the stale g inlined in f's cache
     assert run() == (3, 1)

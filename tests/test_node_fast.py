@@ -229,11 +229,9 @@ def test_fused_tick_declines_without_a_trace():
                           (fid := _FID_VC, bytes(len(s.vc(_u(0))[1]))), s.hb()]:
             before = _committed(node.checker)
             x = plant.state_vector().copy()
-            c_vc = s.c_vc
             assert node._tick_fast(fd_frame(fid, bytearray(data)), t) is None
             assert _committed(node.checker) == before
             assert np.array_equal(plant.state_vector(), x)
-            s.c_vc = c_vc  # (the declined frame's counter is free again)
     finally:
         side.close()
 
@@ -257,9 +255,13 @@ def test_a_plant_failure_after_the_check_leaves_what_the_general_path_leaves():
                 return r
 
             setattr(side.plant, name, failing)
+        accepted = []
+        real_accept = fast.node._fast_accept
+        fast.node._fast_accept = lambda *a: accepted.append(a) or real_accept(*a)
         for side in (fast, general):
             with pytest.raises(FloatingPointError):
                 side.tick(script[-1])
+        assert len(accepted) == 1  # the failing tick was the fused one: accepted, then the plant raised
         _same_node(fast.node, general.node)
         assert fast.node._cmd_echo == script[-1][-1][1][1]
     finally:
@@ -284,3 +286,27 @@ def test_a_wrapped_plant_never_takes_the_fused_tick():
         assert side.fused == 0 and len(steps) == 40
     finally:
         side.close()
+
+
+def test_the_node_builds_and_ticks_without_the_jit():
+    """Under numba's debugging mode (NUMBA_DISABLE_JIT=1: the kernels run as Python) the node still
+    builds, with the dispatcher itself in place of an entry point, and ticks."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("from motionbridge.config import load_config\n"
+            "from motionbridge.platform.plant import Plant\n"
+            "from motionbridge.io.plant_node import PlantNode\n"
+            "from motionbridge.io.buses import open_bus\n"
+            "b = open_bus('virtual', 'no-jit')\n"
+            "n = PlantNode(Plant.from_config(load_config(), seed=1), b)\n"
+            "assert all(s is None for s in n._fast_sig.values())\n"
+            "for _ in range(3):\n"
+            "    nt = n.tick()\n"
+            "print(nt.tick, nt.state.name)\n"
+            "b.shutdown()\n")
+    out = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, NUMBA_DISABLE_JIT="1"),
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["3", "INIT"]

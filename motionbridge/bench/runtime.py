@@ -65,7 +65,7 @@ _STAGES = (
     ("valve_override", "monitors", "valve_override"),
     ("send", "port", "send_commands"),
     ("node", "node", "tick"),
-    ("node_read_bus", "node", "_read_bus"),  # (the general path's: the fused tick checks its command itself)
+    ("node_read_bus", "node", "_read_bus"),  # (the general path's, and a heartbeat before a fused command)
     ("plant", "plant", "tick_with"),  # (Plant.step's body: the general path's plant step and the fused tick)
     ("snapshot", "bridge", "snapshot"),
 )

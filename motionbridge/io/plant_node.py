@@ -433,7 +433,8 @@ class PlantNode:
             _Plant, _node_tick_fast = Plant, node_tick_fast
         codec, checker = self.codec, self.checker
         slot = checker._slot_of.get(self._fid_vc)
-        self._fast = bool(codec._fast) and slot is not None
+        # (FrameChecker.check's compiled path: the codec's fast tables and a CAN FD layout; else its general path)
+        self._fast = bool(codec._fast) and slot is not None and bool(slot[3])
         if not self._fast:
             return
         self._vc_slot = slot[0]
@@ -594,8 +595,8 @@ class PlantNode:
         if self.state is _ACTIVE and self._fast and type(self.plant) is _Plant:
             recv = self.bus.recv
             msg = recv(0.0)
-            if msg is None:
-                return self._tick_general(t, ())
+            if msg is None:  # (the bus is empty: not polled again)
+                return self._tick_general(t, (), more=False)
             second = recv(0.0)
             n0 = a0 = 0
             if second is not None:
@@ -609,15 +610,16 @@ class PlantNode:
                 n0, a0 = self._read_bus(t, (msg,), more=False)
                 msg = second
             nt = self._tick_fast(msg, t, n0, a0)
-            return nt if nt is not None else self._tick_general(t, (msg,), n0, a0)
+            return nt if nt is not None else self._tick_general(t, (msg,), n0, a0, more=False)
         return self._tick_general(t, ())
 
-    def _tick_general(self, t: float, first: tuple, n0: int = 0, a0: int = 0) -> NodeTick:
+    def _tick_general(self, t: float, first: tuple, n0: int = 0, a0: int = 0, more: bool = True) -> NodeTick:
         """The tick, every case: ``first`` the frames already taken from the bus (handled first, in order);
-        ``n0``/``a0``: frames this tick already checked (read, accepted) before them."""
+        ``n0``/``a0``: frames this tick already checked (read, accepted) before them; ``more`` False: the
+        bus was already polled empty after ``first`` (not polled again, as the reading loop stops there)."""
         p = self.params
         tick_s = p.tick_s
-        n, acc_n = self._read_bus(t, first)
+        n, acc_n = self._read_bus(t, first, more)
         n += n0
         acc_n += a0
         checker = self.checker

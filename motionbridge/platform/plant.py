@@ -792,7 +792,9 @@ class Plant:
         """:meth:`step` with ``kernel`` in place of :func:`~._plant_kernel.plant_tick`: a compiled function
         called as ``kernel(<plant_tick's arguments>, *extra)`` that either runs ``plant_tick`` on those
         arguments (and may do more with its outputs, e.g. encode them) and returns its result, or returns
-        ``(TICK_DECLINED, 0.0)`` having touched none of them: then nothing changes and the result is None.
+        ``(TICK_DECLINED, 0.0)`` having touched none of them: then the result is None and the plant is as
+        before (at most its next noise block drawn and pending isolation targets applied, which the next
+        step would do in the same way: the same draws, the same targets).
         (The valve node's fused tick: :mod:`motionbridge.io.plant_node`.)"""
         u = np.asarray(u_cmd, dtype=float)
         if u.shape != _SHAPE7:
