@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 from motionbridge.config import check_range, from_table, section
-from motionbridge.io.buses import fd_frame, is_fast_virtual
+from motionbridge.io.buses import send_fd_frame
 from motionbridge.io.messages import (
     BridgeHeartbeat,
     Codec,
@@ -101,9 +101,6 @@ class BridgeCanPort:
 
         self._can = can
         self.bus = bus
-        # the in-process bus' class (its send_fd for the commands); a wrapper put around the bus later
-        # (motionbridge.faults) is another type and gets plain sends
-        self._fv_type = type(bus) if is_fast_virtual(bus) else None
         self.params = params or BridgePortParams()
         self.codec = codec or Codec()
         self.checker = FrameChecker(self.codec, ("Sensors", "NodeHeartbeat"))
@@ -128,11 +125,7 @@ class BridgeCanPort:
         c = self._counter[name]
         fid, data = self.codec.encode(msg, c)
         self._counter[name] = (c + 1) & 0xFF
-        bus = self.bus
-        if type(bus) is self._fv_type:  # = bus.send(fd_frame(fid, data)), see send_commands
-            bus.send_fd(fid, data)
-        else:
-            bus.send(fd_frame(fid, data))
+        send_fd_frame(self.bus, fid, data)
         self.frames_sent += 1
         return c
 
@@ -162,14 +155,8 @@ class BridgeCanPort:
         # a copy; raises (ValueError) before anything is counted or stamped
         fid, data = self.codec.encode_valve_command(u, mode, c, isolate, iso_reset)
         self._counter["ValveCommand"] = (c + 1) & 0xFF
-        bus = self.bus
-        if type(bus) is self._fv_type:  # = bus.send(fd_frame(fid, data)), see buses.FastVirtualBus.send_fd
-            sent_ns = time.perf_counter_ns()
-            bus.send_fd(fid, data)
-        else:
-            msg = fd_frame(fid, data)  # = can.Message(arbitration_id=fid, data=data, is_fd=True, bitrate_switch=True, ...)
-            sent_ns = time.perf_counter_ns()
-            bus.send(msg)
+        sent_ns = time.perf_counter_ns()
+        send_fd_frame(self.bus, fid, data)  # = bus.send(can.Message(arbitration_id=fid, data=data, is_fd=True, ...))
         self.frames_sent += 1
         self._sent_ns[c] = sent_ns
         self._sent_valid[c] = True

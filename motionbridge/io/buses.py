@@ -330,6 +330,16 @@ def is_fast_virtual(bus) -> bool:
     return _FAST_VIRTUAL is not None and type(bus) is _FAST_VIRTUAL
 
 
+def send_fd_frame(bus, arbitration_id: int, data) -> None:
+    """``bus.send(fd_frame(arbitration_id, data))``; on :func:`open_bus`'s in-process bus itself its
+    ``send_fd`` (no sender frame). A wrapper put around that bus (the fault scenarios' ``BusFault``)
+    is another type and gets its own ``send``."""
+    if _FAST_VIRTUAL is not None and type(bus) is _FAST_VIRTUAL:
+        bus.send_fd(arbitration_id, data)
+    else:
+        bus.send(fd_frame(arbitration_id, data))
+
+
 def _fast_virtual_bus_class():
     """:class:`FastVirtualBus`, defined on first use (python-can is imported lazily)."""
     global _FAST_VIRTUAL
@@ -472,4 +482,5 @@ def open_bus(kind: str | None = None, channel: str | None = None, config: BusCon
 
 
 __all__ = ["BusKind", "BUS_KINDS", "BusError", "BusConfig", "check_remote_url", "free_port", "RemoteServer", "fd_frame",
+           "send_fd_frame", "is_fast_virtual",
            "socketcan_setup_command", "LinkTiming", "parse_ip_link_json", "timing_mismatches", "open_bus"]

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
@@ -1000,7 +1000,6 @@ class DropReason(enum.IntEnum):
     TIMEOUTS = 7  # stream timeouts (no valid frame of a supervised id within its timeout)
 
 
-_DROP_FIELDS = ("bad_format", "unknown_id", "bad_crc", "repeated", "stale", "out_of_range", "lost", "timeouts")
 DROP_SIGNALS = ("NH_DropBadFormat", "NH_DropUnknownId", "NH_DropBadCrc", "NH_DropRepeated", "NH_DropStale",
                 "NH_DropOutOfRange", "NH_DropLost", "NH_DropTimeouts")
 
@@ -1039,6 +1038,9 @@ class DropCounts:
 
     def as_dict(self) -> dict[str, int]:
         return {r.name.lower(): c for r, c in zip(DropReason, self.as_list())}
+
+
+_DROP_FIELDS = tuple(f.name for f in fields(DropCounts))  # (from_list fills them in this order)
 
 
 @dataclass(frozen=True)

@@ -61,7 +61,7 @@ import numpy as np
 
 from motionbridge import _jit
 from motionbridge.config import check_range, from_table, require, section
-from motionbridge.io.buses import fd_frame, is_fast_virtual
+from motionbridge.io.buses import send_fd_frame
 from motionbridge.io.messages import (
     _FAST_OK,
     _NO_ISOLATION,
@@ -89,6 +89,8 @@ _MODE_SAFE = ValveMode.SAFE
 _LOST = DropReason.LOST
 _INF = math.inf
 _new = object.__new__
+
+
 def _nothing(timeout: float):
     return None
 
@@ -416,9 +418,6 @@ class PlantNode:
         self.isolated = np.zeros(N_VALVES, dtype=bool)  # latched supply isolations (VC_Isolate)
         self.isolation_log: list[tuple[float, str]] = []
         self._tick_s = p.tick_s
-        # the in-process bus' class (its send_fd: one frame object less a send); a wrapper put around the
-        # bus later (motionbridge.faults) is another type and gets plain sends
-        self._fv_type = type(bus) if is_fast_virtual(bus) else None
         self._setup_fast()
 
     def _setup_fast(self) -> None:
@@ -476,10 +475,6 @@ class PlantNode:
         if s != self.state:
             self.state = s
             self.state_changes += 1
-
-    def _frame(self, fid: int, data):
-        """``can.Message(arbitration_id=fid, data=data, is_fd=True, bitrate_switch=True, is_extended_id=False)``."""
-        return fd_frame(fid, data if type(data) is bytearray else bytearray(data))
 
     def _hb_live(self, t: float) -> bool:
         # = checker.age_s("BridgeHeartbeat", t) <= heartbeat_timeout_s (inf for none yet), by frame id
@@ -729,21 +724,14 @@ class PlantNode:
         else:
             fid = self._sn_fid
         self._sn_counter = (c + 1) & 0xFF
-        bus = self.bus
-        if type(bus) is self._fv_type:  # = bus.send(self._frame(fid, data)), see buses.FastVirtualBus.send_fd
-            bus.send_fd(fid, data)
-        else:
-            bus.send(self._frame(fid, data))  # (a bytearray from the compiled encoder: kept as it is)
+        send_fd_frame(self.bus, fid, data)  # (a bytearray from the compiled encoder: kept as it is)
         self.frames_sent += 1
         if k % self._hb_every == 0:  # = codec.encode(NodeHeartbeat(...)), without the message objects
             c = self._hb_counter
             fid, data = self.codec.encode_node_heartbeat(state, r.supply_low, k & 0xFFFFFFFF,
                                                          [min(x, 0xFFFF) for x in self.checker.drops.as_list()], c)
             self._hb_counter = (c + 1) & 0xFF
-            if type(bus) is self._fv_type:
-                bus.send_fd(fid, data)
-            else:
-                bus.send(self._frame(fid, data))
+            send_fd_frame(self.bus, fid, data)
             self.frames_sent += 1
         # = NodeTick(k, self.t_s, state, np.array(u), r, n, acc_n), without the frozen dataclass' setattr
         nt = _new(NodeTick)
