@@ -31,8 +31,10 @@ FIELDS = ("x", "x_d1", "x_d2", "x_d3")
 
 def _pair(params=PARAMS, engaged=True, guard=True):
     g = L.StrokeGuard(GEOM, params.limits.stroke_margin_m) if guard else None
-    return (MotionCueing(params, GEOM.neutral_pose, g, engaged=engaged, compiled=True),
-            MotionCueing(params, GEOM.neutral_pose, g, engaged=engaged, compiled=False))
+    c = MotionCueing(params, GEOM.neutral_pose, g, engaged=engaged, compiled=True)
+    r = MotionCueing(params, GEOM.neutral_pose, g, engaged=engaged, compiled=False)
+    assert c._k is not None and r._k is None  # the comparison is between the kernel and the readable path
+    return c, r
 
 
 def _aggressive(seed, n, amp, hold):

@@ -48,16 +48,22 @@ def test_valve_stuck_open_is_isolated_and_lands_on_the_other_six(results):
     assert r.limits_ok and r.limit_violations == ()
 
 
-def test_middle_valve_stuck_open_is_isolated_and_lands_without_impact_but_not_yet_within_table1(results):
+def test_middle_valve_stuck_open_is_isolated_and_lands_without_impact(results):
     """The extra scenario (docs/safety.md, known limitation): detected, isolated, landed on the six outer
-    cylinders without impact; what is not yet met is Table 1's heave velocity during the venting. If a
-    change makes it safe, this test fails: move the scenario into SCENARIOS."""
+    cylinders without impact. What is not yet met, Table 1's heave velocity during the venting, is the
+    strict xfail below: a change that makes it safe shows up there (then move the scenario into SCENARIOS)."""
     r = results["valve_stuck_open_middle"]
     assert r.detected_ms is not None and r.detected_ms <= 100.0
     assert r.faults[:2] == ("valve_residual", "valve_isolated")
     assert any("supply isolation of valve(s) [6] requested" in x for x in r.transitions)
     assert r.final_state == "parked" and r.impact_speed_m_s <= IMPACT_SPEED_MAX_MPS
-    assert not r.limits_ok and any(v.startswith("z velocity") for v in r.limit_violations)
+
+
+@pytest.mark.xfail(strict=True, reason="known defect (docs/safety.md): venting the middle cylinder's stuck-open "
+                   "valve exceeds Table 1's heave velocity (0.347 m/s against 0.300 m/s)")
+def test_middle_valve_stuck_open_lands_within_table1(results):
+    r = results["valve_stuck_open_middle"]
+    assert r.limits_ok, r.limit_violations
 
 
 @pytest.mark.parametrize("name", SAFE_NOW)

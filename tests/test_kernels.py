@@ -33,7 +33,9 @@ def test_compiled_references_and_forces_match_numpy(u, a, b, c, d):
     for name in ("length_m", "length_d1", "length_d2", "length_d3", "stroke_m"):
         np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=1e-12, atol=1e-12)
     np.testing.assert_array_equal(fast.within_strokes, ref.within_strokes)
+    before = TICK.reference_decisions
     ff, fr = TICK.forces(xm, x, v1, v2, v3), force_reference(GEOM, xm, x, v1, v2, v3)
+    assert TICK.reference_decisions == before  # the kernel decided, not the reference it is compared with
     scale = np.max(np.abs(fr.force_n))
     np.testing.assert_allclose(ff.distribution.force_n, fr.distribution.force_n, rtol=1e-12, atol=1e-12 * scale)
     # the rate is a difference quotient: rounding of the forces (~1e-16 of them) over 2 h = 2 ms
@@ -88,7 +90,9 @@ def test_compiled_forward_kinematics_matches_numpy(u, d):
     x = N0 + 0.5 * _half * u
     q = inverse_lengths(GEOM, x)
     x0 = x - 1e-3 * d * TABLE1.vel
+    before = TICK.reference_decisions
     fast, ref = TICK.forward_kinematics(q, x0), forward_kinematics(GEOM, q, x0)
+    assert TICK.reference_decisions == before  # the kernel's result, not the reference's
     assert fast.ok and ref.ok and fast.iterations == ref.iterations
     np.testing.assert_allclose(fast.pose, ref.pose, atol=1e-12)
     c2 = np.linalg.cond(jacobian(GEOM, fast.pose))
@@ -248,7 +252,7 @@ def test_a_condition_at_the_limit_within_rounding_is_decided_by_the_reference():
     x = GEOM.neutral_pose + np.array([0.02, -0.01, 0.03, 0.02, -0.01, 0.05])
     q = inverse_lengths(GEOM, x)
     c = forward_kinematics(GEOM, q, x).condition_number  # at the solution, from the solution: one check
-    statuses = set()
+    statuses, undecided = set(), 0
     for cond_max in (c * (1 + 1e-12), c * (1 - 1e-12), c * (1 + 1e-3), c * (1 - 1e-3)):
         got = tick.forward_kinematics(q, x, cond_max=cond_max)
         want = forward_kinematics(GEOM, q, x, cond_max=cond_max)
@@ -257,7 +261,9 @@ def test_a_condition_at_the_limit_within_rounding_is_decided_by_the_reference():
         res = K.forward_kinematics(tick._base7, tick._top7, q, x, 1e-9, 12, cond_max, float(np.radians(80.0)),
                                    tick._lim, np.empty(6), tick._wk, tick._piv)
         statuses.add((round(cond_max / c - 1, 6), int(res[0])))
+        undecided += int(res[0]) == 7
     assert statuses == {(0.0, 7), (0.001, 0), (-0.001, 1)}
+    assert undecided == 2 and tick.reference_decisions == undecided  # exactly the undecided calls went there
 
 
 def test_condition_guard_rejects_singular_and_non_finite_matrices():
@@ -343,6 +349,7 @@ def test_fused_servo_tick_matches_the_numpy_references_tick_by_tick():
         _assert_same(out, ref)
         np.testing.assert_array_equal(fused.pose_meas, out.pose_meas)
     assert fused.fk_failures == 0
+    assert fused.reference_ticks == 0 and fused.tick.reference_decisions == 0  # every tick on the kernel
 
 
 def test_fused_and_readable_servo_paths_agree_along_a_run():
@@ -350,6 +357,7 @@ def test_fused_and_readable_servo_paths_agree_along_a_run():
     for k, inputs in enumerate(_sensor_walk(200, 5)):
         _assert_same(a.step(*inputs), b.step_reference(*inputs), rtol=1e-9)
         np.testing.assert_allclose(a.pose_meas, b.pose_meas, atol=1e-13)
+    assert a.reference_ticks == 0 and a.tick.reference_decisions == 0  # a ran the kernel, b the readable path
 
 
 def test_fused_servo_keeps_the_last_pose_when_forward_kinematics_fails():
@@ -364,6 +372,7 @@ def test_fused_servo_keeps_the_last_pose_when_forward_kinematics_fails():
     ref = _numpy_step(twin, bad, p1, p2, x, v1, v2, v3)
     out = servo.step(bad, p1, p2, x, v1, v2, v3)
     assert not out.fk_ok and out.fk_iterations == 0 and servo.fk_failures == 1
+    assert servo.reference_ticks == 0  # the kernel reported the failure itself
     np.testing.assert_array_equal(servo.pose_meas, before)
     _assert_same(out, ref)
 
@@ -413,6 +422,7 @@ def test_fused_servo_falls_back_to_the_guarded_path_on_an_ill_conditioned_q():
     ref = _numpy_step(twin, stroke, p1, p2, x, v1, v2, v3)
     out = servo.step(stroke, p1, p2, x, v1, v2, v3)
     assert out.forces.distribution.source == ref.forces.distribution.source == "least-squares"
+    assert servo.reference_ticks == 1  # the kernel declined and the readable path ran
     assert not out.forces.distribution.ok
     np.testing.assert_allclose(out.u, ref.u, rtol=1e-9, atol=1e-12)
 
@@ -430,6 +440,7 @@ def test_fused_servo_takes_lists_and_readonly_arrays():
         ob = b.step(*[list(v) for v in inputs])
         np.testing.assert_array_equal(oa.u, ob.u)
     assert len(K.servo_tick.signatures) == 1
+    assert a.reference_ticks == 0  # read-only arrays stay on the kernel (lists take the readable path)
 
 
 def test_servo_tick_packs_its_parameters_and_repacks_for_a_new_tick():

@@ -91,6 +91,9 @@ class PlatformServo:
         self.state: ControllerState = initial_state()
         self.pose_meas = geom.neutral_pose.copy()
         self.fk_failures = 0
+        # ticks that ``step`` handed to the readable path (an input the kernel declines): the tests that
+        # compare the two paths assert which one ran
+        self.reference_ticks = 0
         _, P, M, G = controller._packed()
         self._P, self._M, self._G = P, M, G
         self._wk = np.zeros(K.N_WK_TICK)  # the fused tick's scratch (never handed out)
@@ -117,6 +120,7 @@ class PlatformServo:
         except TypeError:  # lists, integer arrays, odd scalars: the readable path converts (or raises)
             code = K.SERVO_SLOW
         if code != K.SERVO_OK:
+            self.reference_ticks += 1
             return self.step_reference(stroke_m, p1_pa, p2_pa, x, x_d1, x_d2, x_d3)
         u, q, q1, q2, q3, s_d, f, f_d1, f_meas, target, perr, s_hat, v_hat = o7
         pose, pose_out, f_r, theta, scal = o6

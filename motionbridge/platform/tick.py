@@ -65,6 +65,10 @@ class PlatformTick:
         self._sc = sc
         self._wk = np.zeros(K.N_WK)  # kernel scratch (never handed out)
         self._piv = np.zeros(K.N_IWK, dtype=np.int64)
+        # calls decided by the readable numpy path instead of the kernel (an ill-conditioned Q for the
+        # forces, a condition number within rounding of the limit for forward kinematics): the tests that
+        # compare the kernel with the reference assert which one ran
+        self.reference_decisions = 0
 
     def references(self, x, x_d1, x_d2, x_d3) -> CylinderReferences:
         """Eqs 55-57 for all seven cylinders (index 6 = middle)."""
@@ -107,6 +111,7 @@ class PlatformTick:
         xm, x, v1, v2, v3 = (_vec(a, n) for a, n in ((pose_meas, "pose_meas"), (x, "x"), (x_d1, "x_d1"),
                                                      (x_d2, "x_d2"), (x_d3, "x_d3")))
         # rare: an ill-conditioned Q somewhere along the difference; the guarded numpy path decides
+        self.reference_decisions += 1
         return force_reference(self.geom, xm, x, v1, v2, v3, self.h_s, self.cond_max)
 
     def forward_kinematics(self, lengths_m, x0, tol_m: float = 1e-9, max_iter: int = 12,
@@ -123,6 +128,7 @@ class PlatformTick:
                                        _PITCH_MAX, self._lim, out, self._wk, self._piv)
         status = int(res[0])
         if status == 7:  # J_x's condition within rounding of cond_max: decided by the reference (np.linalg.cond)
+            self.reference_decisions += 1
             return kinematics_forward_kinematics(self.geom, lengths_m, x0, tol_m, max_iter, cond_max)
         if status < 4:
             return fk_result(status, int(res[1]), res[2], res[3], out, int(max_iter))
