@@ -91,6 +91,7 @@ import numpy as np
 from motionbridge import _monitor_kernels as MK
 from motionbridge.config import check_range, from_table, section
 from motionbridge.platform.control import ForceRateModel, mass_flow_per_opening
+from motionbridge.platform.kinematics import landed_strokes_m, pose_from_lengths
 
 
 #: a clipped reading above this (absolute) is at the top of the sensor's span: implausible; a clip at the
@@ -112,46 +113,6 @@ def _node_state_enum():
         _NODE_STATE = NodeState
         _NODE_ACTIVE = NodeState.ACTIVE
     return _NODE_STATE
-
-
-def pose_from_lengths(geom, lengths_m, exclude: int, x0, tol_m: float = 1e-9, max_iter: int = 12,
-                      cond_max: float = 1e4):
-    """Forward kinematics from SIX of the SEVEN measured lengths (the six outer cylinders and the middle
-    one, without cylinder ``exclude``): Newton-Raphson as eq 5 on the seven-leg model, the middle leg's
-    row (eq 3 for its joints) standing in for the excluded one. Returns (pose, the seven lengths at that
-    pose) or None (no convergence, near-singular, non-finite). The middle cylinder is nearly vertical
-    under the platform's centre, so it replaces an outer leg well for heave, roll and pitch."""
-    from motionbridge.conventions import R_from_euler, W_base
-
-    q_meas = np.asarray(lengths_m, dtype=float)
-    rows = [k for k in range(7) if k != exclude]
-    top = np.vstack([geom.top_joints_C_m, geom.mid_top_C_m])
-    base = np.vstack([geom.base_joints_B_m, geom.mid_base_B_m])
-    x = np.asarray(x0, dtype=float).copy()
-    if not (np.all(np.isfinite(q_meas)) and np.all(np.isfinite(x))):
-        return None
-    S = np.eye(6)
-    for _ in range(max_iter + 1):
-        R = R_from_euler(x[3:])
-        r = top @ R.T
-        leg = x[:3] + r - base
-        q = np.sqrt(np.einsum("ij,ij->i", leg, leg))
-        err = (q - q_meas)[rows]
-        n = leg / q[:, None]
-        S[3:, 3:] = W_base(x[3:])
-        J = (np.hstack([n, np.cross(r, n)]) @ S)[rows]
-        if float(np.max(np.abs(err))) < tol_m:
-            if np.linalg.cond(J) > cond_max:
-                return None
-            return x, q
-        try:
-            step = np.linalg.solve(J, err)
-        except np.linalg.LinAlgError:
-            return None
-        if not np.all(np.isfinite(step)):
-            return None
-        x = x - step
-    return None
 
 
 def _force_rate_at_supply(model, s_m, v_mps, p1_pa, p2_pa, p_supply_pa: float) -> ForceRateModel:
@@ -459,7 +420,6 @@ class Monitors:
     def prepare(self, bridge) -> None:
         """Work done once, before the loop runs, that a fault must not pay for inside a tick: the landed
         strokes of the node's descent (a root search over the inverse kinematics, ~16 ms)."""
-        from motionbridge.io.plant_node import landed_strokes_m
 
         self._landed_m = landed_strokes_m(bridge.geom, self.node_params.descent_clearance_m)
 

@@ -47,7 +47,7 @@ import numpy as np
 from motionbridge.config import check_range
 from motionbridge.cueing.mca import PoseReference
 from motionbridge.platform.geometry import PlatformGeometry
-from motionbridge.platform.kinematics import cylinder_references
+from motionbridge.platform.kinematics import cylinder_references, park_pose
 from motionbridge.platform.trajectory import Hermite7, plan_stop_then_move
 
 
@@ -129,23 +129,6 @@ def valves_to_isolate(monitors) -> set[int]:
     """The valves a ``valve_residual`` fault asks to isolate: the monitors' ``faulty_valves`` (the
     valves the residual monitor found not following their commands)."""
     return {int(v) for v in monitors.faulty_valves}
-
-
-def park_pose(geom: PlatformGeometry, clearance_m: float) -> np.ndarray:
-    """The neutral pose lowered until the shortest cylinder is ``clearance_m`` above its retracted stop."""
-    z = np.zeros(6)
-
-    def min_stroke(dz: float) -> float:
-        x = geom.neutral_pose + np.array([0, 0, dz, 0, 0, 0])
-        return float(np.min(cylinder_references(geom, x, z, z, z).stroke_m))
-
-    if min_stroke(0.0) < clearance_m:
-        raise ValueError(f"park clearance {clearance_m} m exceeds the neutral pose's shortest stroke")
-    lo, hi = 0.0, 2.0  # dz > 0 lowers the platform (z down)
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if min_stroke(mid) > clearance_m else (lo, mid)
-    return geom.neutral_pose + np.array([0, 0, lo, 0, 0, 0])
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,8 @@ from motionbridge.io.messages import (
     isolation_mask,
     load_database,
 )
-from motionbridge.io.plant_node import LocalDescent, NodeParams, PlantNode, landed_strokes_m
+from motionbridge.io.plant_node import LocalDescent, NodeParams, PlantNode
+from motionbridge.platform.kinematics import landed_strokes_m
 from motionbridge.platform.geometry import servoflight
 from motionbridge.platform.plant import Plant
 from motionbridge.supervisor import State, Supervisor

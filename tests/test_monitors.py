@@ -199,7 +199,7 @@ def test_pose_from_six_of_seven_lengths_matches_the_inverse_kinematics():
     from hypothesis import given, settings
     from hypothesis import strategies as st
 
-    from motionbridge.monitors import pose_from_lengths
+    from motionbridge.platform.kinematics import pose_from_lengths
     from motionbridge.platform.kinematics import cylinder_references
 
     geom = servoflight()
@@ -282,7 +282,7 @@ def test_the_node_descent_bound_follows_the_last_strokes():
     try:
         m = b.monitors
         assert m.node_descent_bound_s(b) == m.params.open_loop_max_s  # nothing seen yet
-        from motionbridge.io.plant_node import landed_strokes_m
+        from motionbridge.platform.kinematics import landed_strokes_m
 
         target = landed_strokes_m(b.geom, m.node_params.descent_clearance_m)
         m._last_strokes = target + 0.3
@@ -374,7 +374,8 @@ def test_the_open_loop_time_bound_can_only_be_shortened():
 
 
 def test_the_node_descent_path_starts_from_the_measured_motion_and_ends_landed():
-    from motionbridge.io.plant_node import LocalDescent, NodeParams, landed_strokes_m
+    from motionbridge.io.plant_node import LocalDescent, NodeParams
+    from motionbridge.platform.kinematics import landed_strokes_m
 
     geom = servoflight()
     p = NodeParams()

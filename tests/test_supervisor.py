@@ -7,7 +7,8 @@ from hypothesis import given, settings, strategies as st
 from motionbridge.platform.geometry import servoflight
 from motionbridge.platform.kinematics import cylinder_references
 from motionbridge.platform.trajectory import Hermite7
-from motionbridge.supervisor import ALLOWED, State, Supervisor, SupervisorParams, park_pose
+from motionbridge.platform.kinematics import park_pose
+from motionbridge.supervisor import ALLOWED, State, Supervisor, SupervisorParams
 
 GEOM = servoflight()
 DT = 1e-3

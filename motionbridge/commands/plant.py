@@ -60,7 +60,8 @@ def run(args) -> int:
         raise UserError(str(exc)) from None
     try:
         from motionbridge.config import from_table, section
-        from motionbridge.supervisor import SupervisorParams, park_pose
+        from motionbridge.platform.kinematics import park_pose
+        from motionbridge.supervisor import SupervisorParams
 
         sup = from_table(SupervisorParams, section(cfg, "supervisor"), "supervisor")
         # a platform powers up resting in its park position

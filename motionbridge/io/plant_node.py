@@ -78,6 +78,7 @@ from motionbridge.io.messages import (
     ValveMode,
 )
 from motionbridge.pacing import wait_until
+from motionbridge.platform.kinematics import landed_strokes_m, pose_from_lengths
 
 
 # the states and the valve mode as module constants (no class attribute lookups in the per-tick path)
@@ -155,16 +156,6 @@ class NodeParams:
         return from_table(cls, section(cfg, "can.node"), "can.node")
 
 
-def landed_strokes_m(geometry, clearance_m: float = 0.0) -> np.ndarray:
-    """The seven strokes of the neutral pose lowered until its shortest cylinder is ``clearance_m`` above
-    its retracted stop (0: touching it): where the node's local descent ends."""
-    from motionbridge.platform.kinematics import cylinder_references
-    from motionbridge.supervisor import park_pose
-
-    z = np.zeros(6)
-    return np.asarray(cylinder_references(geometry, park_pose(geometry, clearance_m), z, z, z).stroke_m, dtype=float)
-
-
 class LocalDescent:
     """The valve node's own descent on its own sensors (issue 8, docs/safety.md), for when the bridge
     has no feedback at all (its command stream is lost): pure logic, no I/O.
@@ -198,7 +189,7 @@ class LocalDescent:
     and the passive cylinder, pushed by gravity and the other legs' held forces, runs from stop to
     stop: measured). The gains then act through the coupling matrix K6 = J6^-T (J7^T J7) J6^-1 at the
     hand-over pose (J rows: stroke rates per twist, :func:`~motionbridge.platform.plant.leg_kinematics`;
-    the pose from the six trusted lengths, :func:`~motionbridge.monitors.pose_from_lengths`):
+    the pose from the six trusted lengths, :func:`~motionbridge.platform.kinematics.pose_from_lengths`):
     F_des = F_hold + K6 (Kp e + Kd e' + Ki int e), the pose stiffness and damping the seven legs give
     with the per-leg gains (so the same modes, the same tuning), and F_hold = the six legs' static forces
     holding the platform's weight at that pose (J6^T F_hold = -gravity wrench), not the forces at the
@@ -273,7 +264,6 @@ class LocalDescent:
                 "local descent: excluding a cylinder needs the geometry and the pistons' masses")
         require(len(ex) == 1, f"local descent: six legs must define the pose, {len(ex)} excluded")
         from motionbridge.conventions import G0_MPS2, R_from_euler
-        from motionbridge.monitors import pose_from_lengths
         from motionbridge.platform.plant import leg_kinematics
 
         g = self.geometry

@@ -305,3 +305,66 @@ def forward_kinematics(
             return ForwardKinematicsResult(False, None, k + 1, res, cond, "iteration diverged")
     return ForwardKinematicsResult(False, None, max_iter, res, cond,
                                    f"no convergence in {max_iter} iterations (residual {res:.3g} m)")
+
+
+# ---------------------------------------------------------------- poses from a subset of lengths, park poses
+def pose_from_lengths(geom, lengths_m, exclude: int, x0, tol_m: float = 1e-9, max_iter: int = 12,
+                      cond_max: float = 1e4):
+    """Forward kinematics from SIX of the SEVEN measured lengths (the six outer cylinders and the middle
+    one, without cylinder ``exclude``): Newton-Raphson as eq 5 on the seven-leg model, the middle leg's
+    row (eq 3 for its joints) standing in for the excluded one. Returns (pose, the seven lengths at that
+    pose) or None (no convergence, near-singular, non-finite). The middle cylinder is nearly vertical
+    under the platform's centre, so it replaces an outer leg well for heave, roll and pitch."""
+    q_meas = np.asarray(lengths_m, dtype=float)
+    rows = [k for k in range(7) if k != exclude]
+    top = np.vstack([geom.top_joints_C_m, geom.mid_top_C_m])
+    base = np.vstack([geom.base_joints_B_m, geom.mid_base_B_m])
+    x = np.asarray(x0, dtype=float).copy()
+    if not (np.all(np.isfinite(q_meas)) and np.all(np.isfinite(x))):
+        return None
+    S = np.eye(6)
+    for _ in range(max_iter + 1):
+        R = R_from_euler(x[3:])
+        r = top @ R.T
+        leg = x[:3] + r - base
+        q = np.sqrt(np.einsum("ij,ij->i", leg, leg))
+        err = (q - q_meas)[rows]
+        n = leg / q[:, None]
+        S[3:, 3:] = W_base(x[3:])
+        J = (np.hstack([n, np.cross(r, n)]) @ S)[rows]
+        if float(np.max(np.abs(err))) < tol_m:
+            if np.linalg.cond(J) > cond_max:
+                return None
+            return x, q
+        try:
+            step = np.linalg.solve(J, err)
+        except np.linalg.LinAlgError:
+            return None
+        if not np.all(np.isfinite(step)):
+            return None
+        x = x - step
+    return None
+
+
+def park_pose(geom: PlatformGeometry, clearance_m: float) -> np.ndarray:
+    """The neutral pose lowered until the shortest cylinder is ``clearance_m`` above its retracted stop."""
+    z = np.zeros(6)
+
+    def min_stroke(dz: float) -> float:
+        x = geom.neutral_pose + np.array([0, 0, dz, 0, 0, 0])
+        return float(np.min(cylinder_references(geom, x, z, z, z).stroke_m))
+
+    if min_stroke(0.0) < clearance_m:
+        raise ValueError(f"park clearance {clearance_m} m exceeds the neutral pose's shortest stroke")
+    lo, hi = 0.0, 2.0  # dz > 0 lowers the platform (z down)
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if min_stroke(mid) > clearance_m else (lo, mid)
+    return geom.neutral_pose + np.array([0, 0, lo, 0, 0, 0])
+
+
+def landed_strokes_m(geometry, clearance_m: float = 0.0) -> np.ndarray:
+    """The seven strokes of the neutral pose lowered until its shortest cylinder is ``clearance_m`` above
+    its retracted stop (0: touching it): where the node's local descent ends."""
+    z = np.zeros(6)
+    return np.asarray(cylinder_references(geometry, park_pose(geometry, clearance_m), z, z, z).stroke_m, dtype=float)
