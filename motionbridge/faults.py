@@ -116,14 +116,12 @@ class PlantFault:
         return self._plant.reset(*a, **kw)
 
     def step(self, u_cmd, dt_s):
-        from motionbridge.platform import _plant_kernel as K
-
         u = np.array(u_cmd, dtype=float)
         if self.valve_stuck is not None:
             u[self.valve_stuck[0]] = self.valve_stuck[1]
         if self.supply_target_pa is not None:
-            x = self._plant._x
-            x[K.IX_PRES] = max(self.supply_target_pa, x[K.IX_PRES] - self.supply_rate_pa_s * dt_s)
+            p = self._plant.reservoir_pressure_pa
+            self._plant.set_reservoir_pressure(max(self.supply_target_pa, p - self.supply_rate_pa_s * dt_s))
         r = self._plant.step(u, dt_s)
         changes = {}
         if self.stuck_encoder is not None:

@@ -784,6 +784,18 @@ class Plant:
         self._iso_pending = bool(np.any(self._iso_target != want))
 
     # ------------------------------------------------------------------ stepping
+    @property
+    def reservoir_pressure_pa(self) -> float:
+        """The supply reservoir's pressure (absolute)."""
+        return float(self._x[K.IX_PRES])
+
+    def set_reservoir_pressure(self, p_pa: float) -> None:
+        """Set the supply reservoir's pressure (absolute): how a supply fault (a compressor trip, a leak
+        in the supply line) enters the plant. The next step integrates from it."""
+        if not (math.isfinite(p_pa) and p_pa > 0.0):
+            raise ValueError(f"reservoir pressure must be a positive number of Pa, got {p_pa!r}")
+        self._x[K.IX_PRES] = float(p_pa)
+
     def step(self, u_cmd, dt_s: float) -> SensorReadings:
         """Hold the valve commands ``u_cmd`` (7) for ``dt_s`` (a whole number of substeps); read the sensors."""
         return self.tick_with(_plant_tick, u_cmd, dt_s, ())
