@@ -207,8 +207,8 @@ class LatencyProbe:
         tr[3].append(math.degrees(pitch_meas))
         if self._t_fm is None and t >= self._t_in:
             if self._style == "pilot":
-                if abs(float(b.motion.omega_B_radps[1]) - self._q0) > 1e-9 and b._frame_t >= self._t_in:
-                    self._t_fm = b._frame_t
+                if abs(float(b.motion.omega_B_radps[1]) - self._q0) > 1e-9 and b.frame_t_s >= self._t_in:
+                    self._t_fm = b.frame_t_s
             else:
                 self._t_fm = self._t_in
         dt_base = t - self._t_base_end

@@ -528,6 +528,11 @@ class Bridge:
                 self.node.bus.shutdown()
 
     # ------------------------------------------------------------------ views
+    @property
+    def frame_t_s(self) -> float:
+        """Bridge time of the latest flight-model frame (the frame the cueing's input comes from)."""
+        return self._frame_t
+
     def lateness_p99_us(self) -> float:
         """p99 of the live ticks' lateness over the last ``LATENESS_WINDOW_TICKS`` (5 s), recomputed once
         a second: the status line and every snapshot read it (a percentile over every tick of a long

@@ -131,8 +131,8 @@ class CommandQueue:
 
     def drain(self) -> list[Command]:
         out = []
-        if not self._q.queue:  # every tick, nearly always empty: no lock, no get, no queue.Empty (a command
-            return out  # posted meanwhile is taken at the next tick; get_nowait below takes the lock)
+        if self._q.empty():  # every tick, nearly always empty (a command posted meanwhile is taken next tick)
+            return out
         while True:
             try:
                 out.append(self._q.get_nowait())

@@ -446,14 +446,12 @@ class Supervisor:
         self._ref = ref
         enabled = st not in (State.OFF, State.PRESSURISING)
         target = 1.0 if st is State.ENGAGED else 0.0
-        # = SupervisorOutput(st, copies of ref..., ...), every tick: a PoseReference's rows (read-only,
-        # nobody can change them) are not copied; the frozen dataclass filled directly
+        # a PoseReference's rows are read-only (nobody can change them) and are handed on as they are;
+        # the supervisor's own trajectory rows are copied, since the next tick overwrites them
         if not shared:
             ref = (ref[0].copy(), ref[1].copy(), ref[2].copy(), ref[3].copy())
-        out = object.__new__(SupervisorOutput)
-        out.__dict__.update(state=st, x=ref[0], x_d1=ref[1], x_d2=ref[2], x_d3=ref[3], valves_enabled=enabled,
-                            motion_target=target, use_cueing=use_cueing and cueing_ref is not None)
-        return out
+        return SupervisorOutput(st, ref[0], ref[1], ref[2], ref[3], enabled, target,
+                                use_cueing and cueing_ref is not None)
 
     # ------------------------------------------------------------------ views
     @property
