@@ -21,8 +21,6 @@ on. Arrays must be C- or F-contiguous (as numba's own would copy an 'A' array, w
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 from numba import config, types
 from numba.core.errors import TypingError
@@ -67,102 +65,4 @@ else:
     dot_into = _dot_into
 
 
-# ---------------------------------------------------------------- a disk cache that sees the callees' files
-# numba's cache (``cache=True``) stamps a function's cached code with its own source file only: a kernel
-# that calls kernels of other files keeps its stale copy of them after they change (numba's documented
-# limitation, "Cache invalidation"). ``cache_with(own_file, *dependency_files)`` registers the
-# dependencies of the kernels defined in ``own_file`` and returns the ``cache`` option for them: their
-# locator is numba's usual one (in-tree ``__pycache__``, else the user-wide cache directory), and their
-# stamp is numba's own stamp (a hash of the file) together with the hashes of the dependency files, so
-# any change of either compiles them afresh. If numba's cache internals are not where this expects them
-# (another numba release), the option is ``False``: compiled once per process instead, never stale.
-_DEPENDENCIES: dict[str, tuple[str, ...]] = {}
-
-
-def _dependency_locator_class():
-    from numba.core import caching
-
-    class DependencyStampLocator(caching._CacheLocator):
-        """numba's own locator for the function, its source stamp extended by the dependencies' hashes."""
-
-        def __init__(self, inner, dependencies: tuple[str, ...]) -> None:
-            self._inner = inner
-            self._dependencies = dependencies
-            self._py_file = getattr(inner, "_py_file", None)  # (numba reads it on its "cannot cache" path)
-
-        def ensure_cache_path(self):
-            return self._inner.ensure_cache_path()
-
-        def get_cache_path(self):
-            return self._inner.get_cache_path()
-
-        def get_disambiguator(self):
-            return self._inner.get_disambiguator()
-
-        def get_source_stamp(self):
-            hashes = []
-            for path in self._dependencies:
-                st = os.stat(path)
-                hashes.append(caching._hash_source_file(path, st.st_mtime, st.st_size))
-            return (self._inner.get_source_stamp(), tuple(hashes))
-
-        @classmethod
-        def from_function(cls, py_func, py_file):
-            deps = _DEPENDENCIES.get(os.path.abspath(py_file))
-            if deps is None:
-                return None  # (not one of ours: numba's own locators decide)
-            if not all(os.path.isfile(d) for d in deps):
-                return None  # (a dependency not a file on disk, e.g. in a zip: no stamp to add; numba decides)
-            for other in caching.CacheImpl._locator_classes:
-                if other is not cls:
-                    inner = other.from_function(py_func, py_file)
-                    if inner is not None:
-                        return cls(inner, deps)
-            return None
-
-    return DependencyStampLocator
-
-
-_LOCATOR = None
-
-
-def cache_with(own_file: str, *dependency_files: str) -> bool:
-    """The ``cache`` option for kernels of ``own_file`` that call kernels of ``dependency_files`` (see above)."""
-    global _LOCATOR
-    if getattr(config, "CACHE_LOCATOR_CLASSES", None):
-        return False  # (numba then uses only the locators named there, not ours: no disk cache, never stale)
-    try:
-        from numba.core import caching
-
-        if _LOCATOR is None:
-            _LOCATOR = _dependency_locator_class()
-        classes = caching.CacheImpl._locator_classes
-        caching._hash_source_file  # noqa: B018 (its presence is checked here, used by the locator)
-    except (ImportError, AttributeError):
-        return False
-    if _LOCATOR not in classes:
-        classes.insert(0, _LOCATOR)
-    _DEPENDENCIES[os.path.abspath(own_file)] = tuple(os.path.abspath(f) for f in dependency_files)
-    return True
-
-
-def entry_point(dispatcher, args: tuple):
-    """``(fn, signature)``: the compiled entry point of ``dispatcher`` for the numba types of ``args``
-    (compiled or loaded now if needed), and those types. Calling ``fn`` skips the dispatcher's
-    resolution of the argument types (about 80 ns an argument: 2.4 us for 30, against 0.5-1 us),
-    so it is ONLY for arguments whose numba types are those of ``signature`` by construction (the
-    caller's own buffers, of fixed dtype, dimensions and layout): nothing checks them. If numba has
-    no such entry point (another release), ``(dispatcher, signature)``; under NUMBA_DISABLE_JIT,
-    ``(dispatcher, None)``."""
-    typeof = getattr(dispatcher, "typeof_pyval", None)
-    if typeof is None:  # (NUMBA_DISABLE_JIT: the kernel is its Python function)
-        return dispatcher, None
-    sig = tuple(typeof(a) for a in args)
-    try:
-        dispatcher.compile(sig)
-        return dispatcher.overloads[sig].entry_point, sig
-    except (AttributeError, KeyError, TypeError):
-        return dispatcher, sig
-
-
-__all__ = ["NO_NRT", "dot_into", "cache_with", "entry_point"]
+__all__ = ["NO_NRT", "dot_into"]

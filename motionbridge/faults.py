@@ -1,16 +1,18 @@
 """Fault injection and the fault scenarios of ``motionbridge faults`` (issue 8, docs/safety.md).
 
-Injection wrappers sit where the fault would really be, so the bridge meets each fault through its
-normal inputs (frames on the bus, readings in the Sensors frame, the flight model's output):
+Each fault is injected where it would really be, so the bridge meets it through its normal inputs
+(frames on the bus, readings in the Sensors frame, the flight model's output), and the valve node and
+its plant run exactly the code ``motionbridge run`` runs:
 
-* :class:`BusFault` wraps a python-can bus: drops received frames of one id (a lost Sensors frame,
-  a burst, for good), goes deaf (the node's command stream lost) or bus-off / error-passive
-  (``state`` as python-can reports it; a bus-off controller neither sends nor receives);
-* :class:`PlantFault` wraps the plant behind the valve node: a stuck encoder, a pressure sensor at
-  full scale, a valve spool stuck open, the supply falling (a compressor failure: the reservoir bled
-  down to a set pressure);
-* :func:`flight_model_nan` / :func:`flight_model_raises` make the JSBSim wrapper return NaN or
-  JSBSim raise, through the wrapper's own checks.
+* :class:`NodeFault` is the valve node's fault seam (:class:`~motionbridge.io.plant_node.NodeFaults`,
+  called by every :meth:`PlantNode.tick`): a stuck encoder, a pressure sensor at full scale, a valve
+  spool stuck open, the supply falling (a compressor failure: the reservoir bled down to a set pressure
+  through :meth:`Plant.set_reservoir_pressure`), the node's receiver deaf (its command stream lost);
+* :class:`BusFault` is a python-can bus in front of the bridge's: drops received frames of one id (a
+  lost Sensors frame, a burst, for good) or goes bus-off / error-passive (``state`` as python-can
+  reports it; a bus-off controller neither sends nor receives);
+* :func:`flight_model_nan` / :func:`flight_model_raises` make the flight model's output NaN (its own
+  check catches it) or JSBSim's ``run()`` raise.
 
 :func:`run_scenario` runs one scenario offline (simulated time, seeded, deterministic) through the
 virtual CAN bus: the platform starts at neutral, pressurises, engages (the motion fades in) and flies
@@ -33,8 +35,10 @@ import math
 from dataclasses import dataclass, field
 from typing import Callable
 
+import can
 import numpy as np
 
+from motionbridge.io.plant_node import NodeFaults
 from motionbridge.platform.limits import TABLE1
 
 #: documented bounds on the true motion during a descent (docs/safety.md)
@@ -47,82 +51,102 @@ SCRIPT = "pitch_doublet"
 
 
 # ====================================================================== injection
-class BusFault:
-    """A python-can bus with a fault: ``drop_id``/``drop_count`` drop that many received frames of
-    that id once armed (``math.inf``: for good); ``deaf`` drops every received frame; ``bus_state``
-    "ERROR" (bus-off: sends are lost, nothing is received) or "PASSIVE". Everything else is the bus's."""
+class BusFault(can.BusABC):
+    """A python-can bus (a :class:`can.BusABC`) in front of another, with a fault on its wire or in its
+    controller: ``drop_id``/``drop_count`` drop that many received frames of that id once armed
+    (``math.inf``: for good); ``deaf`` drops every received frame; ``bus_state`` "ERROR" (bus-off:
+    sends are lost, nothing is received) or "PASSIVE", reported by :attr:`state` as python-can does.
+    The side that reads and writes it runs its own code unchanged (python-can's ``recv``/``send``)."""
 
-    def __init__(self, bus):
-        self._bus = bus
+    def __init__(self, bus, **kwargs):
+        super().__init__(channel=getattr(bus, "channel_info", None), **kwargs)
+        self.inner = bus
         self.drop_id: int | None = None
         self.drop_count: float = 0
         self.dropped = 0
         self.deaf = False
         self.bus_state: str | None = None
+        self.channel_info = f"fault injection on {bus.channel_info}"
 
-    def __getattr__(self, name):
-        return getattr(self._bus, name)
+    @property
+    def protocol(self):
+        return self.inner.protocol
 
     @property
     def state(self):
-        import can
-
         if self.bus_state == "ERROR":
             return can.BusState.ERROR
         if self.bus_state == "PASSIVE":
             return can.BusState.PASSIVE
-        return self._bus.state
+        return self.inner.state
 
-    def send(self, msg, timeout=None):
+    def send(self, msg, timeout=None) -> None:
         if self.bus_state == "ERROR":
-            return None  # a bus-off controller transmits nothing
-        return self._bus.send(msg, timeout)
+            return  # a bus-off controller transmits nothing
+        self.inner.send(msg, timeout)
 
-    def recv(self, timeout=None):
+    def _recv_internal(self, timeout):
+        """(python-can's hook for a bus implementation, called by ``BusABC.recv``): the inner bus's next
+        frame that survives the fault."""
         while True:
-            msg = self._bus.recv(timeout)
+            msg = self.inner.recv(timeout)
             if msg is None:
-                return None
+                return None, False
             if self.deaf or self.bus_state == "ERROR":
                 self.dropped += 1
                 continue
             if self.drop_id is not None and msg.arbitration_id == self.drop_id and self.dropped < self.drop_count:
                 self.dropped += 1
                 continue
-            return msg
+            return msg, False
+
+    def shutdown(self) -> None:
+        super().shutdown()
+        self.inner.shutdown()
 
 
-class PlantFault:
-    """The plant behind the valve node with a fault (the node calls ``step``/``reset``; the rest is the plant's).
+class NodeFault(NodeFaults):
+    """Faults at the valve node, through its fault seam (:class:`~motionbridge.io.plant_node.NodeFaults`):
+    the node and its real plant run their own code, the fault acts on what passes through the seam.
 
     ``stuck_encoder``: cylinder index whose encoder reading freezes; ``pressure_full_scale``: (cylinder,
     chamber 1|2) reading the sensor's full scale, clipped; ``valve_stuck``: (cylinder, opening) the spool
     holds whatever is commanded; ``supply_target_pa``/``supply_rate_pa_s``: the reservoir (absolute) bled
-    down to the target at that rate (the compressor failed), the supply line and manifold follow it."""
+    down to the target at that rate (the compressor failed; :meth:`Plant.set_reservoir_pressure`), the
+    supply line and manifold follow it; ``deaf``: the node's receiver gets no frame (its command stream
+    lost). ``plant_params``: the plant's :class:`~motionbridge.platform.plant.PlantParams` (the pressure
+    sensors' full scale)."""
 
-    def __init__(self, plant):
-        self._plant = plant
+    def __init__(self, plant_params):
+        self.full_scale_pa = plant_params.gas.p_ambient_pa + plant_params.sensors.pressure_range_gauge_pa[1]
         self.stuck_encoder: int | None = None
         self._stuck_value: float | None = None
         self.pressure_full_scale: tuple[int, int] | None = None
         self.valve_stuck: tuple[int, float] | None = None
         self.supply_target_pa: float | None = None
         self.supply_rate_pa_s = 8.0e5
+        self.deaf = False
+        self.frames_lost = 0
 
-    def __getattr__(self, name):
-        return getattr(self._plant, name)
+    def on_frame(self, msg):
+        if self.deaf:
+            self.frames_lost += 1
+            return None
+        return msg
 
-    def reset(self, *a, **kw):
-        return self._plant.reset(*a, **kw)
-
-    def step(self, u_cmd, dt_s):
-        u = np.array(u_cmd, dtype=float)
-        if self.valve_stuck is not None:
-            u[self.valve_stuck[0]] = self.valve_stuck[1]
+    def on_tick(self, plant, t_s: float, dt_s: float) -> None:
         if self.supply_target_pa is not None:
-            p = self._plant.reservoir_pressure_pa
-            self._plant.set_reservoir_pressure(max(self.supply_target_pa, p - self.supply_rate_pa_s * dt_s))
-        r = self._plant.step(u, dt_s)
+            p = plant.reservoir_pressure_pa
+            plant.set_reservoir_pressure(max(self.supply_target_pa, p - self.supply_rate_pa_s * dt_s))
+
+    def on_command(self, u):
+        if self.valve_stuck is None:
+            return u
+        u = np.array(u, dtype=float)
+        u[self.valve_stuck[0]] = self.valve_stuck[1]
+        return u
+
+    def on_readings(self, r):
         changes = {}
         if self.stuck_encoder is not None:
             s = r.stroke_m.copy()
@@ -132,10 +156,9 @@ class PlantFault:
             changes["stroke_m"] = s
         if self.pressure_full_scale is not None:
             i, ch = self.pressure_full_scale
-            sn, p0 = self._plant.params.sensors, self._plant.params.gas.p_ambient_pa
             key = "p1_pa" if ch == 1 else "p2_pa"
             p = getattr(r, key).copy()
-            p[i] = p0 + sn.pressure_range_gauge_pa[1]
+            p[i] = self.full_scale_pa
             flags = getattr(r, key[:2] + "_clipped").copy()
             flags[i] = True
             changes[key] = p
@@ -143,15 +166,25 @@ class PlantFault:
         return dataclasses.replace(r, **changes) if changes else r
 
 
-def flight_model_nan(fm) -> None:
-    """From now on the flight model's output has NaN specific force (its own check catches it)."""
-    read = fm._read
+class FlightModelNaN:
+    """The bridge's flight model (its public ``step`` and ``check``) whose output has NaN specific force
+    from now on: each frame is stepped as always, then the model's own check runs on the NaN output
+    (and raises its FlightModelError). Everything else is the model's."""
 
-    def nan_read(command):
-        m = read(command)
-        return dataclasses.replace(m, f_pilot_B_mps2=np.full(3, np.nan))
+    def __init__(self, fm):
+        self.model = fm
 
-    fm._read = nan_read
+    def __getattr__(self, name):
+        return getattr(self.model, name)
+
+    def step(self, command):
+        m = self.model.step(command)
+        return self.model.check(dataclasses.replace(m, f_pilot_B_mps2=np.full(3, np.nan)))
+
+
+def flight_model_nan(b, t_s: float | None = None) -> None:
+    """From now on the bridge's flight model's output has NaN specific force (its own check catches it)."""
+    b.fm = FlightModelNaN(b.fm)
 
 
 class _RaisingFDM:
@@ -171,9 +204,10 @@ class _RaisingFDM:
         raise RuntimeError("injected: JSBSim failed inside run()")
 
 
-def flight_model_raises(fm) -> None:
-    """From now on JSBSim's ``run()`` raises (the wrapper turns it into a FlightModelError)."""
-    fm.fdm = _RaisingFDM(fm.fdm)
+def flight_model_raises(b, t_s: float | None = None) -> None:
+    """From now on JSBSim's ``run()`` (the flight model's public ``fdm``) raises (the wrapper turns it into
+    a FlightModelError)."""
+    b.fm.fdm = _RaisingFDM(b.fm.fdm)
 
 
 # ====================================================================== scenarios
@@ -203,25 +237,15 @@ def _drop_sensors(n):
     return inject
 
 
-def _plant(attr, value):
+def _node(attr, value):
     def inject(b, t):
-        setattr(b.node.plant, attr, value)
+        setattr(b.node.faults, attr, value)
     return inject
 
 
 def _bus_state(state):
     def inject(b, t):
         b.port.bus.bus_state = state
-    return inject
-
-
-def _node_deaf(b, t):
-    b.node.bus.deaf = True
-
-
-def _fm(fn):
-    def inject(b, t):
-        fn(b.fm)
     return inject
 
 
@@ -233,7 +257,7 @@ class _OverrunStorm:
 
     def __call__(self, b):
         if self.t0 <= b.t_s < self.t1:
-            b._overrun(self.late_us)
+            b.report_overrun(self.late_us)
 
 
 def _overrun_storm(b, t):
@@ -252,16 +276,16 @@ SCENARIOS: tuple[Scenario, ...] = (
     Scenario("sensor_frame_lost", _drop_sensors(1), "tolerated (last frame held); operator park", 5.0, tolerated=True),
     Scenario("sensor_burst_20ms", _drop_sensors(20), CLOSED, 12.0),
     Scenario("sensor_stream_lost", _drop_sensors(math.inf), NODE, 12.0),
-    Scenario("encoder_stuck", _plant("stuck_encoder", 0), CLOSED, 40.0),
-    Scenario("pressure_full_scale", _plant("pressure_full_scale", (1, 2)), CLOSED, 5.0),
-    Scenario("valve_stuck_open", _plant("valve_stuck", (2, 1.0)), NODE, 100.0),
-    Scenario("supply_falls_to_4bar", _plant("supply_target_pa", 101325.0 + 4.0e5), CLOSED, 400.0),
-    Scenario("flight_model_nan", _fm(flight_model_nan), CLOSED, 10.0),
-    Scenario("jsbsim_raises", _fm(flight_model_raises), CLOSED, 10.0),
+    Scenario("encoder_stuck", _node("stuck_encoder", 0), CLOSED, 40.0),
+    Scenario("pressure_full_scale", _node("pressure_full_scale", (1, 2)), CLOSED, 5.0),
+    Scenario("valve_stuck_open", _node("valve_stuck", (2, 1.0)), NODE, 100.0),
+    Scenario("supply_falls_to_4bar", _node("supply_target_pa", 101325.0 + 4.0e5), CLOSED, 400.0),
+    Scenario("flight_model_nan", flight_model_nan, CLOSED, 10.0),
+    Scenario("jsbsim_raises", flight_model_raises, CLOSED, 10.0),
     Scenario("can_bus_off", _bus_state("ERROR"), NODE, 2.0),
     Scenario("overrun_storm", _overrun_storm, CLOSED, 520.0),  # one 0.8 s episode: at overrun_episode_max_s
     Scenario("estop_fast_manoeuvre", _estop, "e-stop descent (closed loop); operator reset", 1.0, estop=True),
-    Scenario("node_command_stream_lost", _node_deaf, NODE, 40.0),
+    Scenario("node_command_stream_lost", _node("deaf", True), NODE, 40.0),
 )
 
 #: Beyond the issue's list, run with ``motionbridge faults --extra`` (or ``--only NAME``) and reported
@@ -270,7 +294,7 @@ SCENARIOS: tuple[Scenario, ...] = (
 #: allowance late), isolated and landed on the six outer cylinders with no impact, but the heave velocity
 #: reaches 0.347 m/s against Table 1's 0.300 while the isolated chamber vents.
 EXTRA_SCENARIOS: tuple[Scenario, ...] = (
-    Scenario("valve_stuck_open_middle", _plant("valve_stuck", (6, 1.0)), NODE, 100.0),
+    Scenario("valve_stuck_open_middle", _node("valve_stuck", (6, 1.0)), NODE, 100.0),
 )
 
 
@@ -327,9 +351,9 @@ def _motion_figures(t, vel, fault_i):
 def run_scenario(sc: Scenario, seed: int = 1, engaged_s: float = 1.5, limit_s: float = 16.0,
                  channel: str | None = None) -> ScenarioResult:
     """Run one scenario offline (see the module docstring)."""
-    from motionbridge.commands.run import DelayedScript, resolve_script
     from motionbridge.config import load_config
     from motionbridge.flightmodel.pilot_input import ScriptedInput
+    from motionbridge.flightmodel.scripted import DelayedScript, resolve_script
     from motionbridge.io.messages import NodeState
     from motionbridge.runtime import Bridge
     from motionbridge.snapshot import Command
@@ -338,9 +362,8 @@ def run_scenario(sc: Scenario, seed: int = 1, engaged_s: float = 1.5, limit_s: f
     cfg = load_config()
     b = Bridge(cfg, channel=channel or f"faults-{sc.name}-{seed}", seed=seed)
     try:
-        b.port.bus = BusFault(b.port.bus)
-        b.node.bus = BusFault(b.node.bus)
-        b.node.plant = PlantFault(b.node.plant)
+        b.port.bus = BusFault(b.port.bus)  # (the bridge's CAN controller and wire: python-can's bus API)
+        b.node.faults = NodeFault(b.node.plant.params)  # (the node's seam: its real plant, its own tick)
         _start_at_neutral(b)
         script = DelayedScript(ScriptedInput.from_csv(resolve_script(SCRIPT), b.fm.trim_command), b.fm.trim_command)
         b.pilot = script
@@ -485,9 +508,9 @@ class FlightCheck:
 def fly_engaged(script: str, seed: int = 1, channel: str | None = None, cfg=None) -> FlightCheck:
     """Fly one of the shipped scripts engaged from neutral (offline, through the virtual CAN bus, as
     :func:`run_scenario` before its fault) to its end plus a second; no fault is injected."""
-    from motionbridge.commands.run import DelayedScript, resolve_script
     from motionbridge.config import load_config
     from motionbridge.flightmodel.pilot_input import ScriptedInput
+    from motionbridge.flightmodel.scripted import DelayedScript, resolve_script
     from motionbridge.runtime import Bridge
     from motionbridge.snapshot import Command
     from motionbridge.supervisor import State
@@ -567,6 +590,6 @@ def plot_result(res: ScenarioResult, path) -> None:
     plt.close(fig)
 
 
-__all__ = ["BusFault", "PlantFault", "flight_model_nan", "flight_model_raises", "Scenario", "SCENARIOS",
+__all__ = ["BusFault", "NodeFault", "FlightModelNaN", "flight_model_nan", "flight_model_raises", "Scenario", "SCENARIOS",
            "ScenarioResult", "run_scenario", "run_all", "plot_result", "IMPACT_SPEED_MAX_MPS",
            "DESCENT_ACC_MAX_MPS2", "DESCENT_JERK_MAX_MPS3"]

@@ -497,6 +497,10 @@ class Bridge:
                 self.overruns += int(behind)
                 self._late_k = self.k - 1  # the skipped periods belong to the episode under way
 
+    def report_overrun(self, late_us: float) -> None:
+        """Count a tick that started ``late_us`` late, as the live loop does (the overrun fault scenario)."""
+        self._overrun(late_us)
+
     def _overrun(self, late_us: float) -> None:
         """A tick that started late (``late_us`` after its deadline). Late ticks in a row are ONE
         episode; the fault ("sustained overrun") is more than ``overrun_fault_count`` episodes within

@@ -147,3 +147,35 @@ def test_bus_fault_wrapper_drops_what_it_is_told():
     finally:
         a.shutdown()
         b.shutdown()
+
+
+def test_a_scenario_runs_the_real_plant_through_the_node_tick(monkeypatch):
+    """The fault scenarios run the node and plant code ``motionbridge run`` runs: every bridge tick is one
+    ``PlantNode.tick`` of a node holding the real ``Plant`` (no wrapper in its place), which steps that
+    plant once; the injected fault (a valve stuck open) acts through the node's fault seam."""
+    from motionbridge.faults import NodeFault
+    from motionbridge.io.plant_node import PlantNode
+    from motionbridge.platform.plant import Plant
+
+    ticks, steps = [], []
+    node_tick, plant_step = PlantNode.tick, Plant.step
+
+    def spy_tick(self):
+        ticks.append((type(self.plant), type(self.faults), self.faults.valve_stuck is not None, len(steps)))
+        return node_tick(self)
+
+    def spy_step(self, u, dt_s):
+        steps.append((id(self), float(u[2])))
+        return plant_step(self, u, dt_s)
+
+    monkeypatch.setattr(PlantNode, "tick", spy_tick)
+    monkeypatch.setattr(Plant, "step", spy_step)
+    sc = next(s for s in SCENARIOS if s.name == "valve_stuck_open")
+    r = run_scenario(sc, seed=1, limit_s=0.05, channel="faults-real-plant")
+    n0 = ticks[0][3]  # (the node's warm-up step when it was built)
+    assert len(ticks) == len(r.series["t_s"]) and len(steps) == n0 + len(ticks)
+    assert all(tp is Plant and ft is NodeFault for tp, ft, _, _ in ticks)
+    assert [n for *_, n in ticks] == list(range(n0, n0 + len(ticks)))  # one plant step per node tick
+    assert len({pid for pid, _ in steps}) == 1  # always the same plant
+    armed = [i for i, (_, _, stuck, _) in enumerate(ticks) if stuck]
+    assert armed and all(steps[n0 + i][1] == 1.0 for i in armed)  # the stuck valve reached the real plant

@@ -87,35 +87,3 @@ def test_dot_into_under_the_runtime_leaves_reference_counts_balanced():
     assert out.returncode == 0, out.stderr
     alloc, free, total = out.stdout.split()
     assert int(alloc) >= 500 and int(alloc) == int(free) and float(total) == 20.0
-
-
-def test_cache_with_compiles_afresh_when_a_dependency_changes(tmp_path):
-    """A kernel cached with ``cache_with(own, dep)`` is loaded from the disk cache while nothing changed,
-    and compiled afresh (never its stale copy of the callee) once the dependency's file changes."""
-    (tmp_path / "dep_mod.py").write_text("from numba import njit\n\n@njit(cache=True)\ndef g(x):\n    return x + 1\n")
-    (tmp_path / "main_mod.py").write_text(textwrap.dedent("""
-        from numba import njit
-        import dep_mod
-        from motionbridge._jit import cache_with
-
-        @njit(cache=cache_with(__file__, dep_mod.__file__))
-        def f(x):
-            return dep_mod.g(x)
-
-        print(f(1), sum(f.stats.cache_hits.values()))
-    """))
-    # (no bytecode cache: the edited dependency must be read again even within the same second)
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path)] + sys.path), PYTHONDONTWRITEBYTECODE="1")
-
-    def run():
-        out = subprocess.run([sys.executable, "-c", "import main_mod"], cwd=tmp_path, env=env, capture_output=True,
-                             text=True, timeout=120)
-        assert out.returncode == 0, out.stderr
-        value, hits = out.stdout.split()
-        return int(value), int(hits)
-
-    assert run() == (2, 0)  # compiled, written to the cache
-    assert run() == (2, 1)  # loaded from it
-    (tmp_path / "dep_mod.py").write_text("from numba import njit\n\n@njit(cache=True)\ndef g(x):\n    return x + 2  # edited\n")
-    assert run() == (3, 0)  # the dependency changed: compiled afresh, not the stale g inlined in f's cache
-    assert run() == (3, 1)

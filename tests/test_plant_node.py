@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
 import can
@@ -20,7 +21,7 @@ from motionbridge.io.messages import (
     ValveMode,
     frame_crc,
 )
-from motionbridge.io.plant_node import NodeParams, PlantNode
+from motionbridge.io.plant_node import NodeFaults, NodeParams, PlantNode
 from motionbridge.platform.plant import Plant
 
 _channels = itertools.count()
@@ -295,3 +296,104 @@ def test_plant_command_user_errors(argv, msg, capsys):
     assert main(["plant", "--quiet", *argv]) == 2
     err = capsys.readouterr().err
     assert msg in err and err.count("\n") == 1
+
+
+class _Recorder(NodeFaults):
+    """A fault seam that records what passes through it; ``stuck``: (valve, opening) the valves get;
+    ``stroke0``: what the node's first encoder reports; ``deaf``: the node's receiver gets nothing."""
+
+    def __init__(self, stuck=None, stroke0=None, deaf=False):
+        self.stuck, self.stroke0, self.deaf = stuck, stroke0, deaf
+        self.ticks, self.frames, self.commands, self.plants = [], 0, [], set()
+
+    def on_frame(self, msg):
+        self.frames += 1
+        return None if self.deaf else msg
+
+    def on_tick(self, plant, t_s, dt_s):
+        self.ticks.append((t_s, dt_s))
+        self.plants.add(id(plant))
+
+    def on_command(self, u):
+        self.commands.append(np.array(u))
+        if self.stuck is None:
+            return u
+        v = np.array(u)
+        v[self.stuck[0]] = self.stuck[1]
+        return v
+
+    def on_readings(self, r):
+        if self.stroke0 is None:
+            return r
+        s = r.stroke_m.copy()
+        s[0] = self.stroke0
+        return dataclasses.replace(r, stroke_m=s)
+
+
+def test_the_fault_seam_is_called_every_tick_and_injects_nothing_by_default(plant):
+    """Every tick calls the seam once (on_tick before the step with the node's clock, on_command, on_readings)
+    and each frame read passes on_frame; the default seam changes nothing (same frames as a node without it)."""
+    rec = _Recorder()
+    a, b = Link(plant), None
+    try:
+        a.node.faults = rec
+        out_a = [a.step(np.full(7, 0.05))[1] for _ in range(30)]
+        assert [t for t, _ in rec.ticks] == pytest.approx([k * TICK for k in range(30)])
+        assert all(dt == TICK for _, dt in rec.ticks) and rec.plants == {id(plant)}
+        assert len(rec.commands) == 30 and rec.frames == a.node.frames_read >= 30
+        b = Link(plant)
+        assert isinstance(b.node.faults, NodeFaults)
+        out_b = [b.step(np.full(7, 0.05))[1] for _ in range(30)]
+        assert [x.state for x in out_a] == [x.state for x in out_b]
+        for x, y in zip(out_a, out_b):
+            np.testing.assert_array_equal(x.u_applied, y.u_applied)
+    finally:
+        a.close()
+        if b is not None:
+            b.close()
+
+
+def test_the_fault_seam_changes_what_the_valves_get_and_what_the_sensors_report(plant):
+    """A valve stuck open reaches the plant (its cylinder moves) while the NodeTick keeps the node's
+    command; a stuck encoder reading is what the node keeps and sends; a deaf receiver reads no frame
+    (the node times out on its own watchdog)."""
+    link = Link(plant)
+    try:
+        link.node.faults = _Recorder(stuck=(2, 0.6), stroke0=0.123)
+        s0 = plant.truth().stroke_m.copy()
+        for _ in range(80):
+            _, nt, ss = link.step(np.zeros(7))
+        assert nt.state is NodeState.ACTIVE and not nt.u_applied.any()
+        assert plant.truth().stroke_m[2] - s0[2] > 1e-3  # the stuck valve extended it
+        assert nt.readings.stroke_m[0] == 0.123 and abs(ss.sensors.stroke_m[0] - 0.123) < 1e-5
+        link.node.faults = _Recorder(deaf=True)
+        n_read = link.node.frames_read
+        for _ in range(30):
+            _, nt, _ = link.step(np.zeros(7))
+        assert link.node.frames_read == n_read and link.node.faults.frames >= 30
+        assert nt.state is NodeState.TIMEOUT  # command_timeout_s = 20 ms
+    finally:
+        link.close()
+
+
+def test_the_node_builds_and_ticks_without_the_jit():
+    """Under numba's debugging mode (NUMBA_DISABLE_JIT=1: the kernels run as Python) the node builds and
+    ticks, the same code."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("from motionbridge.config import load_config\n"
+            "from motionbridge.platform.plant import Plant\n"
+            "from motionbridge.io.plant_node import PlantNode\n"
+            "from motionbridge.io.buses import open_bus\n"
+            "b = open_bus('virtual', 'no-jit')\n"
+            "n = PlantNode(Plant.from_config(load_config(), seed=1), b)\n"
+            "for _ in range(3):\n"
+            "    nt = n.tick()\n"
+            "print(nt.tick, nt.state.name)\n"
+            "b.shutdown()\n")
+    out = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, NUMBA_DISABLE_JIT="1"),
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["3", "INIT"]

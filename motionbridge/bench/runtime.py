@@ -65,8 +65,8 @@ _STAGES = (
     ("valve_override", "monitors", "valve_override"),
     ("send", "port", "send_commands"),
     ("node", "node", "tick"),
-    ("node_read_bus", "node", "_read_bus"),  # (the general path's, and a heartbeat before a fused command)
-    ("plant", "plant", "tick_with"),  # (Plant.step's body: the general path's plant step and the fused tick)
+    ("node_read_bus", "node", "_read_bus"),
+    ("plant", "plant", "step"),
     ("snapshot", "bridge", "snapshot"),
 )
 

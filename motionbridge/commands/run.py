@@ -14,34 +14,15 @@ import signal
 import sys
 import threading
 import time
-from pathlib import Path
 
 from motionbridge.config import load_config
 from motionbridge.errors import UserError
 from motionbridge.flightmodel.pilot_input import PilotCommand, PilotInput, ScriptedInput
+from motionbridge.flightmodel.scripted import DelayedScript, resolve_script  # noqa: F401 (also for tests)
 from motionbridge.snapshot import Command
 from motionbridge.supervisor import State
 
 PARK_TIMEOUT_S = 60.0
-
-
-class DelayedScript(PilotInput):
-    """A scripted manoeuvre whose time 0 is set later (when motion is engaged); before that, and
-    after it ends, the trimmed controls."""
-
-    def __init__(self, script: ScriptedInput, hold: PilotCommand):
-        self.script = script
-        self.hold = hold
-        self.t0: float | None = None
-
-    def start(self, t_s: float) -> None:
-        if self.t0 is None:
-            self.t0 = t_s
-
-    def read(self, t_s: float) -> PilotCommand:
-        if self.t0 is None or t_s < self.t0:
-            return self.hold.restamped()
-        return self.script.read(t_s - self.t0)
 
 
 class PilotSelector(PilotInput):
@@ -83,18 +64,6 @@ def register(sub) -> None:
     p.add_argument("--offline", action="store_true", help="run as fast as possible in simulated time (no pacing)")
     p.add_argument("--seed", type=int, default=1, help="seed of the simulated plant's sensor noise")
     p.set_defaults(func=run)
-
-
-def resolve_script(name: str) -> Path:
-    p = Path(name)
-    if p.is_file():
-        return p
-    from importlib import resources
-
-    shipped = resources.files("motionbridge") / "scripts" / (name if name.endswith(".csv") else name + ".csv")
-    if shipped.is_file():
-        return Path(str(shipped))
-    raise UserError(f"script {name!r}: no such file and no shipped script of that name")
 
 
 def _check_host(host: str, token: str | None) -> None:

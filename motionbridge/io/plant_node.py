@@ -59,23 +59,19 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from motionbridge import _jit
 from motionbridge.config import check_range, from_table, require, section
 from motionbridge.io.buses import send_fd_frame
 from motionbridge.io.messages import (
-    _FAST_OK,
-    _NO_ISOLATION,
-    _NODE_STATE_INT,
     N_VALVES,
     BridgeHeartbeat,
     Codec,
     DropCounts,
-    DropReason,
     EStop,
     FrameChecker,
     NodeState,
     ValveCommand,
     ValveMode,
+    isolation_bits,
 )
 from motionbridge.pacing import wait_until
 from motionbridge.platform.kinematics import landed_strokes_m, pose_from_lengths
@@ -87,17 +83,39 @@ _INIT, _SAFE, _ACTIVE, _TIMEOUT, _ESTOP = (NodeState.INIT, NodeState.SAFE, NodeS
 _RESUMABLE = (_INIT, _SAFE, _TIMEOUT)  # the states an enable stream takes to ACTIVE
 _UNSUPERVISED = (_ESTOP, _INIT)  # the states the stream timeouts do not touch
 _MODE_SAFE = ValveMode.SAFE
-_LOST = DropReason.LOST
 _INF = math.inf
-_new = object.__new__
+_NO_ISOLATION = isolation_bits(0)  # (a ValveCommand without isolation bits usually holds this very array)
 
 
-def _nothing(timeout: float):
-    return None
+class NodeFaults:
+    """The valve node's fault-injection seam: :meth:`PlantNode.tick` calls these hooks on every tick,
+    so an injected fault runs exactly the node's and the plant's own code (the fault scenarios,
+    :mod:`motionbridge.faults`). This base class injects nothing.
+
+    * ``on_frame(msg)``: each frame read from the bus, before the frame checker: the frame, or None
+      (lost on the way: the node never sees it);
+    * ``on_tick(plant, t_s, dt_s)``: before the plant's step; may act on the plant through its public
+      API (e.g. ``plant.set_reservoir_pressure``);
+    * ``on_command(u)``: the valve commands the node applies -> those the valves follow (the NodeTick
+      keeps the node's own);
+    * ``on_readings(r)``: the plant's readings -> those the node's sensors report (kept by the node,
+      sent in the Sensors frame, used by its own descent).
+    """
+
+    def on_frame(self, msg):
+        return msg
+
+    def on_tick(self, plant, t_s: float, dt_s: float) -> None:
+        pass
+
+    def on_command(self, u):
+        return u
+
+    def on_readings(self, r):
+        return r
 
 
-_Plant = None  # motionbridge.platform.plant.Plant, imported with the node (the fused tick runs on it only)
-_node_tick_fast = None  # motionbridge.io._node_kernel.node_tick_fast, compiled with the first node
+NO_FAULTS = NodeFaults()
 
 
 @dataclass(frozen=True)
@@ -320,10 +338,11 @@ class LocalDescent:
         return u
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False, slots=True)
 class NodeTick:
     """What one :meth:`PlantNode.tick` did: its tick number and time, the state after it, the valve
-    commands applied to the plant, the plant's readings (as sent), frames read and accepted."""
+    commands the node applied, the readings (as sent), frames read and accepted. (A record made every
+    tick, read by the caller: not frozen, so that making it costs no ``object.__setattr__`` per field.)"""
 
     tick: int
     t_s: float
@@ -361,14 +380,15 @@ class PlantNode:
 
     ``plant``: a :class:`~motionbridge.platform.plant.Plant` (reset here, at ``pose`` if given, after one
     warm-up step that compiles its kernels);
-    ``bus``: a python-can bus (:func:`motionbridge.io.buses.open_bus`).
+    ``bus``: a python-can bus (:func:`motionbridge.io.buses.open_bus`);
+    ``faults``: the fault-injection seam (:class:`NodeFaults`; default: none injected), called every
+    tick; the attribute ``faults`` may be replaced between ticks.
     """
 
-    def __init__(self, plant, bus, params: NodeParams | None = None, codec: Codec | None = None, pose=None):
-        import can
-
-        self._can = can
+    def __init__(self, plant, bus, params: NodeParams | None = None, codec: Codec | None = None, pose=None,
+                 faults: NodeFaults | None = None):
         self.plant = plant
+        self.faults = NO_FAULTS if faults is None else faults
         self.bus = bus
         self.params = params or NodeParams()
         self.codec = codec or Codec()
@@ -408,48 +428,6 @@ class PlantNode:
         self.isolated = np.zeros(N_VALVES, dtype=bool)  # latched supply isolations (VC_Isolate)
         self.isolation_log: list[tuple[float, str]] = []
         self._tick_s = p.tick_s
-        self._setup_fast()
-
-    def _setup_fast(self) -> None:
-        """The fused tick's constants (:mod:`motionbridge.io._node_kernel`), and its compilation now (a
-        declined call: a frame of the wrong length changes nothing), not at the first deadline."""
-        global _Plant, _node_tick_fast
-        from motionbridge.platform.plant import Plant
-
-        if _node_tick_fast is None:
-            from motionbridge.io._node_kernel import node_tick_fast
-
-            _Plant, _node_tick_fast = Plant, node_tick_fast
-        codec, checker = self.codec, self.checker
-        slot = checker._slot_of.get(self._fid_vc)
-        # (FrameChecker.check's compiled path: the codec's fast tables and a CAN FD layout; else its general path)
-        self._fast = bool(codec._fast) and slot is not None and bool(slot[3])
-        if not self._fast:
-            return
-        self._vc_slot = slot[0]
-        self._mode_enable = int(ValveMode.ENABLE)
-        self._active_code = _NODE_STATE_INT[_ACTIVE]
-        self._sn_fid, self._sn_len, self._sn_tab = codec._sn_fid, codec._sn_len, codec._sn_tab
-        self._u_fast = np.zeros(N_VALVES)  # the fused tick's command (the frame's, copied from the pool row)
-        self._fast_out = np.zeros(4, dtype=np.int64)
-        # the kernel's entry point per payload type (bytearray, bytes), taken from a declined call's
-        # arguments: every other argument is the plant's, the checker's or the node's own buffer, whose
-        # dtype, dimensions and layout are fixed where it is made, so the types stay those of this call
-        # (tests/test_node_fast.py checks each call's); _tick_fast tests the payload's type itself
-        self._fast_entry: dict[type, Any] = {}
-        self._fast_sig: dict[type, tuple] = {}
-        if type(self.plant) is _Plant:
-            for data in (bytearray(1), bytes(1)):
-                seen = []
-
-                def declined(*args, _seen=seen):
-                    _seen.append(args)
-                    return _node_tick_fast(*args)
-
-                r = self.plant.tick_with(declined, self._u_fast, self._tick_s, self._fast_args(data, 0, 0))
-                if r is not None:
-                    raise RuntimeError("the valve node's fused tick accepted a 1-byte frame")
-                self._fast_entry[type(data)], self._fast_sig[type(data)] = _jit.entry_point(_node_tick_fast, seen[0])
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -547,70 +525,41 @@ class PlantNode:
         elif isinstance(m, BridgeHeartbeat):
             pass  # its arrival time is what counts (FrameChecker keeps it)
 
-    def _read_bus(self, t: float, first: tuple = (), more: bool = True) -> tuple[int, int]:
-        """Check and handle every frame waiting (``first``: those already taken from the bus, first;
-        ``more`` False: only those)."""
+    def _read_bus(self, t: float) -> tuple[int, int]:
+        """Check and handle every frame waiting (each first through the fault seam's ``on_frame``);
+        returns (frames read, frames accepted)."""
         n = acc_n = 0
-        recv = self.bus.recv if more else _nothing
-        msg = first[0] if first else recv(0.0)
-        if msg is None:  # (most ticks of a quiet bus; one frame or two otherwise)
-            return 0, 0
+        recv = self.bus.recv
+        on_frame = self.faults.on_frame
         check = self.checker.check  # (frame_id, data, t_s, is_fd, is_extended, is_remote, is_error)
         handle = self._handle
-        while msg is not None:
+        while (msg := recv(0.0)) is not None:  # (most ticks: one frame or two; none on a quiet bus)
+            msg = on_frame(msg)
+            if msg is None:  # lost before the node's controller saw it (an injected fault)
+                continue
             n += 1
             acc = check(msg.arbitration_id, msg.data, t, msg.is_fd, msg.is_extended_id, msg.is_remote_frame,
                         msg.is_error_frame)
             if acc is not None:
                 acc_n += 1
                 handle(acc, t)
-            msg = first[n] if n < len(first) else recv(0.0)
         self.frames_read += n
         return n, acc_n
 
     # ------------------------------------------------------------------ one tick
     def tick(self) -> NodeTick:
-        """Read the bus, update the state, step the plant one tick, send Sensors (and the heartbeat).
-
-        An ACTIVE node whose only frame this tick is a ValveCommand (or a BridgeHeartbeat and then one
-        more frame: the heartbeat is checked and handled first, as the general path does) tries the
-        fused tick first on that frame (:meth:`_tick_fast`); whatever it declines, and every other tick,
-        takes the general path (:meth:`_tick_general`), with the frames already read."""
-        t = self.tick_count * self._tick_s  # = self.t_s
-        if self.state is _ACTIVE and self._fast and type(self.plant) is _Plant:
-            recv = self.bus.recv
-            msg = recv(0.0)
-            if msg is None:  # (the bus is empty: not polled again)
-                return self._tick_general(t, (), more=False)
-            second = recv(0.0)
-            n0 = a0 = 0
-            if second is not None:
-                if msg.arbitration_id != self._fid_hb:
-                    return self._tick_general(t, (msg, second))
-                third = recv(0.0)
-                if third is not None:
-                    return self._tick_general(t, (msg, second, third))
-                # the bridge's heartbeat, then (every heartbeat period) its command: the heartbeat checked
-                # and handled first, as the general path does, then the command as the only frame
-                n0, a0 = self._read_bus(t, (msg,), more=False)
-                msg = second
-            nt = self._tick_fast(msg, t, n0, a0)
-            return nt if nt is not None else self._tick_general(t, (msg,), n0, a0, more=False)
-        return self._tick_general(t, ())
-
-    def _tick_general(self, t: float, first: tuple, n0: int = 0, a0: int = 0, more: bool = True) -> NodeTick:
-        """The tick, every case: ``first`` the frames already taken from the bus (handled first, in order);
-        ``n0``/``a0``: frames this tick already checked (read, accepted) before them; ``more`` False: the
-        bus was already polled empty after ``first`` (not polled again, as the reading loop stops there)."""
+        """Read the bus, update the state, step the plant one tick with the valve commands the state
+        calls for, send Sensors (and the heartbeat). The fault seam (:class:`NodeFaults`) is called on
+        every tick: ``on_tick`` before the plant's step, ``on_command`` on the commands the valves get,
+        ``on_readings`` on the readings the node's sensors report."""
         p = self.params
-        tick_s = p.tick_s
-        n, acc_n = self._read_bus(t, first, more)
-        n += n0
-        acc_n += a0
+        tick_s = self._tick_s
+        t = self.tick_count * tick_s  # = self.t_s
+        n, acc_n = self._read_bus(t)
         checker = self.checker
         timed_out = checker.poll_timeouts(t)
         if self.state not in _UNSUPERVISED:
-            last = checker.last_times[self._fid_vc]  # = checker.age_s("ValveCommand", t)
+            last = checker.last_times[self._fid_vc]  # = checker.age_s("ValveCommand", t), by frame id
             cmd_age = _INF if last is None else t - last
             if timed_out or cmd_age > p.command_timeout_s or not self._hb_live(t):
                 if self.state != _TIMEOUT:
@@ -624,8 +573,8 @@ class PlantNode:
                 self._timeout_since = t
             if t - self._timeout_since >= p.timeout_hold_s - 1e-12:
                 # the watchdog's substitute behaviour: the node's own descent on its own encoders
-                s_now = np.asarray(self.readings.stroke_m, dtype=float)
                 rd = self.readings
+                s_now = np.asarray(rd.stroke_m, dtype=float)
                 v_now = self._stroke_rate()
                 if int(self.isolated.sum()) > 1:
                     # two or more cylinders passive: the others no longer define the pose, no descent
@@ -639,65 +588,13 @@ class PlantNode:
             self._timeout_since = None
             if self.descent.active:
                 self.descent.stop()
-        r = self.plant.step(u, tick_s)
-        return self._finish(r, u, state, active, n, acc_n, None)
+        faults = self.faults
+        faults.on_tick(self.plant, t, tick_s)
+        r = faults.on_readings(self.plant.step(faults.on_command(u), tick_s))
+        return self._finish(r, u, state, active, n, acc_n)
 
-    def _fast_args(self, data, c: int, k: int) -> tuple:
-        """node_tick_fast's arguments after plant_tick's (see motionbridge.io._node_kernel)."""
-        return (data, self._vc_slot, self.checker._mem, self._fast_out, self._mode_enable, self._safe_no,
-                self.isolated, c, self._active_code, k, self._sn_tab, bytearray(self._sn_len))
-
-    def _tick_fast(self, msg, t: float, n0: int = 0, a0: int = 0) -> NodeTick | None:
-        """The ACTIVE node's tick when its only frame left is ``msg`` (``n0``/``a0``: the frames this tick
-        already read and accepted before it): if it is a valid plain ENABLE command (and nothing times
-        out now), check, plant step and Sensors encode in one compiled call, with the same effects as
-        the general path; None (nothing changed) for anything else."""
-        if (msg.arbitration_id != self._fid_vc or msg.is_fd is not True or msg.is_extended_id
-                or msg.is_remote_frame or msg.is_error_frame or self.descent.active):
-            return None  # (FrameChecker.check's format tests, in Python before its kernel)
-        data = msg.data
-        if type(data) is not bytearray and type(data) is not bytes:
-            return None
-        # the general path's timeouts at t, given that this frame is accepted (the command's age is 0 then):
-        # none unless the bridge's heartbeat is overdue
-        last = self.checker.last_times[self._fid_hb]
-        if last is None or t - last > self.params.heartbeat_timeout_s:
-            return None
-        k = self.tick_count + 1
-        c = self._sn_counter
-        oi = self._fast_out
-        oi[0] = -1  # (the kernel writes the frame's counter once it has accepted it)
-        args = self._fast_args(data, c, k)
-        kernel = self._fast_entry.get(type(data), _node_tick_fast)
-        try:
-            r = self.plant.tick_with(kernel, self._u_fast, self._tick_s, args)
-        except Exception:
-            if oi[0] >= 0:  # accepted, then the plant failed: the frame's effects stand, as in the general path
-                self._fast_accept(t, int(oi[0]), int(oi[1]), int(oi[2]))
-            raise
-        if r is None:
-            return None
-        c_vc, lost, row, enc = oi.tolist()
-        self._fast_accept(t, c_vc, lost, row)
-        return self._finish(r, self._u_cmd, _ACTIVE, True, 1 + n0, 1 + a0, args[-1] if enc == _FAST_OK else None)
-
-    def _fast_accept(self, t: float, counter: int, lost: int, row: int) -> None:
-        """The accepted command's effects outside the kernel: FrameChecker.check's bookkeeping and
-        :meth:`_handle`'s for a plain ENABLE command (an ACTIVE node stays ACTIVE)."""
-        checker = self.checker
-        if lost:  # = FrameChecker.check after its kernel
-            checker._drop(_LOST, lost)
-        checker._last_t[self._fid_vc] = t
-        checker.accepted += 1
-        self.frames_read += 1  # = _read_bus
-        self._cmd_echo = counter  # = _handle
-        self._enable_run = self._enable_run + 1 if lost == 0 else 1
-        self._u_cmd = checker._FR[row]
-        self._timeout_since = None  # = _tick_general, ACTIVE
-
-    def _finish(self, r, u, state: NodeState, active: bool, n: int, acc_n: int, data) -> NodeTick:
-        """After the plant's step: the readings kept, the Sensors frame (``data``: already encoded, or
-        None) and the heartbeat sent, the NodeTick."""
+    def _finish(self, r, u, state: NodeState, active: bool, n: int, acc_n: int) -> NodeTick:
+        """After the plant's step: the readings kept, the Sensors frame and the heartbeat sent, the NodeTick."""
         self.readings = r
         hist = self._stroke_hist
         hist.append(np.asarray(r.stroke_m, dtype=float))
@@ -705,16 +602,13 @@ class PlantNode:
             del hist[0]
         k = self.tick_count = self.tick_count + 1
         c = self._sn_counter
-        if data is None:
-            # = codec.encode(codec.sensors_from_si(...)), compiled, as the bytearray python-can keeps as is
-            fid, data = self.codec.encode_sensors_si(
-                r.stroke_m, r.p1_pa, r.p2_pa, r.p_supply_pa, r.p1_clipped, r.p2_clipped, r.command_saturated,
-                self._safe_no if active else self._safe_yes, self._cmd_echo, state, r.supply_low, k, c,
-                self.isolated)
-        else:
-            fid = self._sn_fid
+        # = codec.encode(codec.sensors_from_si(...)), compiled, as the bytearray python-can keeps as is
+        fid, data = self.codec.encode_sensors_si(
+            r.stroke_m, r.p1_pa, r.p2_pa, r.p_supply_pa, r.p1_clipped, r.p2_clipped, r.command_saturated,
+            self._safe_no if active else self._safe_yes, self._cmd_echo, state, r.supply_low, k, c,
+            self.isolated)
         self._sn_counter = (c + 1) & 0xFF
-        send_fd_frame(self.bus, fid, data)  # (a bytearray from the compiled encoder: kept as it is)
+        send_fd_frame(self.bus, fid, data)
         self.frames_sent += 1
         if k % self._hb_every == 0:  # = codec.encode(NodeHeartbeat(...)), without the message objects
             c = self._hb_counter
@@ -723,17 +617,8 @@ class PlantNode:
             self._hb_counter = (c + 1) & 0xFF
             send_fd_frame(self.bus, fid, data)
             self.frames_sent += 1
-        # = NodeTick(k, self.t_s, state, np.array(u), r, n, acc_n), without the frozen dataclass' setattr
-        nt = _new(NodeTick)
-        dd = nt.__dict__
-        dd["tick"] = k
-        dd["t_s"] = k * self._tick_s
-        dd["state"] = state
-        dd["u_applied"] = u  # never written after this (a command's row, a descent's fresh array, _zero)
-        dd["readings"] = r
-        dd["frames_read"] = n
-        dd["frames_accepted"] = acc_n
-        return nt
+        # u: never written after this (a command's row, a descent's fresh array, _zero)
+        return NodeTick(k, k * self._tick_s, state, u, r, n, acc_n)
 
     # ------------------------------------------------------------------ paced
     def run(self, duration_s: float | None, status: Callable[["PlantNode"], None] | None = None,

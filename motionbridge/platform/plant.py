@@ -59,7 +59,6 @@ _SHAPE7 = (N_CYL,)
 _N2 = 2 * N_CYL
 _plant_tick, _read_sensors = K.plant_tick, K.read_sensors
 _RK4_OK, _RK4_BAD_COMMAND, _RK4_BAD_SCRATCH = K.RK4_OK, K.RK4_BAD_COMMAND, K.RK4_BAD_SCRATCH
-_TICK_DECLINED = K.TICK_DECLINED
 _new = object.__new__
 _NOISE_BATCH = 64  # sensor reads per block of noise draws (Plant._read)
 
@@ -798,16 +797,6 @@ class Plant:
 
     def step(self, u_cmd, dt_s: float) -> SensorReadings:
         """Hold the valve commands ``u_cmd`` (7) for ``dt_s`` (a whole number of substeps); read the sensors."""
-        return self.tick_with(_plant_tick, u_cmd, dt_s, ())
-
-    def tick_with(self, kernel, u_cmd, dt_s: float, extra: tuple) -> SensorReadings | None:
-        """:meth:`step` with ``kernel`` in place of :func:`~._plant_kernel.plant_tick`: a compiled function
-        called as ``kernel(<plant_tick's arguments>, *extra)`` that either runs ``plant_tick`` on those
-        arguments (and may do more with its outputs, e.g. encode them) and returns its result, or returns
-        ``(TICK_DECLINED, 0.0)`` having touched none of them: then the result is None and the plant is as
-        before (at most its next noise block drawn and pending isolation targets applied, which the next
-        step would do in the same way: the same draws, the same targets).
-        (The valve node's fused tick: :mod:`motionbridge.io.plant_node`.)"""
         u = np.asarray(u_cmd, dtype=float)
         if u.shape != _SHAPE7:
             raise ValueError(f"u_cmd must have {N_CYL} entries, got shape {u.shape}")
@@ -843,11 +832,9 @@ class Plant:
         flags = np.empty(_N2 + 1, dtype=np.bool_)
         P, G, base, top = self._kparams
         # = x, play, hist, target copied, K.rk4_tick_into on the copies, then (on success) self._read()
-        ok, ps = kernel(src, dst, u, sat, self._kconst, self._delay_steps, n, P, G, base, top, self._iso_target,
-                        self._noise_rows[i], stroke, p1, p2, flags, self._rk_scratch, *extra)
+        ok, ps = _plant_tick(src, dst, u, sat, self._kconst, self._delay_steps, n, P, G, base, top, self._iso_target,
+                             self._noise_rows[i], stroke, p1, p2, flags, self._rk_scratch)
         if ok != _RK4_OK:
-            if ok == _TICK_DECLINED:
-                return None
             if ok == _RK4_BAD_SCRATCH:  # (the plant's own block: never, unless its layout is broken)
                 raise RuntimeError(f"plant kernel refused its state or scratch (sizes {self._x.shape}, "
                                    f"{self._rk_scratch.shape}, want ({K.N_STATE},), >= {K.N_RK_SCRATCH_ALL})")
