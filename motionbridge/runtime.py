@@ -31,7 +31,7 @@ import numpy as np
 
 from motionbridge.config import check_range, from_table, section
 from motionbridge.conventions import G0_MPS2
-from motionbridge.cueing._kernels import blend
+from motionbridge.cueing import blend
 from motionbridge.cueing.mca import build_cueing
 from motionbridge.experiments._closed_loop import control_settings
 from motionbridge.flightmodel.errors import FlightModelError
@@ -308,7 +308,7 @@ class Bridge:
             # two frames (m0 at frame_t - dt_fm, m1 at frame_t)
             a = min(max((t - self._frame_t) / self.fm_dt_s, 0.0), 1.0)
             blk = self._blk_buf
-            blend(self._motion_block(m0), b1, a, blk)  # = (1 - a) * b0 + a * b1, compiled
+            blend(self._motion_block(m0), b1, a, blk)  # = (1 - a) * b0 + a * b1
         else:
             blk = b1
         if self.cueing_freeze:  # the regulatory delay test: the aircraft's own motion excluded

@@ -65,11 +65,11 @@ def _drive(lim, desired, dt=DT):
     out = np.zeros((len(desired), 4))
     s = np.zeros(3)
     for k in range(len(desired) - 1):
-        j, nxt, acted, ok = ax.propose(desired[k + 1, :3], desired[k, 3])
+        prop = ax.propose(desired[k + 1, :3], desired[k, 3])
         out[k, :3] = s
-        out[k, 3] = ax.tick_jerk(j, desired[k + 1, 2])
-        ax.commit(j, acted, ok)
-        s = np.array(nxt)
+        out[k, 3] = ax.tick_jerk(prop, desired[k + 1, 2])
+        ax.commit(prop)
+        s = np.array([prop.p, prop.v, prop.a])
     out[-1, :3] = s
     return out, ax
 
@@ -134,10 +134,8 @@ def test_viability_implies_a_viable_successor_exists(p, v, a):
         return
     ax = AxisLimiter(lim, TrackingGains(), DT)
     # put the limiter in that state with a desired that flies away upwards at full jerk
-    ax.e, ax.ev, ax.ea = p, v, a
-    ax._d_a = 0.0
-    j, nxt, acted, ok = ax.propose((0.0, 0.0, 0.0), 0.0)
-    assert ok
+    ax.set_error(p, v, a, d_a=0.0)
+    assert ax.propose((0.0, 0.0, 0.0), 0.0).feasible
 
 
 # ---------------------------------------------------------------- strokes

@@ -11,8 +11,10 @@ The cueing multiplies its desired offsets by g and applies the product rule for 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from motionbridge.config import check_range
 
@@ -30,53 +32,75 @@ def _hermite7(start: np.ndarray, end: np.ndarray, T: float) -> np.ndarray:
     return np.linalg.solve(M, rhs)
 
 
-class Fade:
-    """The fade gain as a function of simulated time (ticks are counted by the caller)."""
+class FadePlan(NamedTuple):
+    """One fade: g(t) = sum coef[n] (t - t0_s)^n on [t0_s, t0_s + duration_s], ``target`` after it."""
 
-    def __init__(self, value: float = 0.0) -> None:
-        self._coef = np.array([value, 0, 0, 0, 0, 0, 0, 0], dtype=float)
-        self._t0 = 0.0
-        self._T = 0.0
-        self._target = float(value)
-
-    @property
-    def target(self) -> float:
-        return self._target
-
-    def state(self, t_s: float) -> np.ndarray:
-        """(g, g', g'', g''') at simulated time ``t_s``."""
-        tau = t_s - self._t0
-        if tau >= self._T:
-            return np.array([self._target, 0.0, 0.0, 0.0])
-        tau = max(tau, 0.0)
-        c = self._coef
-        out = np.zeros(4)
-        for k in range(4):
-            s = 0.0
-            for n in range(7, k - 1, -1):
-                s = s * tau + c[n] * math.factorial(n) / math.factorial(n - k)
-            out[k] = s
-        return out
-
-    def start(self, t_s: float, target: float, duration_s: float) -> None:
-        """Begin a fade at ``t_s`` towards ``target`` (0 or 1) lasting ``duration_s``."""
-        check_range("duration_s", duration_s, 0.0, 600.0, lo_open=True)
-        check_range("target", target, 0.0, 1.0)
-        now = self.state(t_s)
-        self._coef = _hermite7(now, np.array([target, 0.0, 0.0, 0.0]), duration_s)
-        self._t0 = float(t_s)
-        self._T = float(duration_s)
-        self._target = float(target)
-
-    def done(self, t_s: float) -> bool:
-        return t_s - self._t0 >= self._T
+    coef: np.ndarray  # (8,), lowest power first
+    t0_s: float
+    duration_s: float
+    target: float
 
 
+@njit(cache=True, error_model="numpy")
+def fade_state(plan: FadePlan, t_s: float) -> np.ndarray:
+    """(g, g', g'', g''') of the fade ``plan`` at simulated time ``t_s`` (Horner on each derivative)."""
+    g = np.zeros(4)
+    tau = t_s - plan.t0_s
+    if tau >= plan.duration_s:
+        g[0] = plan.target
+        return g
+    tau = max(tau, 0.0)
+    for k in range(4):
+        s = 0.0
+        for n in range(7, k - 1, -1):
+            falling = 1.0  # n! / (n - k)!
+            for i in range(k):
+                falling *= n - i
+            s = s * tau + plan.coef[n] * falling
+        g[k] = s
+    return g
+
+
+@njit(cache=True, error_model="numpy")
+def is_full(g: np.ndarray) -> bool:
+    """True where the gain is exactly 1 and still (the product rule changes nothing)."""
+    return g[0] == 1.0 and g[1] == 0.0 and g[2] == 0.0 and g[3] == 0.0
+
+
+@njit(cache=True, error_model="numpy")
 def faded(g: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """Product rule: rows (x, x', x'', x''') of g(t) * d(t) from g's and d's first three derivatives."""
+    """Product rule: rows (x, x', x'', x''') of g(t) * d(t) from the first three derivatives of g and
+    of d (``d`` (4, m), one column per signal)."""
     out = np.empty_like(d)
     out[0] = g[0] * d[0]
     out[1] = g[1] * d[0] + g[0] * d[1]
     out[2] = g[2] * d[0] + 2.0 * g[1] * d[1] + g[0] * d[2]
     out[3] = g[3] * d[0] + 3.0 * g[2] * d[1] + 3.0 * g[1] * d[2] + g[0] * d[3]
     return out
+
+
+class Fade:
+    """The fade gain as a function of simulated time (ticks are counted by the caller); ``plan`` is the
+    current :class:`FadePlan` (replaced by :meth:`start`)."""
+
+    def __init__(self, value: float = 0.0) -> None:
+        self.plan = FadePlan(np.array([value, 0, 0, 0, 0, 0, 0, 0], dtype=float), 0.0, 0.0, float(value))
+
+    @property
+    def target(self) -> float:
+        return self.plan.target
+
+    def state(self, t_s: float) -> np.ndarray:
+        """(g, g', g'', g''') at simulated time ``t_s``."""
+        return fade_state(self.plan, float(t_s))
+
+    def start(self, t_s: float, target: float, duration_s: float) -> None:
+        """Begin a fade at ``t_s`` towards ``target`` (0 or 1) lasting ``duration_s``."""
+        check_range("duration_s", duration_s, 0.0, 600.0, lo_open=True)
+        check_range("target", target, 0.0, 1.0)
+        now = self.state(t_s)
+        coef = _hermite7(now, np.array([target, 0.0, 0.0, 0.0]), duration_s)
+        self.plan = FadePlan(coef, float(t_s), float(duration_s), float(target))
+
+    def done(self, t_s: float) -> bool:
+        return t_s - self.plan.t0_s >= self.plan.duration_s

@@ -34,20 +34,34 @@ all seven cylinders inside their strokes, by a rigorous Lipschitz bound (:class:
 tick the per-axis candidate is accepted if it is stroke-viable; otherwise every axis is limited to
 its current braking interval (braking mode), which keeps the next box inside the current one, and
 the bound is monotone under inclusion, so the state stays stroke-viable.
+
+Implementation: compiled functions (numba) over named records - :class:`LimiterParams` (the limits
+and gains of n axes), :class:`LimiterState` (their error states and counters), :class:`Proposal`
+(one axis' candidate for a tick) and :class:`StrokeGuardRecord` - called by the cueing tick
+(:mod:`motionbridge.cueing.mca`); :class:`AxisLimiter` and :class:`StrokeGuard` are thin Python
+wrappers over the same functions (the tests drive them one axis at a time).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from motionbridge.config import check_range, require
-from motionbridge.conventions import R_from_euler
+from motionbridge.cueing.frames import rotation
+
+# discretisation allowance of the feasibility verdict (see :func:`propose`)
+TOL_P_M = 1e-5
+TOL_V_MPS = 1e-6
+TOL_A_MPS2 = 1e-9
 
 
 # ---------------------------------------------------------------- braking manoeuvre (closed form)
+@njit(cache=True, error_model="numpy")
 def braking_peak(p: float, v: float, a: float, jb: float, ab: float) -> float:
     """Highest position reached by the to-rest braking manoeuvre from (p, v, a).
 
@@ -80,6 +94,7 @@ def braking_peak(p: float, v: float, a: float, jb: float, ab: float) -> float:
     return max(p, p3)
 
 
+@njit(cache=True, error_model="numpy")
 def braking_trough(p: float, v: float, a: float, jb: float, ab: float) -> float:
     """Lowest position reached by the to-rest braking manoeuvre (mirror of :func:`braking_peak`)."""
     return -braking_peak(-p, -v, -a, jb, ab)
@@ -119,6 +134,7 @@ class AxisLimits:
         return 0.5 * self.j_max
 
 
+@njit(cache=True, error_model="numpy")
 def viable_upper(p_hi: float, v_max: float, a_max: float, jb: float, p: float, v: float, a: float) -> bool:
     """Upper-side viability of (p, v, a) (see the module docstring); ``jb`` is the braking jerk."""
     if a > a_max:
@@ -130,6 +146,7 @@ def viable_upper(p_hi: float, v_max: float, a_max: float, jb: float, p: float, v
     return braking_peak(p, v, a, jb, a_max) <= p_hi
 
 
+@njit(cache=True, error_model="numpy")
 def viable_lower(p_lo: float, v_max: float, a_max: float, jb: float, p: float, v: float, a: float) -> bool:
     """Lower-side viability (mirror of :func:`viable_upper`)."""
     if a < -a_max:
@@ -161,166 +178,279 @@ class TrackingGains:
         require(self.k_a > self.k_p, f"k_a must exceed k_p for stability, got k_a {self.k_a!r}, k_p {self.k_p!r}")
 
 
-def _sat(x: float, m: float) -> float:
+# ---------------------------------------------------------------- records
+class LimiterParams(NamedTuple):
+    """Limits of n axes (arrays (n,), as :class:`AxisLimits`), the shared tracking gains and the step."""
+
+    p_lo: np.ndarray
+    p_hi: np.ndarray
+    v_max: np.ndarray
+    a_max: np.ndarray
+    j_max: np.ndarray  # the braking manoeuvre uses j_max / 2
+    k_p: float
+    k_v: float
+    k_a: float
+    dt_s: float
+
+
+def limiter_params(limits, gains: TrackingGains, dt_s: float) -> LimiterParams:
+    """The record of a sequence of :class:`AxisLimits` (one per axis)."""
+    col = lambda name: np.array([getattr(lim, name) for lim in limits], dtype=float)  # noqa: E731
+    return LimiterParams(col("p_lo"), col("p_hi"), col("v_max"), col("a_max"), col("j_max"),
+                         float(gains.k_p), float(gains.k_v), float(gains.k_a), float(dt_s))
+
+
+class LimiterState(NamedTuple):
+    """Per axis (arrays (n,)): the error state (e, e', e'') between reference and desired, the desired
+    acceleration at the current tick, and how many ticks the limiter acted / found no viable jerk."""
+
+    e: np.ndarray
+    e_d1: np.ndarray
+    e_d2: np.ndarray
+    d_a: np.ndarray
+    acted: np.ndarray  # int64
+    infeasible: np.ndarray  # int64
+
+
+def limiter_state(n: int) -> LimiterState:
+    z = lambda: np.zeros(n)  # noqa: E731
+    return LimiterState(z(), z(), z(), z(), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64))
+
+
+class Proposal(NamedTuple):
+    """One axis' candidate for a tick (:func:`propose`), applied by :func:`commit`."""
+
+    j: float  # correction jerk
+    p: float  # next reference offset (p, v, a)
+    v: float
+    a: float
+    acted: bool  # the correction is not the tracking law's own (limited, or an absorbed step)
+    feasible: bool  # the next state is viable (to the discretisation allowance)
+    d_a0: float  # desired acceleration now, with this tick's input
+    a_step: float  # its jump at the tick start (absorbed into the error at once)
+    j_absorbed: float  # extra constant jerk over the tick absorbing a too fast desired acceleration
+    d_a_next: float  # desired acceleration at the next tick
+
+
+# ---------------------------------------------------------------- one axis, one tick
+@njit(cache=True, error_model="numpy")
+def sat(x: float, m: float) -> float:
     return m if x > m else (-m if x < -m else x)
 
 
-class AxisLimiter:
-    """One axis: reference = desired + error chain, with a viability-constrained correction jerk.
+@njit(cache=True, error_model="numpy")
+def nominal_jerk(lp: LimiterParams, k: int, e: float, ev: float, ea: float) -> float:
+    """The tracking law of :class:`TrackingGains` on axis ``k`` for the error (e, e', e'')."""
+    v_ref = -sat(lp.k_p * e, 0.5 * lp.v_max[k])
+    a_ref = sat(lp.k_v * (v_ref - ev), 0.5 * lp.a_max[k])
+    return sat(lp.k_a * (a_ref - ea), 0.5 * lp.j_max[k])
 
-    It owns the error state (e, e', e'') and counters; :meth:`propose` computes the correction jerk
-    for a tick without changing anything, :meth:`commit` applies it. All arithmetic is scalar.
+
+@njit(cache=True, error_model="numpy")
+def propose(lp: LimiterParams, ls: LimiterState, k: int, d_p: float, d_v: float, d_a: float, d_jerk: float,
+            d_now_a: float, p_lo: float, p_hi: float) -> Proposal:
+    """Correction jerk of axis ``k`` for this tick towards the desired next state (d_p, d_v, d_a);
+    changes nothing (:func:`commit` applies it).
+
+    ``d_jerk`` is the desired jerk now, ``d_now_a`` the desired acceleration now with this tick's
+    input; ``p_lo``/``p_hi`` narrow the position bounds for this tick (the stroke guard's braking
+    mode; -inf/inf: none). A desired acceleration that changes faster than ``j_max`` (a step in a
+    classical washout's acceleration, an extreme input step) is absorbed into the error state (then
+    tracked back), so the reference's jerk stays bounded.
     """
+    dt = lp.dt_s
+    g1, g2, g3 = dt**3 / 6.0, dt**2 / 2.0, dt  # a constant jerk's effect on (p, v, a) over a tick
+    e, ev, ea = ls.e[k], ls.e_d1[k], ls.e_d2[k]
+    # A desired acceleration with input feedthrough (the classical washout) jumps at the tick start
+    # when the input does: the jump goes into the error state at once, so the reference acceleration
+    # does not jump.
+    a_step = d_now_a - ls.d_a[k]
+    ea = ea - a_step
+    da = d_a - d_now_a
+    cap = lp.j_max[k] * dt
+    absorbed = 0.0
+    if da > cap:
+        absorbed = da - cap
+    elif da < -cap:
+        absorbed = da + cap
+    # the excess enters as an extra constant jerk over this tick (so p, v, a stay one consistent
+    # constant-jerk step)
+    jab = -absorbed / dt
+    bp = d_p + e + dt * ev + 0.5 * dt * dt * ea + g1 * jab
+    bv = d_v + ev + dt * ea + g2 * jab
+    ba = d_a + ea + g3 * jab
+    ea = ea - absorbed  # what the tracking law sees
+    hi = min(lp.p_hi[k], p_hi)
+    lo = max(lp.p_lo[k], p_lo)
+    vm, am, jb = lp.v_max[k], lp.a_max[k], 0.5 * lp.j_max[k]
+    j = nominal_jerk(lp, k, e, ev, ea)
+    if absorbed != 0.0:
+        j = sat(j, lp.j_max[k])
+    up = viable_upper(hi, vm, am, jb, bp + g1 * j, bv + g2 * j, ba + g3 * j)
+    low = viable_lower(lo, vm, am, jb, bp + g1 * j, bv + g2 * j, ba + g3 * j)
+    if up and low:
+        return Proposal(j, bp + g1 * j, bv + g2 * j, ba + g3 * j, absorbed != 0.0, True, d_now_a, a_step, jab, d_a)
+    # search range: the jerks that keep the next acceleration inside [-a_max, a_max] (the closed
+    # forms are valid and monotone in j there), with authority to spare; the viable set is an
+    # interval in j, found by bisection
+    js = 2.0 * lp.j_max[k] + abs(d_jerk) + abs(j) + (abs(ba) + am) / dt
+    j_min = max(-js, (-am - ba) / g3)
+    j_max = min(js, (am - ba) / g3)
+    if j_min > j_max:  # acceleration outside its bound (cannot happen from a viable state)
+        j = j_min if ba > 0.0 else j_max
+    elif not up:
+        a_j, b_j = j_min, min(max(j, j_min), j_max)  # viable_upper decreases in j: its largest viable j
+        if viable_upper(hi, vm, am, jb, bp + g1 * b_j, bv + g2 * b_j, ba + g3 * b_j):
+            a_j = b_j
+        elif viable_upper(hi, vm, am, jb, bp + g1 * a_j, bv + g2 * a_j, ba + g3 * a_j):
+            for _ in range(40):
+                mid = 0.5 * (a_j + b_j)
+                if viable_upper(hi, vm, am, jb, bp + g1 * mid, bv + g2 * mid, ba + g3 * mid):
+                    a_j = mid
+                else:
+                    b_j = mid
+        j = a_j
+    else:
+        a_j, b_j = min(max(j, j_min), j_max), j_max
+        if viable_lower(lo, vm, am, jb, bp + g1 * a_j, bv + g2 * a_j, ba + g3 * a_j):
+            b_j = a_j
+        elif viable_lower(lo, vm, am, jb, bp + g1 * b_j, bv + g2 * b_j, ba + g3 * b_j):
+            for _ in range(40):
+                mid = 0.5 * (a_j + b_j)
+                if viable_lower(lo, vm, am, jb, bp + g1 * mid, bv + g2 * mid, ba + g3 * mid):
+                    b_j = mid
+                else:
+                    a_j = mid
+        j = b_j
+    n_p, n_v, n_a = bp + g1 * j, bv + g2 * j, ba + g3 * j
+    # feasible up to the discretisation allowance: a braking phase that would switch mid-tick
+    # is followed one tick late, which can lift the braking peak by about j_b dt^3 (1e-7 m at
+    # 1 kHz); the margins between these bounds and the hard ones (Table 1) cover it many times
+    ok = (viable_upper(hi + TOL_P_M, vm + TOL_V_MPS, am + TOL_A_MPS2, jb, n_p, n_v, n_a)
+          and viable_lower(lo - TOL_P_M, vm + TOL_V_MPS, am + TOL_A_MPS2, jb, n_p, n_v, n_a))
+    return Proposal(j, n_p, n_v, n_a, True, ok, d_now_a, a_step, jab, d_a)
 
-    __slots__ = ("lim", "gains", "dt", "e", "ev", "ea", "acted", "infeasible", "_g1", "_g2", "_g3", "_base",
-                 "_d_a", "_d_a_next", "_absorbed", "_step", "_d_a0", "_tol_p", "_tol_v")
+
+@njit(cache=True, error_model="numpy")
+def tick_jerk(lp: LimiterParams, prop: Proposal, d_next_a: float) -> float:
+    """Mean jerk of the reference over this tick for the proposal: (a_next - a_now) / dt, from the
+    filter's exact accelerations at both ends, the absorbed excess and the correction."""
+    return (d_next_a - prop.d_a0) / lp.dt_s + prop.j_absorbed + prop.j
+
+
+@njit(cache=True, error_model="numpy")
+def commit(lp: LimiterParams, ls: LimiterState, k: int, prop: Proposal) -> None:
+    """Advance axis ``k``'s error state by one tick of the proposal's correction jerk (exact)."""
+    dt = lp.dt_s
+    g1, g2, g3 = dt**3 / 6.0, dt**2 / 2.0, dt
+    e, ev, ea = ls.e[k], ls.e_d1[k], ls.e_d2[k] - prop.a_step
+    ls.d_a[k] = prop.d_a_next
+    j = prop.j + prop.j_absorbed
+    ls.e[k] = e + dt * ev + 0.5 * dt * dt * ea + g1 * j
+    ls.e_d1[k] = ev + dt * ea + g2 * j
+    ls.e_d2[k] = ea + g3 * j
+    if prop.acted:
+        ls.acted[k] += 1
+    if not prop.feasible:
+        ls.infeasible[k] += 1
+
+
+@njit(cache=True, error_model="numpy")
+def braking_interval(lp: LimiterParams, k: int, p: float, v: float, a: float) -> tuple[float, float]:
+    """[lowest, highest] position of axis ``k``'s to-rest braking manoeuvre from (p, v, a)."""
+    jb, am = 0.5 * lp.j_max[k], lp.a_max[k]
+    return braking_trough(p, v, a, jb, am), braking_peak(p, v, a, jb, am)
+
+
+class AxisLimiter:
+    """One axis: reference = desired + error chain, with a viability-constrained correction jerk
+    (:func:`propose`, :func:`tick_jerk`, :func:`commit` on a one-axis record)."""
 
     def __init__(self, lim: AxisLimits, gains: TrackingGains, dt_s: float) -> None:
         self.lim = lim
         self.gains = gains
         self.dt = float(dt_s)
-        self.e = self.ev = self.ea = 0.0
-        self.acted = 0
-        self.infeasible = 0
-        dt = self.dt
-        self._g1, self._g2, self._g3 = dt**3 / 6.0, dt**2 / 2.0, dt
-        self._base = (0.0, 0.0, 0.0)
-        self._d_a = 0.0  # desired acceleration at the current tick
-        self._d_a_next = 0.0
-        self._absorbed = 0.0
-        self._step = 0.0
-        self._d_a0 = 0.0
-        self._tol_p = 1e-5
-        self._tol_v = 1e-6
-
-    def reset(self) -> None:
-        self.e = self.ev = self.ea = 0.0
-        self._d_a = self._d_a_next = self._absorbed = self._step = self._d_a0 = 0.0
+        self.params = limiter_params([lim], gains, dt_s)
+        self.state = limiter_state(1)
 
     @property
     def error(self) -> tuple[float, float, float]:
-        return self.e, self.ev, self.ea
+        s = self.state
+        return float(s.e[0]), float(s.e_d1[0]), float(s.e_d2[0])
 
-    def nominal_jerk(self, e: float | None = None, ev: float | None = None, ea: float | None = None) -> float:
-        g, lim = self.gains, self.lim
-        e = self.e if e is None else e
-        ev = self.ev if ev is None else ev
-        ea = self.ea if ea is None else ea
-        v_ref = -_sat(g.k_p * e, 0.5 * lim.v_max)
-        a_ref = _sat(g.k_v * (v_ref - ev), 0.5 * lim.a_max)
-        return _sat(g.k_a * (a_ref - ea), lim.j_brake)
+    def set_error(self, e: float, e_d1: float, e_d2: float, d_a: float = 0.0) -> None:
+        """Put the axis in the error state (e, e', e'') with desired acceleration ``d_a`` now."""
+        s = self.state
+        s.e[0], s.e_d1[0], s.e_d2[0], s.d_a[0] = e, e_d1, e_d2, d_a
+
+    @property
+    def acted(self) -> int:
+        return int(self.state.acted[0])
+
+    @property
+    def infeasible(self) -> int:
+        return int(self.state.infeasible[0])
 
     def propose(self, d_next, d_jerk: float, p_lo: float | None = None, p_hi: float | None = None,
-                d_now_a: float | None = None):
-        """Correction jerk for this tick towards the desired next state ``d_next`` = (p, v, a).
+                d_now_a: float | None = None) -> Proposal:
+        """:func:`propose` towards ``d_next`` = (p, v, a); ``d_now_a`` None: the desired acceleration
+        does not jump at the tick start."""
+        return propose(self.params, self.state, 0, float(d_next[0]), float(d_next[1]), float(d_next[2]),
+                       float(d_jerk), float(self.state.d_a[0] if d_now_a is None else d_now_a),
+                       -math.inf if p_lo is None else float(p_lo), math.inf if p_hi is None else float(p_hi))
 
-        Returns ``(j, next_state, acted, feasible)``; ``p_lo``/``p_hi`` narrow the position bounds
-        for this tick (the stroke guard's braking mode). A desired acceleration that changes faster
-        than ``j_max`` (a step in a classical washout's acceleration, an extreme input step) is
-        absorbed into the error state (then tracked back), so the reference's jerk stays bounded.
-        """
-        dt = self.dt
-        e, ev, ea = self.e, self.ev, self.ea
-        # A desired acceleration with input feedthrough (the classical washout) jumps at the tick
-        # start when the input does: ``d_now_a`` is the desired acceleration now, with the new input.
-        # The jump goes into the error state at once, so the reference acceleration does not jump.
-        d_a0 = self._d_a if d_now_a is None else float(d_now_a)
-        self._step = d_a0 - self._d_a
-        self._d_a0 = d_a0
-        ea = ea - self._step
-        da = d_next[2] - d_a0
-        cap = self.lim.j_max * dt
-        absorbed = 0.0
-        if da > cap:
-            absorbed = da - cap
-        elif da < -cap:
-            absorbed = da + cap
-        # the excess enters as an extra constant jerk over this tick (so p, v, a stay one consistent
-        # constant-jerk step): j_abs = -absorbed / dt
-        jab = -absorbed / dt
-        self._absorbed = jab
-        self._d_a_next = d_next[2]
-        g1, g2, g3 = self._g1, self._g2, self._g3
-        bp = d_next[0] + e + dt * ev + 0.5 * dt * dt * ea + g1 * jab
-        bv = d_next[1] + ev + dt * ea + g2 * jab
-        ba = d_next[2] + ea + g3 * jab
-        ea = ea - absorbed  # what the tracking law sees
-        self._base = (bp, bv, ba)
-        lim = self.lim
-        hi = lim.p_hi if p_hi is None else min(lim.p_hi, p_hi)
-        lo = lim.p_lo if p_lo is None else max(lim.p_lo, p_lo)
-        vm, am, jb = lim.v_max, lim.a_max, lim.j_brake
-        j = self.nominal_jerk(e, ev, ea)
-        if absorbed != 0.0:
-            j = _sat(j, self.lim.j_max)
-        up = viable_upper(hi, vm, am, jb, bp + g1 * j, bv + g2 * j, ba + g3 * j)
-        low = viable_lower(lo, vm, am, jb, bp + g1 * j, bv + g2 * j, ba + g3 * j)
-        if up and low:
-            return j, (bp + g1 * j, bv + g2 * j, ba + g3 * j), absorbed != 0.0, True
-        # search range: the jerks that keep the next acceleration inside [-a_max, a_max] (the closed
-        # forms are valid and monotone in j there), with authority to spare
-        js = 2.0 * lim.j_max + abs(d_jerk) + abs(j) + (abs(ba) + am) / dt
-        j_min = max(-js, (-am - ba) / g3)
-        j_max = min(js, (am - ba) / g3)
-        if j_min > j_max:  # acceleration outside its bound (cannot happen from a viable state)
-            j = j_min if ba > 0.0 else j_max
-        elif not up:
-            a_j, b_j = j_min, min(max(j, j_min), j_max)  # viable_upper decreases in j: its largest viable j
-            if viable_upper(hi, vm, am, jb, bp + g1 * b_j, bv + g2 * b_j, ba + g3 * b_j):
-                a_j = b_j
-            elif viable_upper(hi, vm, am, jb, bp + g1 * a_j, bv + g2 * a_j, ba + g3 * a_j):
-                for _ in range(40):
-                    mid = 0.5 * (a_j + b_j)
-                    if viable_upper(hi, vm, am, jb, bp + g1 * mid, bv + g2 * mid, ba + g3 * mid):
-                        a_j = mid
-                    else:
-                        b_j = mid
-            j = a_j
-        else:
-            a_j, b_j = min(max(j, j_min), j_max), j_max
-            if viable_lower(lo, vm, am, jb, bp + g1 * a_j, bv + g2 * a_j, ba + g3 * a_j):
-                b_j = a_j
-            elif viable_lower(lo, vm, am, jb, bp + g1 * b_j, bv + g2 * b_j, ba + g3 * b_j):
-                for _ in range(40):
-                    mid = 0.5 * (a_j + b_j)
-                    if viable_lower(lo, vm, am, jb, bp + g1 * mid, bv + g2 * mid, ba + g3 * mid):
-                        b_j = mid
-                    else:
-                        a_j = mid
-            j = b_j
-        nxt = (bp + g1 * j, bv + g2 * j, ba + g3 * j)
-        # feasible up to the discretisation allowance: a braking phase that would switch mid-tick
-        # is followed one tick late, which can lift the braking peak by about j_b dt^3 (1e-7 m at
-        # 1 kHz); the margins between these bounds and the hard ones (Table 1) cover it many times
-        tol_p, tol_v = self._tol_p, self._tol_v
-        ok = (viable_upper(hi + tol_p, vm + tol_v, am + 1e-9, jb, *nxt)
-              and viable_lower(lo - tol_p, vm + tol_v, am + 1e-9, jb, *nxt))
-        return j, nxt, True, ok
+    def tick_jerk(self, prop: Proposal, d_next_a: float) -> float:
+        return tick_jerk(self.params, prop, float(d_next_a))
 
-    def tick_jerk(self, j: float, d_next_a: float) -> float:
-        """Mean jerk of the reference over this tick for correction ``j``: (a_next - a_now) / dt,
-        from the filter's exact accelerations at both ends, the absorbed excess and j."""
-        return (d_next_a - self._d_a0) / self.dt + self._absorbed + j
-
-    def commit(self, j: float, acted: bool, feasible: bool) -> None:
-        dt = self.dt
-        e, ev, ea = self.e, self.ev, self.ea - self._step
-        self._d_a = self._d_a_next
-        g1, g2, g3 = self._g1, self._g2, self._g3
-        j = j + self._absorbed
-        self.e = e + dt * ev + 0.5 * dt * dt * ea + g1 * j
-        self.ev = ev + dt * ea + g2 * j
-        self.ea = ea + g3 * j
-        self.acted += int(acted)
-        self.infeasible += int(not feasible)
+    def commit(self, prop: Proposal) -> None:
+        commit(self.params, self.state, 0, prop)
 
     def braking_interval(self, p: float, v: float, a: float) -> tuple[float, float]:
-        """[lowest, highest] position of the to-rest braking manoeuvre from (p, v, a)."""
-        jb, am = self.lim.j_brake, self.lim.a_max
-        return braking_trough(p, v, a, jb, am), braking_peak(p, v, a, jb, am)
+        return braking_interval(self.params, 0, float(p), float(v), float(a))
 
 
 # ---------------------------------------------------------------- cylinder strokes
+class StrokeGuardRecord(NamedTuple):
+    """The seven cylinders (outer six, then the middle one) for :func:`box_margin`."""
+
+    base_B_m: np.ndarray  # (7, 3) base joints in B
+    top_C_m: np.ndarray  # (7, 3) top joints in C
+    top_radius_m: np.ndarray  # (7,) |top joint|
+    length_min_m: np.ndarray  # (7,) usable joint-to-joint length range (the margin taken off)
+    length_max_m: np.ndarray
+
+
+@njit(cache=True, error_model="numpy")
+def leg_lengths(g: StrokeGuardRecord, pose) -> np.ndarray:
+    """Joint-to-joint lengths |p + R(beta) c_i - b_i| of the seven cylinders at the absolute pose."""
+    R = rotation(pose[3], pose[4], pose[5])
+    out = np.empty(7)
+    for i in range(7):
+        s = 0.0
+        for r in range(3):
+            l_r = pose[r] + R[r, 0] * g.top_C_m[i, 0] + R[r, 1] * g.top_C_m[i, 1] + R[r, 2] * g.top_C_m[i, 2] \
+                - g.base_B_m[i, r]
+            s += l_r * l_r
+        out[i] = math.sqrt(s)
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def box_margin(g: StrokeGuardRecord, lo_abs, hi_abs) -> float:
+    """Smallest distance (m) of any cylinder from its usable range over the box of poses
+    [lo_abs, hi_abs] (negative: unsafe), by the Lipschitz bound of :class:`StrokeGuard`."""
+    c = 0.5 * (lo_abs + hi_abs)
+    w = 0.5 * (hi_abs - lo_abs)
+    L = leg_lengths(g, c)
+    w_translation = w[0] + w[1] + w[2]
+    w_rotation = w[3] + w[4] + w[5]
+    margin = math.inf
+    for i in range(7):
+        bound = w_translation + g.top_radius_m[i] * w_rotation
+        margin = min(margin, L[i] - bound - g.length_min_m[i], g.length_max_m[i] - L[i] - bound)
+    return margin
+
+
 class StrokeGuard:
     """Checks that a box of poses keeps all seven cylinders inside their strokes (less a margin).
 
@@ -336,25 +466,17 @@ class StrokeGuard:
     def __init__(self, geom, margin_m: float | None = None) -> None:
         self.margin_m = float(geom.stroke_margin_m if margin_m is None else margin_m)
         check_range("margin_m", self.margin_m, 0.0, 0.5)
-        self._base = np.vstack([geom.base_joints_B_m, geom.mid_base_B_m[None, :]])
-        self._top = np.vstack([geom.top_joints_C_m, geom.mid_top_C_m[None, :]])
-        self._radius = np.linalg.norm(self._top, axis=1)
+        base = np.ascontiguousarray(np.vstack([geom.base_joints_B_m, geom.mid_base_B_m[None, :]]), dtype=float)
+        top = np.ascontiguousarray(np.vstack([geom.top_joints_C_m, geom.mid_top_C_m[None, :]]), dtype=float)
         self.length_min_m = np.asarray(geom.min_length_m, dtype=float) + self.margin_m
         self.length_max_m = np.asarray(geom.max_length_m, dtype=float) - self.margin_m
+        self.record = StrokeGuardRecord(base, top, np.linalg.norm(top, axis=1), self.length_min_m.copy(),
+                                        self.length_max_m.copy())
 
     def lengths(self, pose_abs) -> np.ndarray:
         """Joint-to-joint lengths of the seven cylinders (outer six, then the middle one)."""
-        x = np.asarray(pose_abs, dtype=float)
-        R = R_from_euler(x[3:])
-        l = x[:3] + self._top @ R.T - self._base
-        return np.sqrt(np.einsum("ij,ij->i", l, l))
+        return leg_lengths(self.record, np.asarray(pose_abs, dtype=float))
 
     def box_margin_m(self, lo_abs, hi_abs) -> float:
         """Smallest distance (m) of any cylinder from its usable range over the box (negative: unsafe)."""
-        lo = np.asarray(lo_abs, dtype=float)
-        hi = np.asarray(hi_abs, dtype=float)
-        c = 0.5 * (lo + hi)
-        w = 0.5 * (hi - lo)
-        L = self.lengths(c)
-        bound = float(w[0] + w[1] + w[2]) + self._radius * float(w[3] + w[4] + w[5])
-        return float(min(np.min(L - bound - self.length_min_m), np.min(self.length_max_m - L - bound)))
+        return float(box_margin(self.record, np.asarray(lo_abs, dtype=float), np.asarray(hi_abs, dtype=float)))

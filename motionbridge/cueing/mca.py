@@ -27,6 +27,14 @@ One tick (``MotionCueing.step``), all SI, aerospace axes (x fwd, y right, z down
 8. Workspace limiter (:class:`ReferenceLimiter`): Table 1 position/velocity/acceleration per axis
    and the cylinder strokes, C3-preserving; counts when it acts.
 9. Output: :class:`PoseReference`, absolute pose (neutral + offset) and Euler-angle derivatives.
+
+One implementation, compiled (numba; a tick in Python would cost ~0.5 ms, mostly the limiter's
+bisections): :func:`cueing_tick` calls the pieces of :mod:`~motionbridge.cueing.filters`
+(:func:`filter_step` on the stacked :class:`FilterBank`), :mod:`~motionbridge.cueing.scaling`,
+:mod:`~motionbridge.cueing.frames`, :mod:`~motionbridge.cueing.fade` and
+:mod:`~motionbridge.cueing.limiter` over the named records :class:`CueingRecord` (parameters, built
+once) and :class:`CueingState` (everything a tick advances). :class:`MotionCueing` holds them.
+Under ``NUMBA_DISABLE_JIT=1`` the same functions run as Python.
 """
 
 from __future__ import annotations
@@ -34,21 +42,39 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numpy as np
+from typing import NamedTuple
 
-from motionbridge.conventions import G0_MPS2, GRAVITY_B_MPS2, R_from_euler, T_euler, T_euler_d1
-from motionbridge.cueing import _kernels as K
-from motionbridge.cueing.fade import Fade, faded
+import numpy as np
+from numba import njit
+
+from motionbridge.conventions import G0_MPS2
+from motionbridge.cueing.fade import Fade, FadePlan, fade_state, faded, is_full
 from motionbridge.cueing.filters import (
-    DiscreteChain,
     c3_highpass,
     classical_highpass2,
     classical_highpass3,
     classical_lowpass2,
     tilt_lowpass,
 )
-from motionbridge.cueing.limiter import AxisLimiter, AxisLimits, StrokeGuard, TrackingGains
+from motionbridge.cueing.frames import euler_rate_transform, euler_rate_transform_d1, pitch_is_singular, rotation
+from motionbridge.cueing.limiter import (
+    AxisLimits,
+    LimiterParams,
+    LimiterState,
+    Proposal,
+    StrokeGuard,
+    StrokeGuardRecord,
+    TrackingGains,
+    braking_interval,
+    box_margin,
+    commit,
+    limiter_params,
+    limiter_state,
+    propose,
+    tick_jerk,
+)
 from motionbridge.cueing.params import CHANNELS, CueingParams
+from motionbridge.cueing.scaling import ScalingRecord, scale_channel, scaling_record
 from motionbridge.platform.limits import TABLE1, Envelope
 
 
@@ -75,7 +101,7 @@ class CueingInput:
     euler_rad: np.ndarray
 
     def __post_init__(self) -> None:
-        # one read-only (4, 3) copy whose rows are the fields (the compiled step takes it whole);
+        # one read-only (4, 3) copy whose rows are the fields (the cueing tick takes it whole);
         # the checks and their messages are per field, in field order
         rows = []
         for name in _INPUT_FIELDS:
@@ -88,28 +114,22 @@ class CueingInput:
             rows.append(v)
         block = np.array(rows)
         block.setflags(write=False)
-        object.__setattr__(self, "_block", block)
         for i, name in enumerate(_INPUT_FIELDS):
             object.__setattr__(self, name, block[i])
 
+    @property
+    def block(self) -> np.ndarray:
+        """The (4, 3) read-only block whose rows are the fields (f, omega, omega_d1, euler)."""
+        return self.f_pilot_B_mps2.base
+
     @classmethod
     def from_block(cls, block) -> "CueingInput":
-        """The input whose rows are a (4, 3) float block (f, omega, omega_d1, euler: the fields' order),
-        checked finite as a whole (the message names the first bad field). The 1 kHz runtime's path: it
-        interpolates the flight model's frames as blocks (one copy, no per-field conversion)."""
-        b = np.array(block, dtype=float)
+        """The input whose rows are a (4, 3) float block (f, omega, omega_d1, euler: the fields' order);
+        a bad block raises the ValueError naming the first bad field."""
+        b = np.asarray(block, dtype=float)
         if b.shape != (4, 3):
             raise ValueError(f"a cueing input block must have shape (4, 3), got {b.shape}")
-        if not np.isfinite(b).all():
-            row = int(np.flatnonzero(~np.isfinite(b).all(axis=1))[0])
-            raise ValueError(f"{_INPUT_FIELDS[row]} must be finite, got {b[row].tolist()}")
-        b.setflags(write=False)
-        o = object.__new__(cls)
-        d = o.__dict__
-        d["_block"] = b
-        for i, name in enumerate(_INPUT_FIELDS):
-            d[name] = b[i]
-        return o
+        return cls(b[0], b[1], b[2], b[3])
 
     @classmethod
     def level(cls) -> "CueingInput":
@@ -138,15 +158,6 @@ class PoseReference:
                 raise ValueError(f"PoseReference.{name} must be 6 finite numbers, got {a.tolist()}")
             object.__setattr__(self, name, a)
 
-    @classmethod
-    def _from_checked_block(cls, block: np.ndarray) -> "PoseReference":
-        """The reference whose rows are a read-only (4, 6) block the compiled step has already checked
-        finite (it owns the block: nobody else holds a reference to it)."""
-        ref = object.__new__(cls)
-        d = ref.__dict__  # (the frozen dataclass' fields, without object.__setattr__ per field)
-        d["x"], d["x_d1"], d["x_d2"], d["x_d3"] = block
-        return ref
-
 
 @dataclass
 class CueingCounters:
@@ -172,61 +183,215 @@ class CueingCounters:
         }
 
 
-class ReferenceLimiter:
-    """Six :class:`AxisLimiter` plus the stroke guard (see :mod:`motionbridge.cueing.limiter`)."""
+# ---------------------------------------------------------------- records
+class FilterBank(NamedTuple):
+    """The desired offsets of one algorithm: 6 axis chains and 2 tilt chains (roll, pitch), stacked into
+    one block-diagonal discrete system (z' = Ad z + Bd u; rows 4 k .. 4 k + 3 of C z + D u are the
+    position, velocity, acceleration and jerk of chain k)."""
 
-    def __init__(self, limits: list[AxisLimits], gains: TrackingGains, dt_s: float, neutral: np.ndarray,
-                 guard: StrokeGuard | None) -> None:
-        if len(limits) != 6:
-            raise ValueError(f"need 6 axis limits, got {len(limits)}")
-        self.axes = [AxisLimiter(lim, gains, dt_s) for lim in limits]
-        self.neutral = np.asarray(neutral, dtype=float)
-        self.guard = guard
-        self.box_lo = np.zeros(6)
-        self.box_hi = np.zeros(6)
-        self.stroke_braking = 0
-        self.stroke_infeasible = 0
-        if guard is not None and guard.box_margin_m(self.neutral, self.neutral) < 0:
-            raise ValueError("the neutral pose is outside the cylinder strokes less the margin")
-
-    def _box(self, nxt) -> tuple[np.ndarray, np.ndarray]:
-        lo = np.empty(6)
-        hi = np.empty(6)
-        for k, ax in enumerate(self.axes):
-            lo[k], hi[k] = ax.braking_interval(*nxt[k])
-        return lo, hi
-
-    def step(self, d_next: np.ndarray, d_jerk: np.ndarray, d_now_a: np.ndarray):
-        """``d_next`` (3, 6) desired next (p, v, a) offsets, ``d_jerk`` (6,) desired jerk now,
-        ``d_now_a`` (6,) desired acceleration now (with this tick's input).
-
-        Returns (next (3, 6) reference offsets, tick-mean jerk (6,), acted (6,) bools).
-        """
-        props = [ax.propose(d_next[:, k], float(d_jerk[k]), d_now_a=float(d_now_a[k]))
-                 for k, ax in enumerate(self.axes)]
-        nxt = [p[1] for p in props]
-        if self.guard is not None:
-            lo, hi = self._box(nxt)
-            if self.guard.box_margin_m(self.neutral + lo, self.neutral + hi) < 0.0:
-                self.stroke_braking += 1
-                props = [ax.propose(d_next[:, k], float(d_jerk[k]), p_lo=self.box_lo[k],
-                                    p_hi=self.box_hi[k], d_now_a=float(d_now_a[k]))
-                         for k, ax in enumerate(self.axes)]
-                props = [(j, n, True, ok) for (j, n, _, ok) in props]
-                nxt = [p[1] for p in props]
-                lo, hi = self._box(nxt)
-                if self.guard.box_margin_m(self.neutral + lo, self.neutral + hi) < -1e-5:
-                    self.stroke_infeasible += 1
-            self.box_lo, self.box_hi = lo, hi
-        jerk = np.empty(6)
-        acted = np.zeros(6, dtype=bool)
-        for k, (ax, (j, _, act, ok)) in enumerate(zip(self.axes, props)):
-            jerk[k] = ax.tick_jerk(j, float(d_next[2, k]))
-            ax.commit(j, act, ok)
-            acted[k] = act
-        return np.array(nxt).T, jerk, acted
+    Ad: np.ndarray  # (n, n)
+    Bd: np.ndarray  # (n, 8)
+    C: np.ndarray  # (32, n)
+    D: np.ndarray  # (32, 8)
 
 
+# the limiters of the cueing: the six workspace axes (x, y, z, phi, theta, psi), then the two tilt
+# rate limiters (roll, pitch), in one LimiterParams/LimiterState of 8 axes
+N_WORKSPACE = 6
+TILT_ROLL, TILT_PITCH = 6, 7
+
+
+class CueingRecord(NamedTuple):
+    """The parameters of one :class:`MotionCueing` (built once)."""
+
+    neutral: np.ndarray  # (6,) absolute neutral pose
+    scaling: ScalingRecord
+    filters: FilterBank
+    limits: LimiterParams  # 8 axes (N_WORKSPACE, TILT_ROLL, TILT_PITCH)
+    guard: StrokeGuardRecord
+    has_guard: bool
+    euler_transform: bool  # rotation_transform "euler" (eq 49) or "body"
+
+
+class CueingState(NamedTuple):
+    """Everything a tick advances (arrays, changed in place)."""
+
+    z: np.ndarray  # (n,) the stacked filter state
+    ref: np.ndarray  # (3, 6) reference offsets (p, v, a) at the current tick
+    tilt: np.ndarray  # (3, 2) rate-limited tilt (roll, pitch): angle, rate, acceleration
+    limiters: LimiterState  # 8 axes
+    box_lo: np.ndarray  # (6,) the braking box of the current reference (offsets), for the stroke guard
+    box_hi: np.ndarray
+    any_limited: np.ndarray  # (1,) int64: ticks any workspace axis acted
+    stroke_braking: np.ndarray  # (1,) int64: ticks in the stroke guard's braking mode
+    stroke_infeasible: np.ndarray  # (1,) int64: ticks whose braking box still broke a stroke
+
+
+# status of cueing_tick
+OK, BAD_INPUT, SINGULAR_PITCH, BAD_OUTPUT = 0, 1, 2, 3
+TOL_BOX_M = 1e-5  # the braking box's allowance (the limiter's discretisation, see limiter.propose)
+
+
+# ---------------------------------------------------------------- the pieces of a tick
+@njit(cache=True, error_model="numpy")
+def filter_inputs(P: CueingRecord, ref: np.ndarray, block: np.ndarray) -> tuple[np.ndarray, int]:
+    """Steps 2-4 of the module docstring: the eight filter inputs (6 axes, 2 tilt) and a status (OK or
+    SINGULAR_PITCH, the Euler-rate transform at the platform's attitude)."""
+    f, w, w1, beta_A = block[0], block[1], block[2], block[3]
+    sc = P.scaling
+    u = np.empty(8)
+    # a_B = f + R(beta_A)^T g_I, g_I = (0, 0, g0): R^T g_I is g0 times R's last row
+    R_A = rotation(beta_A[0], beta_A[1], beta_A[2])
+    a_sc = np.empty(3)
+    for i in range(3):
+        a_sc[i] = scale_channel(sc, i, f[i] + G0_MPS2 * R_A[2, i])
+    phi_S, theta_S, psi_S = P.neutral[3] + ref[0, 3], P.neutral[4] + ref[0, 4], P.neutral[5] + ref[0, 5]
+    u[0:3] = rotation(phi_S, theta_S, psi_S) @ a_sc  # eq 49: a_I = R(beta_S) a_B
+    if P.euler_transform:
+        if pitch_is_singular(theta_S):
+            return u, SINGULAR_PITCH
+        # eqs 49-51: beta_S'' = T'(beta_S, beta_S') omega + T(beta_S) omega'
+        beta_dd = (euler_rate_transform_d1(phi_S, theta_S, ref[1, 3], ref[1, 4]) @ w
+                   + euler_rate_transform(phi_S, theta_S) @ w1)
+    else:
+        beta_dd = w1.copy()
+    for i in range(3):
+        u[3 + i] = scale_channel(sc, 3 + i, beta_dd[i])
+    # tilt: roll from -f_y, pitch from +f_x (eq 53), scaled like the translational channels
+    u[6] = -scale_channel(sc, 1, f[1])
+    u[7] = scale_channel(sc, 0, f[0])
+    return u, OK
+
+
+@njit(cache=True, error_model="numpy")
+def filter_step(fb: FilterBank, z: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Desired derivative rows 0-3 now and at the next tick, each (4, 8) (row r: derivative r, column
+    k: chain k), for the inputs u (8,); advances z. The next rows hold the input (ZOH): for the C3
+    chains rows 0-2 have no feedthrough, so this is exact; a classical chain's acceleration row has
+    one, and it is predicted with u held."""
+    m = u.shape[0]
+    Du = fb.D @ u
+    now = (fb.C @ z + Du).reshape((m, 4)).T.copy()
+    z[:] = fb.Ad @ z + fb.Bd @ u
+    nxt = (fb.C @ z + Du).reshape((m, 4)).T.copy()
+    return now, nxt
+
+
+@njit(cache=True, error_model="numpy")
+def limit_reference(lp: LimiterParams, ls: LimiterState, guard: StrokeGuardRecord, has_guard: bool,
+                    neutral: np.ndarray, box_lo: np.ndarray, box_hi: np.ndarray, d_next: np.ndarray,
+                    d_jerk: np.ndarray, d_now_a: np.ndarray):
+    """Step 8, the workspace limiter of axes 0-5 with the stroke guard (see :mod:`~motionbridge.cueing.limiter`).
+
+    ``d_next`` (3, 6) desired next (p, v, a) offsets, ``d_jerk`` (6,) desired jerk now, ``d_now_a``
+    (6,) desired acceleration now (with this tick's input); ``box_lo``/``box_hi`` the braking box of
+    the current reference (updated). Returns (next (3, 6) reference offsets, tick-mean jerk (6,),
+    acted (6,) bools, stroke braking, braking box still unsafe).
+    """
+    n = N_WORKSPACE
+    props = [propose(lp, ls, k, d_next[0, k], d_next[1, k], d_next[2, k], d_jerk[k], d_now_a[k],
+                     -math.inf, math.inf) for k in range(n)]
+    braking = False
+    unsafe = False
+    if has_guard:
+        lo, hi = np.empty(n), np.empty(n)
+        for k in range(n):
+            lo[k], hi[k] = braking_interval(lp, k, props[k].p, props[k].v, props[k].a)
+        if box_margin(guard, neutral[:n] + lo, neutral[:n] + hi) < 0.0:
+            # braking mode: every axis stays inside its current braking interval
+            braking = True
+            for k in range(n):
+                p = propose(lp, ls, k, d_next[0, k], d_next[1, k], d_next[2, k], d_jerk[k], d_now_a[k],
+                            box_lo[k], box_hi[k])
+                props[k] = Proposal(p.j, p.p, p.v, p.a, True, p.feasible, p.d_a0, p.a_step, p.j_absorbed,
+                                    p.d_a_next)
+                lo[k], hi[k] = braking_interval(lp, k, p.p, p.v, p.a)
+            unsafe = box_margin(guard, neutral[:n] + lo, neutral[:n] + hi) < -TOL_BOX_M
+        box_lo[:] = lo
+        box_hi[:] = hi
+    nxt = np.empty((3, n))
+    jerk = np.empty(n)
+    acted = np.zeros(n, dtype=np.bool_)
+    for k in range(n):
+        p = props[k]
+        jerk[k] = tick_jerk(lp, p, d_next[2, k])
+        commit(lp, ls, k, p)
+        acted[k] = p.acted
+        nxt[0, k], nxt[1, k], nxt[2, k] = p.p, p.v, p.a
+    return nxt, jerk, acted, braking, unsafe
+
+
+@njit(cache=True, error_model="numpy")
+def cueing_tick(block: np.ndarray, P: CueingRecord, S: CueingState, fade: FadePlan, t_s: float,
+                dt_s: float) -> tuple[int, np.ndarray]:
+    """One tick of the module docstring from the (4, 3) input ``block`` (rows f, omega, omega_d1,
+    euler) at simulated time ``t_s``; returns (status, reference (4, 6): absolute pose, x', x'',
+    tick-mean jerk).
+
+    Status OK; BAD_INPUT (a non-finite input) and SINGULAR_PITCH change nothing; BAD_OUTPUT (a
+    non-finite reference: the filter and limiter states advanced, the reference state did not).
+    """
+    out = np.empty((4, 6))
+    if not np.all(np.isfinite(block)):
+        return BAD_INPUT, out
+    u, status = filter_inputs(P, S.ref, block)
+    if status != OK:
+        return status, out
+    now, nxt = filter_step(P.filters, S.z, u)
+    # step 6: the fade, product rule (only while the gain is not exactly 1)
+    g_now = fade_state(fade, t_s)
+    g_next = fade_state(fade, t_s + dt_s)
+    if not (is_full(g_now) and is_full(g_next)):
+        now = faded(g_now, now)
+        nxt = faded(g_next, nxt)
+    lp, ls = P.limits, S.limiters
+    # step 7: tilt rate limit (jerk domain), then tilt joins roll (axis 3) and pitch (axis 4)
+    tilt_next = np.empty((3, 2))
+    tilt_jerk = np.empty(2)
+    for i in range(2):
+        k, c = TILT_ROLL + i, N_WORKSPACE + i  # limiter axis, filter chain
+        p = propose(lp, ls, k, nxt[0, c], nxt[1, c], nxt[2, c], now[3, c], now[2, c], -math.inf, math.inf)
+        tilt_jerk[i] = tick_jerk(lp, p, nxt[2, c])
+        commit(lp, ls, k, p)
+        tilt_next[0, i], tilt_next[1, i], tilt_next[2, i] = p.p, p.v, p.a
+    d_next = nxt[:3, :6].copy()
+    d_next[:, 3:5] += tilt_next
+    d_jerk = now[3, :6].copy()
+    d_jerk[3:5] += tilt_jerk
+    d_now_a = now[2, :6].copy()
+    d_now_a[3:5] += S.tilt[2]
+    # step 8: workspace limiter and stroke guard
+    new, jerk, acted, braking, unsafe = limit_reference(lp, ls, P.guard, P.has_guard, P.neutral, S.box_lo,
+                                                        S.box_hi, d_next, d_jerk, d_now_a)
+    if np.any(acted):
+        S.any_limited[0] += 1
+    if braking:
+        S.stroke_braking[0] += 1
+    if unsafe:
+        S.stroke_infeasible[0] += 1
+    # step 9: the reference of this tick (the current state and this tick's jerk), then advance
+    out[0] = P.neutral + S.ref[0]
+    out[1] = S.ref[1]
+    out[2] = S.ref[2]
+    out[3] = jerk
+    if not np.all(np.isfinite(out)):
+        return BAD_OUTPUT, out
+    S.ref[:] = new
+    S.tilt[:] = tilt_next
+    return OK, out
+
+
+@njit(cache=True, error_model="numpy")
+def blend(b0: np.ndarray, b1: np.ndarray, a: float, out: np.ndarray) -> None:
+    """``out = (1 - a) * b0 + a * b1`` elementwise (two input blocks of the same shape): the runtime's
+    first-order hold between two flight-model frames."""
+    c = 1.0 - a
+    for i in range(b0.shape[0]):
+        for j in range(b0.shape[1]):
+            out[i, j] = c * b0[i, j] + a * b1[i, j]
+
+
+# ---------------------------------------------------------------- building the records
 def workspace_axis_limits(params: CueingParams, neutral: np.ndarray, envelope: Envelope = TABLE1) -> list[AxisLimits]:
     """Per-axis limits (offsets from ``neutral``) from Table 1 and the configured fractions."""
     w = params.limits
@@ -242,166 +407,124 @@ def workspace_axis_limits(params: CueingParams, neutral: np.ndarray, envelope: E
     return out
 
 
-class _Filters:
-    """The desired offsets of one algorithm: 6 axis chains and 2 tilt chains (roll, pitch), stacked
-    into one block-diagonal discrete system so that a tick is three small matrix products."""
-
-    def __init__(self, axis_chains, tilt_chains, dt_s: float) -> None:
-        chains = [c.discretise(dt_s) for c in list(axis_chains) + list(tilt_chains)]
-        self.chains: list[DiscreteChain] = chains
-        n = sum(c.chain.order for c in chains)
-        m = len(chains)
-        self.Ad = np.zeros((n, n))
-        self.Bd = np.zeros((n, m))
-        self.C = np.zeros((4 * m, n))
-        self.D = np.zeros((4 * m, m))
-        i = 0
-        for k, c in enumerate(chains):
-            o = c.chain.order
-            self.Ad[i:i + o, i:i + o] = c.Ad
-            self.Bd[i:i + o, k] = c.Bd
-            self.C[4 * k:4 * k + 4, i:i + o] = c.chain.C
-            self.D[4 * k:4 * k + 4, k] = c.chain.D
-            i += o
-        self.z = np.zeros(n)
-        self.m = m
-
-    def step(self, u: np.ndarray):
-        """Desired derivative rows 0-3 now, (4, 8), and rows 0-2 next, (3, 8), for the inputs u (8,).
-
-        The next rows hold the input (ZOH): for the C3 chains rows 0-2 have no feedthrough, so this
-        is exact; a classical chain's acceleration row has one, and it is predicted with u held."""
-        Du = self.D @ u
-        now = (self.C @ self.z + Du).reshape(self.m, 4).T
-        self.z = self.Ad @ self.z + self.Bd @ u
-        nxt = (self.C @ self.z + Du).reshape(self.m, 4).T[:3]
-        return now, nxt
+def filter_bank(axis_chains, tilt_chains, dt_s: float) -> FilterBank:
+    """The :class:`FilterBank` of 6 axis chains and 2 tilt chains discretised at ``dt_s``."""
+    chains = [c.discretise(dt_s) for c in list(axis_chains) + list(tilt_chains)]
+    n = sum(c.chain.order for c in chains)
+    m = len(chains)
+    Ad, Bd, C, D = np.zeros((n, n)), np.zeros((n, m)), np.zeros((4 * m, n)), np.zeros((4 * m, m))
+    i = 0
+    for k, c in enumerate(chains):
+        o = c.chain.order
+        Ad[i:i + o, i:i + o] = c.Ad
+        Bd[i:i + o, k] = c.Bd
+        C[4 * k:4 * k + 4, i:i + o] = c.chain.C
+        D[4 * k:4 * k + 4, k] = c.chain.D
+        i += o
+    return FilterBank(Ad, Bd, C, D)
 
 
-def c3_filters(params: CueingParams, dt_s: float) -> _Filters:
+def c3_filters(params: CueingParams, dt_s: float) -> FilterBank:
     """Eq 52 per axis and eq 54 per tilt axis (see :mod:`motionbridge.cueing.filters`)."""
     p = params.c3
     axes = [c3_highpass(ch.gain, ch.omega_hp_rad_s, ch.omega_c_rad_s) for ch in (getattr(p, c) for c in CHANNELS)]
     tilt = [tilt_lowpass(p.tilt.gain, p.tilt.omega_rad_s) for _ in range(2)]
-    return _Filters(axes, tilt, dt_s)
+    return filter_bank(axes, tilt, dt_s)
 
 
-def classical_filters(params: CueingParams, dt_s: float) -> _Filters:
+def classical_filters(params: CueingParams, dt_s: float) -> FilterBank:
     """Reid & Nahon's classical washout: 3rd-order translational, 2nd-order rotational, 2nd-order tilt."""
     p = params.classical
     axes = [classical_highpass3(ch.gain, ch.omega_rad_s, ch.zeta, ch.omega_b_rad_s)
             for ch in (p.surge, p.sway, p.heave)]
     axes += [classical_highpass2(ch.gain, ch.omega_rad_s, ch.zeta) for ch in (p.roll, p.pitch, p.yaw)]
     tilt = [classical_lowpass2(p.tilt.gain, p.tilt.omega_rad_s, p.tilt.zeta) for _ in range(2)]
-    return _Filters(axes, tilt, dt_s)
+    return filter_bank(axes, tilt, dt_s)
 
 
-class _CompiledState:
-    """The flat arrays of :func:`motionbridge.cueing._kernels.cueing_step` for one :class:`MotionCueing`
-    (layouts in :mod:`motionbridge.cueing._kernels`), taken from its filters, limiters and guard.
+def _no_guard() -> StrokeGuardRecord:
+    """A record of the right types for a cueing without a stroke guard (never evaluated)."""
+    return StrokeGuardRecord(np.zeros((7, 3)), np.zeros((7, 3)), np.zeros(7), np.zeros(7), np.zeros(7))
 
-    The filter state ``z`` and the reference state (``_state``, ``_tilt``) are the pipeline's own
-    arrays, advanced in place; the limiters' error states and the counters live here."""
 
-    def __init__(self, m: "MotionCueing", guard: StrokeGuard | None) -> None:
-        limiters = list(m.limiter.axes) + list(m.tilt_limiters)
-        self.lim_p = np.array([[a.lim.p_lo, a.lim.p_hi, a.lim.v_max, a.lim.a_max, a.lim.j_max, a.lim.j_brake,
-                                a.gains.k_p, a.gains.k_v, a.gains.k_a, a.dt, a._g1, a._g2, a._g3, a._tol_p,
-                                a._tol_v] for a in limiters], dtype=float)
-        self.lim_s = np.array([[a.e, a.ev, a.ea, a._d_a, a._d_a_next, a._absorbed, a._step, a._d_a0]
-                               for a in limiters], dtype=float)
-        assert self.lim_p.shape == (8, K.LP_N) and self.lim_s.shape == (8, K.LS_N)
-        self.counts = np.zeros(K.C_N, dtype=np.int64)
-        self.scaling = np.array([[c.input_max, c.output_max, *c.coefficients[1:]] for c in m.scaling], dtype=float)
-        self.neutral = np.array(m.neutral, dtype=float)  # writable (numba: one signature)
-        self.euler = m.params.rotation_transform == "euler"
-        self.has_guard = guard is not None
-        if guard is None:
-            self.guard = np.zeros((7, 9))
-        else:
-            self.guard = np.ascontiguousarray(np.hstack([guard._base, guard._top, guard._radius[:, None],
-                                                         guard.length_min_m[:, None], guard.length_max_m[:, None]]))
-        box = np.vstack([m.limiter.box_lo, m.limiter.box_hi])
-        f = m.filters
-        if f.Bd.shape[1] != 8 or f.Ad.shape[0] > K.MAX_N:
-            raise ValueError(f"the cueing kernel takes 8 filter inputs and order <= {K.MAX_N}, got {f.Bd.shape}")
-        # the kernel's two flat arrays (one argument each; layouts KP_*, KS_*); the attributes below are
-        # views into them. kp: parameters (a copy of the filter matrices: constant); ks: the limiters'
-        # error states, the stroke guard's box and the kernel's scratch (it allocates nothing)
-        self.kp = np.concatenate([self.neutral, self.scaling.ravel(), self.lim_p.ravel(), self.guard.ravel(),
-                                  self.guard[:, 3:6].ravel(), K.factorial_table(), f.Ad.ravel(), f.Bd.ravel(),
-                                  f.C.ravel(), f.D.ravel()])
-        assert self.kp.shape == (K.kp_size(f.Ad.shape[0]),)
-        self.ks = np.concatenate([self.lim_s.ravel(), box.ravel(), np.zeros(K.WK_N)])
-        assert self.ks.shape == (K.KS_N,)
-        kp, ks = self.kp, self.ks
-        self.neutral = kp[K.KP_NEUTRAL:K.KP_NEUTRAL + 6]
-        self.scaling = kp[K.KP_SC:K.KP_SC + 30].reshape(6, 5)
-        self.lim_p = kp[K.KP_LIMP:K.KP_LIMP + 8 * K.LP_N].reshape(8, K.LP_N)
-        self.guard = kp[K.KP_GUARD:K.KP_GUARD + 63].reshape(7, 9)
-        self.fact = kp[K.KP_FACT:K.KP_FACT + 8]
-        self.lim_s = ks[K.KS_LIMS:K.KS_LIMS + 8 * K.LS_N].reshape(8, K.LS_N)
-        self.box = ks[K.KS_BOX:K.KS_BOX + 12].reshape(2, 6)
-        self.wk = ks[K.KS_WK:]
-        self.ucols = K.input_columns(f.Bd, f.D)  # Bd u, D u: one term per entry
+class ReferenceLimiter:
+    """The workspace limiter alone (step 8, :func:`limit_reference`) with its own state: six axes plus
+    the stroke guard."""
 
-    def sync_counters(self, c: CueingCounters) -> None:
-        n = self.counts.tolist()
-        c.workspace_limited = n[K.C_WORKSPACE:K.C_WORKSPACE + 6]
-        c.tilt_rate_limited = n[K.C_TILT:K.C_TILT + 2]
-        c.any_limited = n[K.C_ANY]
-        c.stroke_braking = n[K.C_STROKE_BRAKING]
-        c.infeasible = sum(n[K.C_INFEASIBLE:K.C_INFEASIBLE + 8]) + n[K.C_STROKE_INFEASIBLE]
+    def __init__(self, limits: list[AxisLimits], gains: TrackingGains, dt_s: float, neutral: np.ndarray,
+                 guard: StrokeGuard | None) -> None:
+        if len(limits) != 6:
+            raise ValueError(f"need 6 axis limits, got {len(limits)}")
+        self.params = limiter_params(limits, gains, dt_s)
+        self.state = limiter_state(6)
+        self.neutral = np.array(neutral, dtype=float)
+        self.guard = guard
+        self.box_lo = np.zeros(6)
+        self.box_hi = np.zeros(6)
+        self.stroke_braking = 0
+        self.stroke_infeasible = 0
+        if guard is not None and guard.box_margin_m(self.neutral, self.neutral) < 0:
+            raise ValueError("the neutral pose is outside the cylinder strokes less the margin")
+
+    def step(self, d_next: np.ndarray, d_jerk: np.ndarray, d_now_a: np.ndarray):
+        """Returns (next (3, 6) reference offsets, tick-mean jerk (6,), acted (6,) bools)."""
+        g = self.guard.record if self.guard is not None else _no_guard()
+        nxt, jerk, acted, braking, unsafe = limit_reference(
+            self.params, self.state, g, self.guard is not None, self.neutral, self.box_lo, self.box_hi,
+            np.asarray(d_next, dtype=float), np.asarray(d_jerk, dtype=float), np.asarray(d_now_a, dtype=float))
+        self.stroke_braking += int(braking)
+        self.stroke_infeasible += int(unsafe)
+        return nxt, jerk, acted
+
+
+_REJECTED = "cueing input rejected, holding the last reference: "
 
 
 class MotionCueing:
     """The cueing pipeline of the module docstring. Pure math: time is the tick count times ``dt_s``.
 
     ``neutral_pose`` (6,) absolute; ``guard`` checks cylinder strokes (None: Table 1 only, for tests
-    of the filters alone). ``engaged`` starts the fade at 1 (full motion) instead of 0.
-
-    ``compiled`` (default) runs each tick in one numba kernel (:mod:`motionbridge.cueing._kernels`,
-    a few microseconds); ``compiled=False`` runs the readable implementation below
-    (:meth:`_step_reference`), which is the reference the kernel is tested against
-    (``tests/test_cueing_kernels.py``: same outputs to ~1e-12, same counters). Compiled, the filter
-    and limiter objects (``filters``, ``limiter``, ``tilt_limiters``) describe the parameters; the
-    limiters' error states live in the kernel's arrays (``filters.z`` and the reference state are
-    shared and stay current).
+    of the filters alone). ``engaged`` starts the fade at 1 (full motion) instead of 0. ``record``
+    (:class:`CueingRecord`) holds the parameters, ``state`` (:class:`CueingState`) what a tick advances.
     """
 
     def __init__(self, params: CueingParams, neutral_pose, guard: StrokeGuard | None,
-                 envelope: Envelope = TABLE1, engaged: bool = False, compiled: bool = True) -> None:
+                 envelope: Envelope = TABLE1, engaged: bool = False) -> None:
         self.params = params
         self.dt_s = params.dt_s
         self.neutral = _frozen(neutral_pose)
         if self.neutral.shape != (6,) or not np.all(np.isfinite(self.neutral)):
             raise ValueError(f"neutral_pose must be 6 finite numbers, got {self.neutral.tolist()}")
         make = c3_filters if params.algorithm == "c3" else classical_filters
-        self.filters = make(params, self.dt_s)
-        self.scaling = params.scaling.channels()
+        filters = make(params, self.dt_s)
         tl = params.tilt_limits
         tilt_lim = AxisLimits(-math.inf, math.inf, tl.rate_max_rad_s, tl.acc_max_rad_s2, tl.jerk_max_rad_s3)
-        self.tilt_limiters = [AxisLimiter(tilt_lim, params.tracking, self.dt_s) for _ in range(2)]
-        self.limiter = ReferenceLimiter(workspace_axis_limits(params, self.neutral, envelope), params.tracking,
-                                        self.dt_s, self.neutral, guard)
+        limits = workspace_axis_limits(params, self.neutral, envelope) + [tilt_lim, tilt_lim]
+        if guard is not None and guard.box_margin_m(self.neutral, self.neutral) < 0:
+            raise ValueError("the neutral pose is outside the cylinder strokes less the margin")
+        self.guard = guard
+        self.record = CueingRecord(np.array(self.neutral), scaling_record(params.scaling.channels()), filters,
+                                   limiter_params(limits, params.tracking, self.dt_s),
+                                   _no_guard() if guard is None else guard.record, guard is not None,
+                                   params.rotation_transform == "euler")
+        count = lambda: np.zeros(1, dtype=np.int64)  # noqa: E731
+        self.state = CueingState(np.zeros(filters.Ad.shape[0]), np.zeros((3, 6)), np.zeros((3, 2)),
+                                 limiter_state(8), np.zeros(6), np.zeros(6), count(), count(), count())
         self.fade = Fade(1.0 if engaged else 0.0)
-        self._counters = CueingCounters()
         self._tick = 0
-        self._state = np.zeros((3, 6))  # reference offsets (p, v, a)
-        self._tilt = np.zeros((3, 2))  # rate-limited tilt (roll, pitch): angle, rate, acceleration
+        self._rejected = 0
         self._last = PoseReference(self.neutral, np.zeros(6), np.zeros(6), np.zeros(6))
-        self._k = _CompiledState(self, guard) if compiled else None
-
-    @property
-    def compiled(self) -> bool:
-        return self._k is not None
 
     @property
     def counters(self) -> CueingCounters:
-        """How often each safeguard acted (a live object; compiled, it is refreshed on each access)."""
-        if self._k is not None:
-            self._k.sync_counters(self._counters)
-        return self._counters
+        """How often each safeguard acted (a snapshot, taken at each access)."""
+        s = self.state
+        acted = s.limiters.acted.tolist()
+        return CueingCounters(ticks=self._tick, any_limited=int(s.any_limited[0]),
+                              workspace_limited=acted[:N_WORKSPACE], tilt_rate_limited=acted[TILT_ROLL:TILT_PITCH + 1],
+                              stroke_braking=int(s.stroke_braking[0]),
+                              infeasible=int(s.limiters.infeasible.sum() + s.stroke_infeasible[0]),
+                              rejected_inputs=self._rejected)
 
     # ------------------------------------------------------------ supervisor interface
     @property
@@ -426,25 +549,9 @@ class MotionCueing:
         self.fade.start(self.t_s, 0.0, self.params.fade_s if duration_s is None else duration_s)
 
     # ------------------------------------------------------------ one tick
-    def inputs(self, inp: CueingInput) -> tuple[np.ndarray, np.ndarray]:
-        """Scaled, transformed filter inputs (axes (6,), tilt (2,)) for this tick (steps 2-4)."""
-        s = self.scaling
-        beta_A = inp.euler_rad
-        f = inp.f_pilot_B_mps2
-        a_B = f + R_from_euler(beta_A).T @ GRAVITY_B_MPS2
-        a_sc = np.array([s[0](a_B[0]), s[1](a_B[1]), s[2](a_B[2])])
-        beta_S = self.neutral[3:] + self._state[0, 3:]
-        beta_S_d1 = self._state[1, 3:]
-        a_I = R_from_euler(beta_S) @ a_sc
-        if self.params.rotation_transform == "euler":
-            w, w1 = inp.omega_B_radps, inp.omega_d1_B_radps2
-            beta_dd = T_euler_d1(beta_S, beta_S_d1) @ w + T_euler(beta_S) @ w1
-        else:
-            beta_dd = inp.omega_d1_B_radps2
-        rot = np.array([s[3](beta_dd[0]), s[4](beta_dd[1]), s[5](beta_dd[2])])
-        # tilt: roll from -f_y, pitch from +f_x (eq 53), scaled like the translational channels
-        tilt = np.array([-s[1](f[1]), s[0](f[0])])
-        return np.concatenate([a_I, rot]), tilt
+    def _reject(self, exc: Exception) -> ValueError:
+        self._rejected += 1
+        return ValueError(f"{_REJECTED}{exc}")
 
     def step(self, inp: CueingInput | None = None, **arrays) -> PoseReference:
         """Consume one input sample and return the reference for this tick.
@@ -452,118 +559,48 @@ class MotionCueing:
         Pass a :class:`CueingInput` or the four arrays by name (``f_pilot_B_mps2=...`` etc.). A
         non-finite or malformed input raises ``ValueError`` and leaves the state untouched.
         """
-        k = self._k
-        if k is None:
-            return self._step_reference(inp, **arrays)
         try:
             if inp is None:
                 inp = CueingInput(**arrays)
             elif not isinstance(inp, CueingInput):
                 inp = CueingInput(inp.f_pilot_B_mps2, inp.omega_B_radps, inp.omega_d1_B_radps2, inp.euler_rad)
         except (ValueError, TypeError, AttributeError) as exc:
-            self._counters.rejected_inputs += 1
-            raise ValueError(f"cueing input rejected, holding the last reference: {exc}") from None
-        return self._step_compiled(k, inp._block)
+            raise self._reject(exc) from None
+        return self._tick_block(inp.block)
 
     def step_block(self, block: np.ndarray) -> PoseReference:
         """``step(CueingInput.from_block(block))`` without building the input object (the 1 kHz
         runtime's path): ``block`` (4, 3) rows f, omega, omega_d1, euler, read here and not kept (the
-        caller may reuse its buffer). The same result, the same errors and counters: a rejected block
-        raises the ValueError ``step`` raises, naming the first bad field."""
-        k = self._k
-        if (k is None or type(block) is not np.ndarray or block.dtype != np.float64 or block.shape != (4, 3)
+        caller may reuse its buffer). The same result, errors and counters as ``step``."""
+        if (type(block) is not np.ndarray or block.dtype != np.float64 or block.shape != (4, 3)
                 or not block.flags.c_contiguous):
             try:
-                inp = CueingInput.from_block(block)
+                block = CueingInput.from_block(block).block
             except (ValueError, TypeError) as exc:
-                self._counters.rejected_inputs += 1
-                raise ValueError(f"cueing input rejected, holding the last reference: {exc}") from None
-            return self.step(inp)
-        return self._step_compiled(k, block)
+                raise self._reject(exc) from None
+        return self._tick_block(block)
 
-    def _step_compiled(self, k, block: np.ndarray) -> PoseReference:
-        """One tick on the kernel from a (4, 3) float64 block (checked finite there)."""
-        fade = self.fade
-        t = self._tick * self.dt_s
-        out = np.empty((4, 6))
-        status = K.cueing_step(block, k.kp, k.ks, k.ucols, self.filters.z, k.euler, k.has_guard, fade._coef,
-                               fade._t0, fade._T, fade._target, t, t + self.dt_s, self._state, self._tilt,
-                               k.counts, out)
-        if status != K.OK:
-            if status == K.BAD_INPUT:  # nothing changed: the message names the field, as step's does
-                try:
-                    CueingInput.from_block(block)
-                except ValueError as exc:
-                    self._counters.rejected_inputs += 1
-                    raise ValueError(f"cueing input rejected, holding the last reference: {exc}") from None
-            self._compiled_failure(status, out)
-        out.setflags(write=False)
-        ref = PoseReference._from_checked_block(out)
+    def _tick_block(self, block: np.ndarray) -> PoseReference:
+        status, out = cueing_tick(block, self.record, self.state, self.fade.plan, self.t_s, self.dt_s)
+        if status != OK:
+            self._failure(status, block, out)
+        ref = PoseReference(out[0], out[1], out[2], out[3])
         self._tick += 1
-        self._counters.ticks += 1
         self._last = ref
         return ref
 
-    def _compiled_failure(self, status: int, out: np.ndarray) -> None:
-        """Raise what the reference path raises for the kernel's failure ``status``."""
-        if status == K.BAD_OUTPUT:  # the reference's PoseReference refuses it (state as there)
-            for i, name in enumerate(("x", "x_d1", "x_d2", "x_d3")):
-                if not np.all(np.isfinite(out[i])):
-                    raise ValueError(f"PoseReference.{name} must be 6 finite numbers, got {out[i].tolist()}")
-        self._counters.rejected_inputs += 1
-        if status == K.SINGULAR_PITCH:
-            theta = float(self.neutral[4] + self._state[0, 4])
-            raise ValueError(f"cueing input rejected, holding the last reference: Euler-rate transform is "
-                             f"singular at pitch {theta!r} rad (|theta| = 90 deg)")
-        raise ValueError(f"cueing input rejected, holding the last reference: status {status}")
-
-    def _step_reference(self, inp: CueingInput | None = None, **arrays) -> PoseReference:
-        """The readable implementation of :meth:`step` (``compiled=False``; the kernel's reference)."""
-        try:
-            if inp is None:
-                inp = CueingInput(**arrays)
-            elif not isinstance(inp, CueingInput):
-                inp = CueingInput(inp.f_pilot_B_mps2, inp.omega_B_radps, inp.omega_d1_B_radps2, inp.euler_rad)
-            u_axes, u_tilt = self.inputs(inp)
-        except (ValueError, TypeError, AttributeError) as exc:
-            self.counters.rejected_inputs += 1
-            raise ValueError(f"cueing input rejected, holding the last reference: {exc}") from None
-        now, nxt = self.filters.step(np.concatenate([u_axes, u_tilt]))
-        g_now = self.fade.state(self.t_s)
-        g_next = self.fade.state(self.t_s + self.dt_s)
-        if g_now[0] != 1.0 or g_next[0] != 1.0 or np.any(g_now[1:]) or np.any(g_next[1:]):
-            now = faded(g_now, now)
-            nxt = faded(g_next, np.vstack([nxt, np.zeros((1, nxt.shape[1]))]))[:3]
-        d_now, t_now = now[:, :6], now[:, 6:]
-        d_next, t_next = nxt[:, :6].copy(), nxt[:, 6:]
-        # tilt rate limit (jerk domain), then tilt joins roll (axis 3) and pitch (axis 4)
-        tilt_jerk = np.empty(2)
-        tilt_next = np.empty((3, 2))
-        for k, lim in enumerate(self.tilt_limiters):
-            j, nxt, acted, ok = lim.propose(t_next[:, k], float(t_now[3, k]), d_now_a=float(t_now[2, k]))
-            tilt_jerk[k] = lim.tick_jerk(j, float(t_next[2, k]))
-            lim.commit(j, acted, ok)
-            self.counters.tilt_rate_limited[k] += int(acted)
-            tilt_next[:, k] = nxt
-        d_next[:, 3:5] += tilt_next
-        d_jerk = d_now[3].copy()
-        d_jerk[3:5] += tilt_jerk
-        d_now_a = d_now[2].copy()
-        d_now_a[3:5] += self._tilt[2]
-        nxt, jerk, acted = self.limiter.step(d_next, d_jerk, d_now_a)
-        for k in range(6):
-            self.counters.workspace_limited[k] += int(acted[k])
-        self.counters.any_limited += int(np.any(acted))
-        self.counters.stroke_braking = self.limiter.stroke_braking
-        self.counters.infeasible = sum(a.infeasible for a in self.limiter.axes) + sum(
-            t.infeasible for t in self.tilt_limiters) + self.limiter.stroke_infeasible
-        ref = PoseReference(self.neutral + self._state[0], self._state[1], self._state[2], jerk)
-        self._state = nxt
-        self._tilt = tilt_next
-        self._tick += 1
-        self.counters.ticks += 1
-        self._last = ref
-        return ref
+    def _failure(self, status: int, block: np.ndarray, out: np.ndarray) -> None:
+        """Raise the ValueError of a tick's failure ``status`` (see :func:`cueing_tick`)."""
+        if status == BAD_INPUT:  # the message names the field, as CueingInput's does
+            try:
+                CueingInput.from_block(block)
+            except ValueError as exc:
+                raise self._reject(exc) from None
+        if status == BAD_OUTPUT:  # PoseReference refuses it, naming the row
+            PoseReference(out[0], out[1], out[2], out[3])
+            raise ValueError(f"the cueing produced a non-finite reference: {out.tolist()}")
+        theta = float(self.neutral[4] + self.state.ref[0, 4])
+        raise self._reject(f"Euler-rate transform is singular at pitch {theta!r} rad (|theta| = 90 deg)")
 
 
 def build_cueing(cfg, geom=None, engaged: bool = False) -> MotionCueing:

@@ -24,8 +24,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from motionbridge.config import check_range, require
 
@@ -55,19 +57,41 @@ class ChannelScaling:
         return 0.0, c1, (3.0 * Y - 2.0 * c1 * X) / X**2, (c1 * X - 2.0 * Y) / X**3
 
     def __call__(self, x: float) -> float:
-        a = abs(x)
-        if a >= self.input_max:
-            y = self.output_max
-        else:
-            _, c1, c2, c3 = self.coefficients
-            y = ((c3 * a + c2) * a + c1) * a
-        return math.copysign(y, x) if x != 0.0 else 0.0
-
-    def apply(self, x) -> np.ndarray:
-        """Vectorised form of ``__call__``."""
-        x = np.asarray(x, dtype=float)
-        a = np.minimum(np.abs(x), self.input_max)
         _, c1, c2, c3 = self.coefficients
+        return scale(self.input_max, self.output_max, c1, c2, c3, float(x))
+
+
+@njit(cache=True, error_model="numpy")
+def scale(input_max: float, output_max: float, c1: float, c2: float, c3: float, x: float) -> float:
+    """Eq 48 (corrected, see the module docstring) of one input ``x``: odd, saturated at ``input_max``."""
+    a = abs(x)
+    if a >= input_max:
+        y = output_max
+    else:
         y = ((c3 * a + c2) * a + c1) * a
-        y = np.where(np.abs(x) >= self.input_max, self.output_max, y)
-        return np.sign(x) * y
+    return math.copysign(y, x) if x != 0.0 else 0.0
+
+
+class ScalingRecord(NamedTuple):
+    """The scaling of the six cueing channels (surge, sway, heave, roll, pitch, yaw) for compiled code:
+    per channel ``input_max``, ``output_max`` and the coefficients c1, c2, c3 of eq 48."""
+
+    input_max: np.ndarray  # (6,)
+    output_max: np.ndarray  # (6,)
+    c1: np.ndarray  # (6,)
+    c2: np.ndarray  # (6,)
+    c3: np.ndarray  # (6,)
+
+
+def scaling_record(channels) -> ScalingRecord:
+    """The record of a sequence of :class:`ChannelScaling` (one per channel, in channel order)."""
+    coef = np.array([c.coefficients for c in channels], dtype=float)
+    return ScalingRecord(np.array([c.input_max for c in channels], dtype=float),
+                         np.array([c.output_max for c in channels], dtype=float),
+                         coef[:, 1].copy(), coef[:, 2].copy(), coef[:, 3].copy())
+
+
+@njit(cache=True, error_model="numpy")
+def scale_channel(sc: ScalingRecord, k: int, x: float) -> float:
+    """Eq 48 of channel ``k`` of the record ``sc``."""
+    return scale(sc.input_max[k], sc.output_max[k], sc.c1[k], sc.c2[k], sc.c3[k], x)
