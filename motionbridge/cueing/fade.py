@@ -11,8 +11,6 @@ The cueing multiplies its desired offsets by g and applies the product rule for 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
-
 import numpy as np
 from numba import njit
 
@@ -32,17 +30,13 @@ def _hermite7(start: np.ndarray, end: np.ndarray, T: float) -> np.ndarray:
     return np.linalg.solve(M, rhs)
 
 
-class FadePlan(NamedTuple):
-    """One fade: g(t) = sum coef[n] (t - t0_s)^n on [t0_s, t0_s + duration_s], ``target`` after it."""
-
-    coef: np.ndarray  # (8,), lowest power first
-    t0_s: float
-    duration_s: float
-    target: float
+# one fade (a numpy record, see motionbridge.cueing.limiter): g(t) = sum coef[n] (t - t0_s)^n on
+# [t0_s, t0_s + duration_s], ``target`` after it
+FADE_PLAN = np.dtype((np.record, [("coef", "f8", (8,)), ("t0_s", "f8"), ("duration_s", "f8"), ("target", "f8")]))
 
 
 @njit(cache=True, error_model="numpy")
-def fade_state(plan: FadePlan, t_s: float) -> np.ndarray:
+def fade_state(plan, t_s: float) -> np.ndarray:
     """(g, g', g'', g''') of the fade ``plan`` at simulated time ``t_s`` (Horner on each derivative)."""
     g = np.zeros(4)
     tau = t_s - plan.t0_s
@@ -59,6 +53,13 @@ def fade_state(plan: FadePlan, t_s: float) -> np.ndarray:
             s = s * tau + plan.coef[n] * falling
         g[k] = s
     return g
+
+
+@njit(cache=True, error_model="numpy")
+def fade_state_of(plans: np.ndarray, t_s: float) -> np.ndarray:
+    """:func:`fade_state` of the record in a (1,) :data:`FADE_PLAN` array (the Python callers' way in:
+    an array crosses into compiled code faster than a record)."""
+    return fade_state(plans[0], t_s)
 
 
 @njit(cache=True, error_model="numpy")
@@ -81,26 +82,29 @@ def faded(g: np.ndarray, d: np.ndarray) -> np.ndarray:
 
 class Fade:
     """The fade gain as a function of simulated time (ticks are counted by the caller); ``plan`` is the
-    current :class:`FadePlan` (replaced by :meth:`start`)."""
+    current :data:`FADE_PLAN` record (rewritten by :meth:`start`)."""
 
     def __init__(self, value: float = 0.0) -> None:
-        self.plan = FadePlan(np.array([value, 0, 0, 0, 0, 0, 0, 0], dtype=float), 0.0, 0.0, float(value))
+        self.record = np.zeros(1, dtype=FADE_PLAN)  # (1,): what compiled callers take
+        self.plan = self.record[0]
+        self.plan.coef[0] = value
+        self.plan.target = value
 
     @property
     def target(self) -> float:
-        return self.plan.target
+        return float(self.plan.target)
 
     def state(self, t_s: float) -> np.ndarray:
         """(g, g', g'', g''') at simulated time ``t_s``."""
-        return fade_state(self.plan, float(t_s))
+        return fade_state_of(self.record, float(t_s))
 
     def start(self, t_s: float, target: float, duration_s: float) -> None:
         """Begin a fade at ``t_s`` towards ``target`` (0 or 1) lasting ``duration_s``."""
         check_range("duration_s", duration_s, 0.0, 600.0, lo_open=True)
         check_range("target", target, 0.0, 1.0)
         now = self.state(t_s)
-        coef = _hermite7(now, np.array([target, 0.0, 0.0, 0.0]), duration_s)
-        self.plan = FadePlan(coef, float(t_s), float(duration_s), float(target))
+        self.plan.coef[:] = _hermite7(now, np.array([target, 0.0, 0.0, 0.0]), duration_s)
+        self.plan.t0_s, self.plan.duration_s, self.plan.target = t_s, duration_s, target
 
     def done(self, t_s: float) -> bool:
         return t_s - self.plan.t0_s >= self.plan.duration_s

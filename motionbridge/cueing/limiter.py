@@ -35,9 +35,9 @@ tick the per-axis candidate is accepted if it is stroke-viable; otherwise every 
 its current braking interval (braking mode), which keeps the next box inside the current one, and
 the bound is monotone under inclusion, so the state stays stroke-viable.
 
-Implementation: compiled functions (numba) over named records - :class:`LimiterParams` (the limits
-and gains of n axes), :class:`LimiterState` (their error states and counters), :class:`Proposal`
-(one axis' candidate for a tick) and :class:`StrokeGuardRecord` - called by the cueing tick
+Implementation: compiled functions (numba) over named records - :func:`limiter_params_dtype` (the
+limits and gains of n axes), :func:`limiter_state_dtype` (their error states and counters),
+:class:`Proposal` (one axis' candidate for a tick) and :data:`STROKE_GUARD` - called by the cueing tick
 (:mod:`motionbridge.cueing.mca`); :class:`AxisLimiter` and :class:`StrokeGuard` are thin Python
 wrappers over the same functions (the tests drive them one axis at a time).
 """
@@ -179,42 +179,38 @@ class TrackingGains:
 
 
 # ---------------------------------------------------------------- records
-class LimiterParams(NamedTuple):
-    """Limits of n axes (arrays (n,), as :class:`AxisLimits`), the shared tracking gains and the step."""
-
-    p_lo: np.ndarray
-    p_hi: np.ndarray
-    v_max: np.ndarray
-    a_max: np.ndarray
-    j_max: np.ndarray  # the braking manoeuvre uses j_max / 2
-    k_p: float
-    k_v: float
-    k_a: float
-    dt_s: float
-
-
-def limiter_params(limits, gains: TrackingGains, dt_s: float) -> LimiterParams:
-    """The record of a sequence of :class:`AxisLimits` (one per axis)."""
-    col = lambda name: np.array([getattr(lim, name) for lim in limits], dtype=float)  # noqa: E731
-    return LimiterParams(col("p_lo"), col("p_hi"), col("v_max"), col("a_max"), col("j_max"),
-                         float(gains.k_p), float(gains.k_v), float(gains.k_a), float(dt_s))
+# The records are numpy structured scalars (np.record): named fields, one argument for compiled code.
+# (A NamedTuple crossing from Python into numba is typed field by field in Python, ~0.5 us a field;
+# a structured array is typed at once from its dtype.) A record is element 0 of a one-element array
+# of its dtype: ``rec = make(...)[0]`` is a view, so a compiled function that changes a field changes
+# the array.
+def limiter_params_dtype(n: int) -> np.dtype:
+    """Limits of n axes (fields (n,), as :class:`AxisLimits`), the shared tracking gains, the step."""
+    return np.dtype((np.record, [("p_lo", "f8", (n,)), ("p_hi", "f8", (n,)), ("v_max", "f8", (n,)),
+                                 ("a_max", "f8", (n,)),
+                                 ("j_max", "f8", (n,)),  # the braking manoeuvre uses j_max / 2
+                                 ("k_p", "f8"), ("k_v", "f8"), ("k_a", "f8"), ("dt_s", "f8")]))
 
 
-class LimiterState(NamedTuple):
-    """Per axis (arrays (n,)): the error state (e, e', e'') between reference and desired, the desired
-    acceleration at the current tick, and how many ticks the limiter acted / found no viable jerk."""
-
-    e: np.ndarray
-    e_d1: np.ndarray
-    e_d2: np.ndarray
-    d_a: np.ndarray
-    acted: np.ndarray  # int64
-    infeasible: np.ndarray  # int64
+def limiter_params(limits, gains: TrackingGains, dt_s: float) -> np.ndarray:
+    """The (1,) array of the :func:`limiter_params_dtype` record of a sequence of :class:`AxisLimits`."""
+    rec = np.zeros(1, dtype=limiter_params_dtype(len(limits)))
+    for name in ("p_lo", "p_hi", "v_max", "a_max", "j_max"):
+        rec[name][0] = [getattr(lim, name) for lim in limits]
+    rec["k_p"], rec["k_v"], rec["k_a"], rec["dt_s"] = gains.k_p, gains.k_v, gains.k_a, dt_s
+    return rec
 
 
-def limiter_state(n: int) -> LimiterState:
-    z = lambda: np.zeros(n)  # noqa: E731
-    return LimiterState(z(), z(), z(), z(), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64))
+def limiter_state_dtype(n: int) -> np.dtype:
+    """Per axis: the error state (e, e', e'') between reference and desired, the desired acceleration
+    at the current tick, and how many ticks the limiter acted / found no viable jerk."""
+    return np.dtype((np.record, [("e", "f8", (n,)), ("e_d1", "f8", (n,)), ("e_d2", "f8", (n,)),
+                                 ("d_a", "f8", (n,)), ("acted", "i8", (n,)), ("infeasible", "i8", (n,))]))
+
+
+def limiter_state(n: int) -> np.ndarray:
+    """The (1,) array of a zero :func:`limiter_state_dtype` record."""
+    return np.zeros(1, dtype=limiter_state_dtype(n))
 
 
 class Proposal(NamedTuple):
@@ -239,7 +235,7 @@ def sat(x: float, m: float) -> float:
 
 
 @njit(cache=True, error_model="numpy")
-def nominal_jerk(lp: LimiterParams, k: int, e: float, ev: float, ea: float) -> float:
+def nominal_jerk(lp, k: int, e: float, ev: float, ea: float) -> float:
     """The tracking law of :class:`TrackingGains` on axis ``k`` for the error (e, e', e'')."""
     v_ref = -sat(lp.k_p * e, 0.5 * lp.v_max[k])
     a_ref = sat(lp.k_v * (v_ref - ev), 0.5 * lp.a_max[k])
@@ -247,7 +243,7 @@ def nominal_jerk(lp: LimiterParams, k: int, e: float, ev: float, ea: float) -> f
 
 
 @njit(cache=True, error_model="numpy")
-def propose(lp: LimiterParams, ls: LimiterState, k: int, d_p: float, d_v: float, d_a: float, d_jerk: float,
+def propose(lp, ls, k: int, d_p: float, d_v: float, d_a: float, d_jerk: float,
             d_now_a: float, p_lo: float, p_hi: float) -> Proposal:
     """Correction jerk of axis ``k`` for this tick towards the desired next state (d_p, d_v, d_a);
     changes nothing (:func:`commit` applies it).
@@ -332,14 +328,14 @@ def propose(lp: LimiterParams, ls: LimiterState, k: int, d_p: float, d_v: float,
 
 
 @njit(cache=True, error_model="numpy")
-def tick_jerk(lp: LimiterParams, prop: Proposal, d_next_a: float) -> float:
+def tick_jerk(lp, prop: Proposal, d_next_a: float) -> float:
     """Mean jerk of the reference over this tick for the proposal: (a_next - a_now) / dt, from the
     filter's exact accelerations at both ends, the absorbed excess and the correction."""
     return (d_next_a - prop.d_a0) / lp.dt_s + prop.j_absorbed + prop.j
 
 
 @njit(cache=True, error_model="numpy")
-def commit(lp: LimiterParams, ls: LimiterState, k: int, prop: Proposal) -> None:
+def commit(lp, ls, k: int, prop: Proposal) -> None:
     """Advance axis ``k``'s error state by one tick of the proposal's correction jerk (exact)."""
     dt = lp.dt_s
     g1, g2, g3 = dt**3 / 6.0, dt**2 / 2.0, dt
@@ -356,7 +352,7 @@ def commit(lp: LimiterParams, ls: LimiterState, k: int, prop: Proposal) -> None:
 
 
 @njit(cache=True, error_model="numpy")
-def braking_interval(lp: LimiterParams, k: int, p: float, v: float, a: float) -> tuple[float, float]:
+def braking_interval(lp, k: int, p: float, v: float, a: float) -> tuple[float, float]:
     """[lowest, highest] position of axis ``k``'s to-rest braking manoeuvre from (p, v, a)."""
     jb, am = 0.5 * lp.j_max[k], lp.a_max[k]
     return braking_trough(p, v, a, jb, am), braking_peak(p, v, a, jb, am)
@@ -370,8 +366,8 @@ class AxisLimiter:
         self.lim = lim
         self.gains = gains
         self.dt = float(dt_s)
-        self.params = limiter_params([lim], gains, dt_s)
-        self.state = limiter_state(1)
+        self.params = limiter_params([lim], gains, dt_s)[0]
+        self.state = limiter_state(1)[0]
 
     @property
     def error(self) -> tuple[float, float, float]:
@@ -410,18 +406,18 @@ class AxisLimiter:
 
 
 # ---------------------------------------------------------------- cylinder strokes
-class StrokeGuardRecord(NamedTuple):
-    """The seven cylinders (outer six, then the middle one) for :func:`box_margin`."""
-
-    base_B_m: np.ndarray  # (7, 3) base joints in B
-    top_C_m: np.ndarray  # (7, 3) top joints in C
-    top_radius_m: np.ndarray  # (7,) |top joint|
-    length_min_m: np.ndarray  # (7,) usable joint-to-joint length range (the margin taken off)
-    length_max_m: np.ndarray
+# the seven cylinders (outer six, then the middle one) for :func:`box_margin`
+STROKE_GUARD = np.dtype((np.record, [
+    ("base_B_m", "f8", (7, 3)),  # base joints in B
+    ("top_C_m", "f8", (7, 3)),  # top joints in C
+    ("top_radius_m", "f8", (7,)),  # |top joint|
+    ("length_min_m", "f8", (7,)),  # usable joint-to-joint length range (the margin taken off)
+    ("length_max_m", "f8", (7,)),
+]))
 
 
 @njit(cache=True, error_model="numpy")
-def leg_lengths(g: StrokeGuardRecord, pose) -> np.ndarray:
+def leg_lengths(g, pose) -> np.ndarray:
     """Joint-to-joint lengths |p + R(beta) c_i - b_i| of the seven cylinders at the absolute pose."""
     R = rotation(pose[3], pose[4], pose[5])
     out = np.empty(7)
@@ -436,7 +432,7 @@ def leg_lengths(g: StrokeGuardRecord, pose) -> np.ndarray:
 
 
 @njit(cache=True, error_model="numpy")
-def box_margin(g: StrokeGuardRecord, lo_abs, hi_abs) -> float:
+def box_margin(g, lo_abs, hi_abs) -> float:
     """Smallest distance (m) of any cylinder from its usable range over the box of poses
     [lo_abs, hi_abs] (negative: unsafe), by the Lipschitz bound of :class:`StrokeGuard`."""
     c = 0.5 * (lo_abs + hi_abs)
@@ -470,8 +466,10 @@ class StrokeGuard:
         top = np.ascontiguousarray(np.vstack([geom.top_joints_C_m, geom.mid_top_C_m[None, :]]), dtype=float)
         self.length_min_m = np.asarray(geom.min_length_m, dtype=float) + self.margin_m
         self.length_max_m = np.asarray(geom.max_length_m, dtype=float) - self.margin_m
-        self.record = StrokeGuardRecord(base, top, np.linalg.norm(top, axis=1), self.length_min_m.copy(),
-                                        self.length_max_m.copy())
+        rec = np.zeros(1, dtype=STROKE_GUARD)
+        rec["base_B_m"], rec["top_C_m"], rec["top_radius_m"] = base, top, np.linalg.norm(top, axis=1)
+        rec["length_min_m"], rec["length_max_m"] = self.length_min_m, self.length_max_m
+        self.record = rec[0]  # (a STROKE_GUARD record)
 
     def lengths(self, pose_abs) -> np.ndarray:
         """Joint-to-joint lengths of the seven cylinders (outer six, then the middle one)."""

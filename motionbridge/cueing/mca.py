@@ -30,10 +30,10 @@ One tick (``MotionCueing.step``), all SI, aerospace axes (x fwd, y right, z down
 
 One implementation, compiled (numba; a tick in Python would cost ~0.5 ms, mostly the limiter's
 bisections): :func:`cueing_tick` calls the pieces of :mod:`~motionbridge.cueing.filters`
-(:func:`filter_step` on the stacked :class:`FilterBank`), :mod:`~motionbridge.cueing.scaling`,
+(:func:`filter_step` on the stacked filter bank), :mod:`~motionbridge.cueing.scaling`,
 :mod:`~motionbridge.cueing.frames`, :mod:`~motionbridge.cueing.fade` and
-:mod:`~motionbridge.cueing.limiter` over the named records :class:`CueingRecord` (parameters, built
-once) and :class:`CueingState` (everything a tick advances). :class:`MotionCueing` holds them.
+:mod:`~motionbridge.cueing.limiter` over named numpy records (:func:`cueing_record_dtype`: the parameters,
+built once; :func:`cueing_state_dtype`: everything a tick advances). :class:`MotionCueing` holds them.
 Under ``NUMBA_DISABLE_JIT=1`` the same functions run as Python.
 """
 
@@ -42,13 +42,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from typing import NamedTuple
-
 import numpy as np
 from numba import njit
 
 from motionbridge.conventions import G0_MPS2
-from motionbridge.cueing.fade import Fade, FadePlan, fade_state, faded, is_full
+from motionbridge.cueing.fade import Fade, fade_state, faded, is_full
 from motionbridge.cueing.filters import (
     c3_highpass,
     classical_highpass2,
@@ -58,23 +56,23 @@ from motionbridge.cueing.filters import (
 )
 from motionbridge.cueing.frames import euler_rate_transform, euler_rate_transform_d1, pitch_is_singular, rotation
 from motionbridge.cueing.limiter import (
+    STROKE_GUARD,
     AxisLimits,
-    LimiterParams,
-    LimiterState,
     Proposal,
     StrokeGuard,
-    StrokeGuardRecord,
     TrackingGains,
     braking_interval,
     box_margin,
     commit,
     limiter_params,
+    limiter_params_dtype,
     limiter_state,
+    limiter_state_dtype,
     propose,
     tick_jerk,
 )
 from motionbridge.cueing.params import CHANNELS, CueingParams
-from motionbridge.cueing.scaling import ScalingRecord, scale_channel, scaling_record
+from motionbridge.cueing.scaling import SCALING, scale_channel, scaling_record
 from motionbridge.platform.limits import TABLE1, Envelope
 
 
@@ -82,6 +80,15 @@ def _frozen(a) -> np.ndarray:
     out = np.array(a, dtype=float)
     out.setflags(write=False)
     return out
+
+
+@njit(cache=True, error_model="numpy")
+def all_finite(a: np.ndarray) -> bool:
+    """No NaN or infinity in ``a`` (np.isfinite(a).all() costs ~10x more on a (4, 6) block)."""
+    for v in a.flat:
+        if not math.isfinite(v):
+            return False
+    return True
 
 
 _INPUT_FIELDS = ("f_pilot_B_mps2", "omega_B_radps", "omega_d1_B_radps2", "euler_rad")
@@ -152,11 +159,21 @@ class PoseReference:
     x_d3: np.ndarray
 
     def __post_init__(self) -> None:
-        for name in ("x", "x_d1", "x_d2", "x_d3"):
-            a = _frozen(getattr(self, name))
-            if a.shape != (6,) or not np.all(np.isfinite(a)):
-                raise ValueError(f"PoseReference.{name} must be 6 finite numbers, got {a.tolist()}")
-            object.__setattr__(self, name, a)
+        # one read-only (4, 6) copy whose rows are the fields, checked at once (the 1 kHz path); the
+        # message names the first bad field
+        names = ("x", "x_d1", "x_d2", "x_d3")
+        try:
+            block = np.array([self.x, self.x_d1, self.x_d2, self.x_d3], dtype=float)
+        except (ValueError, TypeError):
+            block = None
+        if block is None or block.shape != (4, 6) or not all_finite(block):
+            for name in names:
+                a = np.asarray(getattr(self, name), dtype=float)
+                if a.shape != (6,) or not np.isfinite(a).all():
+                    raise ValueError(f"PoseReference.{name} must be 6 finite numbers, got {a.tolist()}")
+        block.setflags(write=False)
+        for i, name in enumerate(names):
+            object.__setattr__(self, name, block[i])
 
 
 @dataclass
@@ -184,47 +201,47 @@ class CueingCounters:
 
 
 # ---------------------------------------------------------------- records
-class FilterBank(NamedTuple):
+# numpy records (named fields, one argument for compiled code; see motionbridge.cueing.limiter)
+def filter_bank_dtype(n: int) -> np.dtype:
     """The desired offsets of one algorithm: 6 axis chains and 2 tilt chains (roll, pitch), stacked into
-    one block-diagonal discrete system (z' = Ad z + Bd u; rows 4 k .. 4 k + 3 of C z + D u are the
-    position, velocity, acceleration and jerk of chain k)."""
-
-    Ad: np.ndarray  # (n, n)
-    Bd: np.ndarray  # (n, 8)
-    C: np.ndarray  # (32, n)
-    D: np.ndarray  # (32, 8)
+    one block-diagonal discrete system of order n (z' = Ad z + Bd u; rows 4 k .. 4 k + 3 of C z + D u
+    are the position, velocity, acceleration and jerk of chain k)."""
+    return np.dtype((np.record, [("Ad", "f8", (n, n)), ("Bd", "f8", (n, 8)), ("C", "f8", (32, n)),
+                                 ("D", "f8", (32, 8))]))
 
 
 # the limiters of the cueing: the six workspace axes (x, y, z, phi, theta, psi), then the two tilt
-# rate limiters (roll, pitch), in one LimiterParams/LimiterState of 8 axes
+# rate limiters (roll, pitch), in one limiter record of 8 axes
 N_WORKSPACE = 6
 TILT_ROLL, TILT_PITCH = 6, 7
 
 
-class CueingRecord(NamedTuple):
-    """The parameters of one :class:`MotionCueing` (built once)."""
+def cueing_record_dtype(n: int) -> np.dtype:
+    """The parameters of one :class:`MotionCueing` (built once) for a filter bank of order n."""
+    return np.dtype((np.record, [
+        ("neutral", "f8", (6,)),  # absolute neutral pose
+        ("scaling", SCALING),
+        ("filters", filter_bank_dtype(n)),
+        ("limits", limiter_params_dtype(8)),  # N_WORKSPACE, TILT_ROLL, TILT_PITCH
+        ("guard", STROKE_GUARD),
+        ("has_guard", "?"),
+        ("euler_transform", "?"),  # rotation_transform "euler" (eq 49) or "body"
+    ]))
 
-    neutral: np.ndarray  # (6,) absolute neutral pose
-    scaling: ScalingRecord
-    filters: FilterBank
-    limits: LimiterParams  # 8 axes (N_WORKSPACE, TILT_ROLL, TILT_PITCH)
-    guard: StrokeGuardRecord
-    has_guard: bool
-    euler_transform: bool  # rotation_transform "euler" (eq 49) or "body"
 
-
-class CueingState(NamedTuple):
-    """Everything a tick advances (arrays, changed in place)."""
-
-    z: np.ndarray  # (n,) the stacked filter state
-    ref: np.ndarray  # (3, 6) reference offsets (p, v, a) at the current tick
-    tilt: np.ndarray  # (3, 2) rate-limited tilt (roll, pitch): angle, rate, acceleration
-    limiters: LimiterState  # 8 axes
-    box_lo: np.ndarray  # (6,) the braking box of the current reference (offsets), for the stroke guard
-    box_hi: np.ndarray
-    any_limited: np.ndarray  # (1,) int64: ticks any workspace axis acted
-    stroke_braking: np.ndarray  # (1,) int64: ticks in the stroke guard's braking mode
-    stroke_infeasible: np.ndarray  # (1,) int64: ticks whose braking box still broke a stroke
+def cueing_state_dtype(n: int) -> np.dtype:
+    """Everything a tick advances."""
+    return np.dtype((np.record, [
+        ("z", "f8", (n,)),  # the stacked filter state
+        ("ref", "f8", (3, 6)),  # reference offsets (p, v, a) at the current tick
+        ("tilt", "f8", (3, 2)),  # rate-limited tilt (roll, pitch): angle, rate, acceleration
+        ("limiters", limiter_state_dtype(8)),
+        ("box_lo", "f8", (6,)),  # the braking box of the current reference (offsets), for the stroke guard
+        ("box_hi", "f8", (6,)),
+        ("any_limited", "i8"),  # ticks any workspace axis acted
+        ("stroke_braking", "i8"),  # ticks in the stroke guard's braking mode
+        ("stroke_infeasible", "i8"),  # ticks whose braking box still broke a stroke
+    ]))
 
 
 # status of cueing_tick
@@ -234,7 +251,7 @@ TOL_BOX_M = 1e-5  # the braking box's allowance (the limiter's discretisation, s
 
 # ---------------------------------------------------------------- the pieces of a tick
 @njit(cache=True, error_model="numpy")
-def filter_inputs(P: CueingRecord, ref: np.ndarray, block: np.ndarray) -> tuple[np.ndarray, int]:
+def filter_inputs(P, ref: np.ndarray, block: np.ndarray) -> tuple[np.ndarray, int]:
     """Steps 2-4 of the module docstring: the eight filter inputs (6 axes, 2 tilt) and a status (OK or
     SINGULAR_PITCH, the Euler-rate transform at the platform's attitude)."""
     f, w, w1, beta_A = block[0], block[1], block[2], block[3]
@@ -264,7 +281,7 @@ def filter_inputs(P: CueingRecord, ref: np.ndarray, block: np.ndarray) -> tuple[
 
 
 @njit(cache=True, error_model="numpy")
-def filter_step(fb: FilterBank, z: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def filter_step(fb, z: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Desired derivative rows 0-3 now and at the next tick, each (4, 8) (row r: derivative r, column
     k: chain k), for the inputs u (8,); advances z. The next rows hold the input (ZOH): for the C3
     chains rows 0-2 have no feedthrough, so this is exact; a classical chain's acceleration row has
@@ -278,7 +295,7 @@ def filter_step(fb: FilterBank, z: np.ndarray, u: np.ndarray) -> tuple[np.ndarra
 
 
 @njit(cache=True, error_model="numpy")
-def limit_reference(lp: LimiterParams, ls: LimiterState, guard: StrokeGuardRecord, has_guard: bool,
+def limit_reference(lp, ls, guard, has_guard: bool,
                     neutral: np.ndarray, box_lo: np.ndarray, box_hi: np.ndarray, d_next: np.ndarray,
                     d_jerk: np.ndarray, d_now_a: np.ndarray):
     """Step 8, the workspace limiter of axes 0-5 with the stroke guard (see :mod:`~motionbridge.cueing.limiter`).
@@ -322,15 +339,17 @@ def limit_reference(lp: LimiterParams, ls: LimiterState, guard: StrokeGuardRecor
 
 
 @njit(cache=True, error_model="numpy")
-def cueing_tick(block: np.ndarray, P: CueingRecord, S: CueingState, fade: FadePlan, t_s: float,
+def cueing_tick(block: np.ndarray, record: np.ndarray, state: np.ndarray, fade_plan: np.ndarray, t_s: float,
                 dt_s: float) -> tuple[int, np.ndarray]:
     """One tick of the module docstring from the (4, 3) input ``block`` (rows f, omega, omega_d1,
-    euler) at simulated time ``t_s``; returns (status, reference (4, 6): absolute pose, x', x'',
-    tick-mean jerk).
+    euler) at simulated time ``t_s``: the parameters ``record`` (a (1,) :func:`cueing_record_dtype`
+    array), the ``state`` (a (1,) :func:`cueing_state_dtype` array, advanced) and the fade (a (1,)
+    FADE_PLAN array); returns (status, reference (4, 6): absolute pose, x', x'', tick-mean jerk).
 
     Status OK; BAD_INPUT (a non-finite input) and SINGULAR_PITCH change nothing; BAD_OUTPUT (a
     non-finite reference: the filter and limiter states advanced, the reference state did not).
     """
+    P, S, fade = record[0], state[0], fade_plan[0]
     out = np.empty((4, 6))
     if not np.all(np.isfinite(block)):
         return BAD_INPUT, out
@@ -364,11 +383,11 @@ def cueing_tick(block: np.ndarray, P: CueingRecord, S: CueingState, fade: FadePl
     new, jerk, acted, braking, unsafe = limit_reference(lp, ls, P.guard, P.has_guard, P.neutral, S.box_lo,
                                                         S.box_hi, d_next, d_jerk, d_now_a)
     if np.any(acted):
-        S.any_limited[0] += 1
+        S.any_limited += 1
     if braking:
-        S.stroke_braking[0] += 1
+        S.stroke_braking += 1
     if unsafe:
-        S.stroke_infeasible[0] += 1
+        S.stroke_infeasible += 1
     # step 9: the reference of this tick (the current state and this tick's jerk), then advance
     out[0] = P.neutral + S.ref[0]
     out[1] = S.ref[1]
@@ -407,8 +426,8 @@ def workspace_axis_limits(params: CueingParams, neutral: np.ndarray, envelope: E
     return out
 
 
-def filter_bank(axis_chains, tilt_chains, dt_s: float) -> FilterBank:
-    """The :class:`FilterBank` of 6 axis chains and 2 tilt chains discretised at ``dt_s``."""
+def filter_bank(axis_chains, tilt_chains, dt_s: float) -> np.ndarray:
+    """The (1,) :func:`filter_bank_dtype` array of 6 axis chains and 2 tilt chains discretised at ``dt_s``."""
     chains = [c.discretise(dt_s) for c in list(axis_chains) + list(tilt_chains)]
     n = sum(c.chain.order for c in chains)
     m = len(chains)
@@ -421,10 +440,12 @@ def filter_bank(axis_chains, tilt_chains, dt_s: float) -> FilterBank:
         C[4 * k:4 * k + 4, i:i + o] = c.chain.C
         D[4 * k:4 * k + 4, k] = c.chain.D
         i += o
-    return FilterBank(Ad, Bd, C, D)
+    rec = np.zeros(1, dtype=filter_bank_dtype(n))
+    rec["Ad"], rec["Bd"], rec["C"], rec["D"] = Ad, Bd, C, D
+    return rec
 
 
-def c3_filters(params: CueingParams, dt_s: float) -> FilterBank:
+def c3_filters(params: CueingParams, dt_s: float) -> np.ndarray:
     """Eq 52 per axis and eq 54 per tilt axis (see :mod:`motionbridge.cueing.filters`)."""
     p = params.c3
     axes = [c3_highpass(ch.gain, ch.omega_hp_rad_s, ch.omega_c_rad_s) for ch in (getattr(p, c) for c in CHANNELS)]
@@ -432,7 +453,7 @@ def c3_filters(params: CueingParams, dt_s: float) -> FilterBank:
     return filter_bank(axes, tilt, dt_s)
 
 
-def classical_filters(params: CueingParams, dt_s: float) -> FilterBank:
+def classical_filters(params: CueingParams, dt_s: float) -> np.ndarray:
     """Reid & Nahon's classical washout: 3rd-order translational, 2nd-order rotational, 2nd-order tilt."""
     p = params.classical
     axes = [classical_highpass3(ch.gain, ch.omega_rad_s, ch.zeta, ch.omega_b_rad_s)
@@ -442,9 +463,9 @@ def classical_filters(params: CueingParams, dt_s: float) -> FilterBank:
     return filter_bank(axes, tilt, dt_s)
 
 
-def _no_guard() -> StrokeGuardRecord:
-    """A record of the right types for a cueing without a stroke guard (never evaluated)."""
-    return StrokeGuardRecord(np.zeros((7, 3)), np.zeros((7, 3)), np.zeros(7), np.zeros(7), np.zeros(7))
+def _no_guard():
+    """A record of the right type for a cueing without a stroke guard (never evaluated)."""
+    return np.zeros(1, dtype=STROKE_GUARD)[0]
 
 
 class ReferenceLimiter:
@@ -455,8 +476,8 @@ class ReferenceLimiter:
                  guard: StrokeGuard | None) -> None:
         if len(limits) != 6:
             raise ValueError(f"need 6 axis limits, got {len(limits)}")
-        self.params = limiter_params(limits, gains, dt_s)
-        self.state = limiter_state(6)
+        self.params = limiter_params(limits, gains, dt_s)[0]
+        self.state = limiter_state(6)[0]
         self.neutral = np.array(neutral, dtype=float)
         self.guard = guard
         self.box_lo = np.zeros(6)
@@ -485,7 +506,8 @@ class MotionCueing:
 
     ``neutral_pose`` (6,) absolute; ``guard`` checks cylinder strokes (None: Table 1 only, for tests
     of the filters alone). ``engaged`` starts the fade at 1 (full motion) instead of 0. ``record``
-    (:class:`CueingRecord`) holds the parameters, ``state`` (:class:`CueingState`) what a tick advances.
+    (:func:`cueing_record_dtype`) holds the parameters, ``state`` (:func:`cueing_state_dtype`) what a
+    tick advances (each a one-element array; ``state[0]`` the record).
     """
 
     def __init__(self, params: CueingParams, neutral_pose, guard: StrokeGuard | None,
@@ -503,13 +525,18 @@ class MotionCueing:
         if guard is not None and guard.box_margin_m(self.neutral, self.neutral) < 0:
             raise ValueError("the neutral pose is outside the cylinder strokes less the margin")
         self.guard = guard
-        self.record = CueingRecord(np.array(self.neutral), scaling_record(params.scaling.channels()), filters,
-                                   limiter_params(limits, params.tracking, self.dt_s),
-                                   _no_guard() if guard is None else guard.record, guard is not None,
-                                   params.rotation_transform == "euler")
-        count = lambda: np.zeros(1, dtype=np.int64)  # noqa: E731
-        self.state = CueingState(np.zeros(filters.Ad.shape[0]), np.zeros((3, 6)), np.zeros((3, 2)),
-                                 limiter_state(8), np.zeros(6), np.zeros(6), count(), count(), count())
+        n = filters["Ad"].shape[1]
+        rec = np.zeros(1, dtype=cueing_record_dtype(n))
+        rec["neutral"] = self.neutral
+        rec["scaling"] = scaling_record(params.scaling.channels())
+        rec["filters"] = filters
+        rec["limits"] = limiter_params(limits, params.tracking, self.dt_s)
+        if guard is not None:
+            rec["guard"] = guard.record
+        rec["has_guard"] = guard is not None
+        rec["euler_transform"] = params.rotation_transform == "euler"
+        self.record = rec  # (1,): the tick's parameters (rec[0] the record)
+        self.state = np.zeros(1, dtype=cueing_state_dtype(n))  # (1,): what a tick advances
         self.fade = Fade(1.0 if engaged else 0.0)
         self._tick = 0
         self._rejected = 0
@@ -518,12 +545,12 @@ class MotionCueing:
     @property
     def counters(self) -> CueingCounters:
         """How often each safeguard acted (a snapshot, taken at each access)."""
-        s = self.state
+        s = self.state[0]
         acted = s.limiters.acted.tolist()
-        return CueingCounters(ticks=self._tick, any_limited=int(s.any_limited[0]),
+        return CueingCounters(ticks=self._tick, any_limited=int(s.any_limited),
                               workspace_limited=acted[:N_WORKSPACE], tilt_rate_limited=acted[TILT_ROLL:TILT_PITCH + 1],
-                              stroke_braking=int(s.stroke_braking[0]),
-                              infeasible=int(s.limiters.infeasible.sum() + s.stroke_infeasible[0]),
+                              stroke_braking=int(s.stroke_braking),
+                              infeasible=int(s.limiters.infeasible.sum() + s.stroke_infeasible),
                               rejected_inputs=self._rejected)
 
     # ------------------------------------------------------------ supervisor interface
@@ -581,7 +608,7 @@ class MotionCueing:
         return self._tick_block(block)
 
     def _tick_block(self, block: np.ndarray) -> PoseReference:
-        status, out = cueing_tick(block, self.record, self.state, self.fade.plan, self.t_s, self.dt_s)
+        status, out = cueing_tick(block, self.record, self.state, self.fade.record, self.t_s, self.dt_s)
         if status != OK:
             self._failure(status, block, out)
         ref = PoseReference(out[0], out[1], out[2], out[3])
@@ -599,7 +626,7 @@ class MotionCueing:
         if status == BAD_OUTPUT:  # PoseReference refuses it, naming the row
             PoseReference(out[0], out[1], out[2], out[3])
             raise ValueError(f"the cueing produced a non-finite reference: {out.tolist()}")
-        theta = float(self.neutral[4] + self.state.ref[0, 4])
+        theta = float(self.neutral[4] + self.state[0].ref[0, 4])
         raise self._reject(f"Euler-rate transform is singular at pitch {theta!r} rad (|theta| = 90 deg)")
 
 

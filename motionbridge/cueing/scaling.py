@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -72,26 +71,22 @@ def scale(input_max: float, output_max: float, c1: float, c2: float, c3: float, 
     return math.copysign(y, x) if x != 0.0 else 0.0
 
 
-class ScalingRecord(NamedTuple):
-    """The scaling of the six cueing channels (surge, sway, heave, roll, pitch, yaw) for compiled code:
-    per channel ``input_max``, ``output_max`` and the coefficients c1, c2, c3 of eq 48."""
-
-    input_max: np.ndarray  # (6,)
-    output_max: np.ndarray  # (6,)
-    c1: np.ndarray  # (6,)
-    c2: np.ndarray  # (6,)
-    c3: np.ndarray  # (6,)
+# the scaling of the six cueing channels (surge, sway, heave, roll, pitch, yaw) for compiled code (a
+# numpy record, see motionbridge.cueing.limiter): per channel input_max, output_max, c1, c2, c3 of eq 48
+SCALING = np.dtype((np.record, [(name, "f8", (6,)) for name in ("input_max", "output_max", "c1", "c2", "c3")]))
 
 
-def scaling_record(channels) -> ScalingRecord:
-    """The record of a sequence of :class:`ChannelScaling` (one per channel, in channel order)."""
+def scaling_record(channels) -> np.ndarray:
+    """The (1,) array of the :data:`SCALING` record of six :class:`ChannelScaling` (channel order)."""
+    rec = np.zeros(1, dtype=SCALING)
     coef = np.array([c.coefficients for c in channels], dtype=float)
-    return ScalingRecord(np.array([c.input_max for c in channels], dtype=float),
-                         np.array([c.output_max for c in channels], dtype=float),
-                         coef[:, 1].copy(), coef[:, 2].copy(), coef[:, 3].copy())
+    rec["input_max"][0] = [c.input_max for c in channels]
+    rec["output_max"][0] = [c.output_max for c in channels]
+    rec["c1"][0], rec["c2"][0], rec["c3"][0] = coef[:, 1], coef[:, 2], coef[:, 3]
+    return rec
 
 
 @njit(cache=True, error_model="numpy")
-def scale_channel(sc: ScalingRecord, k: int, x: float) -> float:
+def scale_channel(sc, k: int, x: float) -> float:
     """Eq 48 of channel ``k`` of the record ``sc``."""
     return scale(sc.input_max[k], sc.output_max[k], sc.c1[k], sc.c2[k], sc.c3[k], x)
