@@ -3,7 +3,7 @@ call them: the rotation R_B_C(beta) and the Euler-rate transform T(beta) with it
 
 The same matrices as :func:`motionbridge.conventions.R_from_euler`, :func:`~motionbridge.conventions.T_euler`
 and :func:`~motionbridge.conventions.T_euler_d1` (ZYX Euler angles beta = (phi, theta, psi);
-``tests/test_cueing_frames.py`` checks them against those and against finite differences).
+``tests/test_cueing_behaviour.py`` checks them against those and against finite differences).
 """
 
 from __future__ import annotations
