@@ -26,6 +26,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from motionbridge.config import check_range, require
 
@@ -55,19 +56,37 @@ class ChannelScaling:
         return 0.0, c1, (3.0 * Y - 2.0 * c1 * X) / X**2, (c1 * X - 2.0 * Y) / X**3
 
     def __call__(self, x: float) -> float:
-        a = abs(x)
-        if a >= self.input_max:
-            y = self.output_max
-        else:
-            _, c1, c2, c3 = self.coefficients
-            y = ((c3 * a + c2) * a + c1) * a
-        return math.copysign(y, x) if x != 0.0 else 0.0
-
-    def apply(self, x) -> np.ndarray:
-        """Vectorised form of ``__call__``."""
-        x = np.asarray(x, dtype=float)
-        a = np.minimum(np.abs(x), self.input_max)
         _, c1, c2, c3 = self.coefficients
+        return scale(self.input_max, self.output_max, c1, c2, c3, float(x))
+
+
+@njit(cache=True, error_model="numpy")
+def scale(input_max: float, output_max: float, c1: float, c2: float, c3: float, x: float) -> float:
+    """Eq 48 (corrected, see the module docstring) of one input ``x``: odd, saturated at ``input_max``."""
+    a = abs(x)
+    if a >= input_max:
+        y = output_max
+    else:
         y = ((c3 * a + c2) * a + c1) * a
-        y = np.where(np.abs(x) >= self.input_max, self.output_max, y)
-        return np.sign(x) * y
+    return math.copysign(y, x) if x != 0.0 else 0.0
+
+
+# the scaling of the six cueing channels (surge, sway, heave, roll, pitch, yaw) for compiled code (a
+# numpy record, see motionbridge.cueing.limiter): per channel input_max, output_max, c1, c2, c3 of eq 48
+SCALING = np.dtype((np.record, [(name, "f8", (6,)) for name in ("input_max", "output_max", "c1", "c2", "c3")]))
+
+
+def scaling_record(channels) -> np.ndarray:
+    """The (1,) array of the :data:`SCALING` record of six :class:`ChannelScaling` (channel order)."""
+    rec = np.zeros(1, dtype=SCALING)
+    coef = np.array([c.coefficients for c in channels], dtype=float)
+    rec["input_max"][0] = [c.input_max for c in channels]
+    rec["output_max"][0] = [c.output_max for c in channels]
+    rec["c1"][0], rec["c2"][0], rec["c3"][0] = coef[:, 1], coef[:, 2], coef[:, 3]
+    return rec
+
+
+@njit(cache=True, error_model="numpy")
+def scale_channel(sc, k: int, x: float) -> float:
+    """Eq 48 of channel ``k`` of the record ``sc``."""
+    return scale(sc.input_max[k], sc.output_max[k], sc.c1[k], sc.c2[k], sc.c3[k], x)
