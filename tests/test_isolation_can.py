@@ -232,8 +232,7 @@ def test_static_forces_without_a_cylinder_hold_the_plant_at_rest():
         p1 = np.full(7, p0 + 2.0e5)
         p2 = (f + a1 * p1 + p0 * (a2 - a1)) / a2
         plant.reset(p1_pa=p1, p2_pa=p2)
-        pk = plant.packed
-        dx, _ = K.rhs_eval(plant.state_vector(), np.zeros(7), pk.P, pk.G, pk.base_B_m, pk.top_C_m, np.ones(7))
+        dx = K.rhs(0.0, plant.state_vector(), np.concatenate([np.zeros(7), np.ones(7)]), *plant.model)
         assert np.abs(dx[K.IX_VEL:K.IX_VEL + 3]).max() < 1e-3  # m/s^2, against g = 9.81 (measured 9e-5)
         assert np.abs(dx[K.IX_OMEGA:K.IX_OMEGA + 3]).max() < 1e-3
 

@@ -1,6 +1,10 @@
-"""The seven-cylinder plant: kernel vs numpy reference, vs solve_ivp, conservation, energy, sensors."""
+"""The seven-cylinder plant: its model against the twist dynamics, RK4 against solve_ivp on the same model,
+conservation, energy, end stops, supply, tube delay, sensors; the same code without the JIT."""
 
 import copy
+import os
+import subprocess
+import sys
 from dataclasses import replace
 
 import numpy as np
@@ -17,7 +21,6 @@ from motionbridge.platform.plant import (
     PlantParams,
     excitation_commands,
     leg_kinematics,
-    platform_rhs_reference,
     quat_to_R,
     reference_run,
     whole_tick_delays,
@@ -30,6 +33,11 @@ PARAMS = PlantParams.from_config(load_config())
 
 def plant(params=PARAMS, seed=0) -> Plant:
     return Plant(params, GEOM, seed)
+
+
+def inputs(spool_target, iso_target=np.ones(7)) -> np.ndarray:
+    """The model's input vector (K.U_*)."""
+    return np.concatenate([np.asarray(spool_target, dtype=float), np.asarray(iso_target, dtype=float)])
 
 
 def random_state(p: Plant, rng) -> np.ndarray:
@@ -51,21 +59,7 @@ def random_state(p: Plant, rng) -> np.ndarray:
     return x
 
 
-# ---------------------------------------------------------------- compiled kernel == readable reference
-@settings(max_examples=25, deadline=None)
-@given(st.integers(0, 2**31 - 1), st.booleans())
-def test_kernel_rhs_matches_numpy_reference(seed, ideal):
-    p = plant(PARAMS.ideal() if ideal else PARAMS)
-    rng = np.random.default_rng(seed)
-    x = random_state(p, rng)
-    tg = rng.uniform(-1.2, 1.2, 7)
-    iso = rng.integers(0, 2, 7).astype(float)  # shut-off targets: some supplied, some vented
-    pk = p.packed
-    dk, _ = K.rhs_eval(x, tg, pk.P, pk.G, pk.base_B_m, pk.top_C_m, iso)
-    dr = platform_rhs_reference(0.0, x, tg, p.reference_model(), iso)
-    np.testing.assert_allclose(dk, dr, rtol=1e-9, atol=1e-9 * np.abs(dr).max() * 1e-3)
-
-
+# ---------------------------------------------------------------- the rigid body
 def test_rigid_body_matches_the_twist_dynamics_model():
     """Massless pistons: the plant's accelerations satisfy dynamics.twist_dynamics (M a + bias = wrench + g)."""
     light = replace(PARAMS, outer=replace(PARAMS.outer, piston_mass_kg=1e-9),
@@ -73,8 +67,8 @@ def test_rigid_body_matches_the_twist_dynamics_model():
     p = plant(light)
     rng = np.random.default_rng(3)
     x = random_state(p, rng)
-    pk = p.packed
-    dk, aux = K.rhs_eval(x, np.zeros(7), pk.P, pk.G, pk.base_B_m, pk.top_C_m, np.ones(7))
+    dk = K.rhs(0.0, x, inputs(np.zeros(7)), *p.model)
+    aux = K.outputs(x, inputs(np.zeros(7)), *p.model)
     R = quat_to_R(x[K.IX_QUAT:K.IX_QUAT + 4])
     from motionbridge.conventions import euler_from_R
     pose = np.concatenate([x[K.IX_POS:K.IX_POS + 3], euler_from_R(R)])
@@ -257,58 +251,9 @@ def test_ideal_turns_every_effect_off_and_reset_is_at_rest_in_equilibrium():
     assert not any(getattr(ideal.effects, f) for f in ideal.effects.__dataclass_fields__)
     assert all(getattr(PARAMS.effects, f) for f in PARAMS.effects.__dataclass_fields__)
     p = plant(ideal)
-    pk = p.packed
-    dx, _ = K.rhs_eval(p.state_vector(), np.zeros(7), pk.P, pk.G, pk.base_B_m, pk.top_C_m, np.ones(7))
+    dx = K.rhs(0.0, p.state_vector(), inputs(np.zeros(7)), *p.model)
     assert np.abs(dx[K.IX_VEL:K.IX_VEL + 3]).max() < 1e-9 * G0_MPS2 * 1e3
     assert np.abs(dx[K.IX_OMEGA:K.IX_OMEGA + 3]).max() < 1e-9 * 1e3
-
-
-def _reference_step(p: Plant, u, tick_s: float, noise15: np.ndarray):
-    """Plant.step as it was before the double buffers and the fused kernel: copies of the state, rk4_tick,
-    then read_sensors with one standard_normal(15) * sigma: (state after, aux, readings' arrays)."""
-    n = int(round(tick_s / p.substep_s))
-    x, play, hist, tgt = p._x.copy(), p._u_play.copy(), p._u_hist.copy(), p._target_now.copy()
-    sat = np.empty(7, dtype=bool)
-    aux = np.empty((7, K.N_AUX))
-    pk = p.packed
-    ok = K.rk4_tick(x, np.asarray(u, dtype=float), play, p._hyst_width, sat, hist, p._delay_steps, n, p.substep_s,
-                    pk.P, pk.G, pk.base_B_m, pk.top_C_m, tgt, aux, p.isolation_target)
-    assert ok == K.RK4_OK
-    sn = p.params.sensors
-    s, p1, p2, fl = np.empty(7), np.empty(7), np.empty(7), np.empty(15, dtype=bool)
-    ps = K.read_sensors(x, aux, p._s_home, p._s_home_reading, sn.encoder_resolution_m, sn.quantise,
-                        noise15 * p._sigma_p, p._p_lo, p._p_hi, p._p_low, s, p1, p2, fl)
-    return x, aux, play, hist, tgt, (s, p1, p2, ps, fl, sat)
-
-
-def test_step_is_bit_identical_to_copies_rk4_tick_and_read_sensors():
-    """The double-buffered, fused step (K.plant_tick, noise drawn in blocks) = the plain sequence, bit for
-    bit, over more reads than a noise block, with an isolation switching and a reset in between."""
-    p = plant(seed=3)
-    rng = np.random.default_rng(3)  # the plant's draws, one standard_normal(15) per read
-    rng.standard_normal(15)  # the read of reset()
-    u_t = excitation_commands(300, 1e-3, seed=1, amplitude=0.6)
-    kept = []
-    for k in range(300):
-        if k == 120:
-            p.set_isolation([False, False, True, False, False, False, False])
-        if k == 200:
-            p.reset()
-            rng = np.random.default_rng(3)
-            rng.standard_normal(15)
-        if p._iso_pending:  # (what step does first)
-            p._iso_update()
-        x, aux, play, hist, tgt, (s, p1, p2, ps, fl, sat) = _reference_step(p, u_t[k], 1e-3, rng.standard_normal(15))
-        r = p.step(u_t[k], 1e-3)
-        kept.append((r, s.copy()))
-        for a, b in ((p._x, x), (p._aux_now, aux), (p._u_play, play), (p._u_hist, hist), (p._target_now, tgt),
-                     (r.stroke_m, s), (r.p1_pa, p1), (r.p2_pa, p2), (r.p1_clipped, fl[:7]), (r.p2_clipped, fl[7:14]),
-                     (r.command_saturated, sat)):
-            assert a.tobytes() == b.tobytes()
-        assert r.p_supply_pa == ps and r.supply_low == bool(fl[14])
-    # every reading owns its arrays: none changed by the later steps
-    assert all(r.stroke_m.tobytes() == s.tobytes() for r, s in kept)
-    assert len({id(r.stroke_m) for r, _ in kept}) == len(kept)
 
 
 def test_failed_step_keeps_the_state_and_the_noise():
@@ -332,63 +277,8 @@ def test_failed_step_keeps_the_state_and_the_noise():
     assert a.p1_pa.tobytes() == b.p1_pa.tobytes() and a.stroke_m.tobytes() == b.stroke_m.tobytes()
 
 
-def test_the_carried_first_stage_is_the_evaluation_it_replaces():
-    """rk4_tick_into carries the final RHS of a tick to the next tick's first stage only while the state
-    and the shut-off targets are bit for bit those it was computed at: a state written between ticks, a
-    changed target or fresh scratch evaluate again, and every step equals a fresh rk4_tick to the bit."""
-    p = plant(seed=5)
-    u = np.array([0.3, -0.2, 0.1, 0.0, -0.3, 0.2, 0.05])
-    o = K.N_RK_SCRATCH
-    c_dx, flag = slice(o, o + K.N_STATE), o + 2 * K.N_STATE + 7
-    iso_seen = set()
-    for k in range(24):  # (the shut-off's dead time is 10 ms: its target changes at about k = 15)
-        if k == 3:
-            p._x[K.IX_VEL + 2] += 1e-4  # written between ticks: no carry
-        if k == 5:
-            p.set_isolation([False, True, False, False, False, False, False])
-        if p._iso_pending:
-            p._iso_update()
-        iso_seen.add(float(p._iso_target[1]))
-        x_ref, aux_ref, *_ = _reference_step(p, u, 1e-3, np.zeros(15))
-        p.step(u, 1e-3)
-        assert p._rk_scratch[flag] == 1.0  # a carry left for the next tick
-        assert p.state_vector().tobytes() == x_ref.tobytes() and p._aux_now.tobytes() == aux_ref.tobytes(), k
-    assert iso_seen == {0.0, 1.0}  # the target did change within the run
-    # the carry is really taken: poisoned, it changes the next step ...
-    x_ref, *_ = _reference_step(p, u, 1e-3, np.zeros(15))
-    q = copy.deepcopy(p)
-    p._rk_scratch[c_dx] += 1.0
-    p.step(u, 1e-3)
-    assert p.state_vector().tobytes() != x_ref.tobytes()
-    # ... and a changed state or shut-off target drops it (poisoned, it changes nothing)
-    for change in ("state", "iso"):
-        r = copy.deepcopy(q)
-        r.step(u, 1e-3)  # (a copy installs a new block: one step to leave a carry again)
-        r._rk_scratch[c_dx] += 1.0
-        if change == "state":
-            r._x[K.IX_VEL] += 1e-6
-        else:
-            r._iso_target[3] = 0.5
-        x_ref, *_ = _reference_step(r, u, 1e-3, np.zeros(15))
-        r.step(u, 1e-3)
-        assert r.state_vector().tobytes() == x_ref.tobytes(), change
-
-
-def test_the_rk4_kernel_refuses_a_short_scratch_or_a_wrong_state():
-    p = plant()
-    x = p.state_vector()
-    args = (np.zeros(7), p._u_play.copy(), p._hyst_width, np.empty(7, dtype=bool), p._u_hist.copy(),
-            p._delay_steps, 4, p.substep_s, p.packed.P, p.packed.G, p.packed.base_B_m, p.packed.top_C_m,
-            p._target_now.copy(), np.empty((7, K.N_AUX)), np.ones(7))
-    assert K.rk4_tick_into(x, *args, np.zeros(K.N_RK_SCRATCH_ALL - 1)) == K.RK4_BAD_SCRATCH
-    assert K.rk4_tick_into(np.append(x, 0.0), *args, np.zeros(K.N_RK_SCRATCH_ALL + 64)) == K.RK4_BAD_SCRATCH
-    assert x.tobytes() == p.state_vector().tobytes()
-    assert K.rk4_tick_into(x, *args, np.zeros(K.N_RK_SCRATCH_ALL)) == K.RK4_OK
-
-
-def test_a_copied_plant_keeps_its_state_consistent():
-    """The state arrays are views of the plant's double buffers: a deep copy steps on its own buffers,
-    and its state, truth and readings follow its steps."""
+def test_a_copied_plant_steps_on_its_own_state():
+    """A deep copy steps as the original would, on its own arrays."""
     p = plant(seed=3)
     p.step(np.full(7, 0.1), 1e-3)
     q = copy.deepcopy(p)
@@ -399,8 +289,42 @@ def test_a_copied_plant_keeps_its_state_consistent():
         assert np.array_equal(p.state_vector(), q.state_vector())
         assert np.array_equal(p.truth().stroke_m, q.truth().stroke_m)
     assert not np.shares_memory(p.state_vector(), q.state_vector())
-    # each steps in its own block from now on, without installing it again every step
-    bp, bq = p._block, q._block
-    for _ in range(3):
-        p.step(u, 1e-3), q.step(u, 1e-3)
-    assert p._block is bp and q._block is bq and bp is not bq and not np.shares_memory(bp, bq)
+
+
+def test_rk4_converges_at_fourth_order_on_the_model():
+    """One tick from a moving state, the substep halved: the error against a fine substep falls ~16x (the
+    idealised plant with the spools at their targets: no rate limit or stiction kink inside the tick)."""
+    p = plant(PARAMS.ideal())
+    x = random_state(p, np.random.default_rng(11))
+    u = inputs(x[K.IX_SPOOL:K.IX_SPOOL + 7])
+    cyl, par = p.model
+
+    def run(n):
+        y = x.copy()
+        for _ in range(n):
+            y = K.rk4_step(0.0, y, u, cyl, par, 1e-3 / n)
+        return y
+
+    fine = run(32)
+    e = [np.abs(run(n)[K.IX_P1:K.IX_P2 + 7] - fine[K.IX_P1:K.IX_P2 + 7]).max() for n in (1, 2)]
+    assert 10.0 < e[0] / e[1] < 22.0
+
+
+def test_the_same_code_runs_without_the_jit():
+    """NUMBA_DISABLE_JIT=1: the plant's kernels run as Python and give the compiled plant's numbers."""
+    code = (
+        "import numpy as np, json\n"
+        "from motionbridge.config import load_config\n"
+        "from motionbridge.platform.plant import Plant\n"
+        "p = Plant.from_config(load_config(), seed=4)\n"
+        "r = [p.step(np.full(7, 0.3), 1e-3) for _ in range(2)][-1]\n"
+        "print(json.dumps([p.state_vector().tolist(), r.p1_pa.tolist()]))\n"
+    )
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600, check=True)
+    import json
+    x_py, p1_py = json.loads(out.stdout.strip().splitlines()[-1])
+    p = plant(seed=4)
+    r = [p.step(np.full(7, 0.3), 1e-3) for _ in range(2)][-1]
+    np.testing.assert_allclose(x_py, p.state_vector(), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(p1_py, r.p1_pa, rtol=1e-9)

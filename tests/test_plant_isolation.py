@@ -13,10 +13,14 @@ from motionbridge.platform import _plant_kernel as K
 from motionbridge.platform.geometry import servoflight
 from motionbridge.platform.plant import Plant, PlantParams, excitation_commands, reference_run, whole_tick_delays
 from motionbridge.platform.pneumatics import (
+    CylinderParams,
     GasParams,
     IsolationValveParams,
+    ValveParams,
     branch_rates,
     branch_vent_closed_form,
+    cylinder_records,
+    gas_record,
     isolation_openings,
 )
 
@@ -37,17 +41,19 @@ def _with_outer_isolation(params, **kw):
 
 def test_poppet_shuts_the_supply_seat_before_it_opens_the_vent():
     y = np.linspace(0.0, 1.0, 101)
-    sup, vent = isolation_openings(y)
+    sup, vent = np.array([isolation_openings(v) for v in y]).T
     assert np.all(np.minimum(sup, vent) == 0.0)  # never both: no flow from the manifold straight out
     assert sup[-1] == 1.0 and vent[0] == 1.0 and sup[50] == vent[50] == 0.0
 
 
 def test_branch_model_vents_as_the_closed_form_blow_down():
-    """The reference branch model (vent seat open, nothing drawn by the valve) integrated with solve_ivp
-    against p0 exp(-t / tau) while the flow is choked."""
+    """The branch model (vent seat open, nothing drawn by the valve) integrated with solve_ivp against
+    p0 exp(-t / tau) while the flow is choked."""
     iso = IsolationValveParams()
+    cyl = cylinder_records([CylinderParams(0.063, 0.02, 0.5, ValveParams(5e-8, 5e-8), isolation=iso)])[0]
+    g = gas_record(GAS)[0]
     p_start = 9.0e5
-    rhs = lambda t, p: [float(branch_rates(iso, GAS, 0.0, 0.0, p[0], 9.0e5, 0.0).p_d1)]  # noqa: E731
+    rhs = lambda t, p: [branch_rates(cyl, g, 0.0, 0.0, p[0], 9.0e5, 0.0)[0]]  # noqa: E731
     p_choke = GAS.p_ambient_pa / iso.b_critical
     _, tau = branch_vent_closed_form(iso, GAS, p_start, 0.0)
     t_end = tau * math.log(p_start / p_choke) * 0.98
@@ -116,7 +122,7 @@ def test_switching_time_dead_time_then_the_poppet():
 
 
 def test_kernel_with_a_venting_branch_tracks_solve_ivp():
-    """Kernel RK4 against the numpy reference (solve_ivp, tight tolerance) over 60 ms of excitation while
+    """The plant's RK4 against solve_ivp on the same model at tight tolerance over 60 ms of excitation while
     valve 1's poppet travels and its branch vents (no dead time here, so that the reference holds the
     poppet's target from t = 0), the six others supplied: chamber and branch pressures, poppet position."""
     params = _with_outer_isolation(whole_tick_delays(PARAMS, 1e-3), dead_time_s=0.0)

@@ -1,4 +1,5 @@
-"""The pneumatic elements against closed forms, first principles and solve_ivp (one cylinder)."""
+"""The pneumatic elements (the compiled functions the plant integrates) against closed forms, first
+principles and solve_ivp (one cylinder)."""
 
 from dataclasses import replace
 import math
@@ -12,7 +13,6 @@ from motionbridge.config import load_config
 from motionbridge.conventions import G0_MPS2
 from motionbridge.platform.plant import PlantParams
 from motionbridge.platform.pneumatics import (
-    RHO0_ISO_KG_M3,
     CylinderParams,
     Effects,
     EndStopParams,
@@ -23,11 +23,11 @@ from motionbridge.platform.pneumatics import (
     backlash,
     chamber_d1,
     chamber_masses_kg,
-    cylinder_air_rates,
+    cylinder_rates,
+    cylinder_records,
     end_stop_force,
     friction,
-    iso6358_mass_flow,
-    iso6358_psi,
+    gas_record,
     single_cylinder_rhs,
     spool_openings,
 )
@@ -42,48 +42,16 @@ def outer(effects: Effects = Effects(), **kw) -> CylinderParams:
     return apply_effects(replace(cfg.cylinder(0.063, 0.020, 0.5), **kw), effects)
 
 
-# ---------------------------------------------------------------- ISO 6358 flow (eq 20-22, corrected)
-def test_psi_branches_closed_form():
-    b, rl = 0.3, 0.995
-    assert iso6358_psi(0.1, b, rl) == 1.0 and iso6358_psi(b, b, rl) == 1.0
-    # subsonic: r = b + 0.6 (1 - b) -> sqrt(1 - 0.36) = 0.8
-    assert iso6358_psi(b + 0.6 * (1 - b), b, rl) == pytest.approx(0.8, rel=1e-12)
-    assert iso6358_psi(1.0, b, rl) == 0.0
-    # laminar region is linear and continuous at r_lam
-    lam = iso6358_psi(rl, b, rl)
-    assert iso6358_psi(rl - 1e-12, b, rl) == pytest.approx(lam, rel=1e-6)
-    assert iso6358_psi(0.5 * (rl + 1.0), b, rl) == pytest.approx(0.5 * lam, rel=1e-12)
+def cylinder_air_rates(cyl: CylinderParams, gas: GasParams, s_m, s_d1_mps, p1_pa, p2_pa, t1_k, t2_k, x_spool, z_m,
+                       spool_target, p_supply_pa):
+    """pneumatics.cylinder_rates of one cylinder, its P port at p_supply_pa and the supply temperature."""
+    return cylinder_rates(cylinder_records([cyl])[0], gas_record(gas)[0], float(s_m), float(s_d1_mps), float(p1_pa),
+                          float(p2_pa), float(t1_k), float(t2_k), float(x_spool), float(z_m), float(spool_target),
+                          float(p_supply_pa), gas.t_supply_k)
 
 
-@given(st.floats(0.0, 1.0), st.floats(0.0, 1.0))
-def test_psi_monotone(r1, r2):
-    lo, hi = min(r1, r2), max(r1, r2)
-    assert iso6358_psi(lo, 0.3, 0.995) >= iso6358_psi(hi, 0.3, 0.995) - 1e-15
-
-
-@given(st.floats(2e4, 1.2e6), st.floats(2e4, 1.2e6), st.floats(220.0, 360.0), st.floats(220.0, 360.0))
-def test_mass_flow_antisymmetric_and_downhill(pa, pb, ta, tb):
-    c = 5e-8
-    f_ab = iso6358_mass_flow(c, pa, ta, pb, tb, 0.3, 0.995)
-    f_ba = iso6358_mass_flow(c, pb, tb, pa, ta, 0.3, 0.995)
-    assert f_ab == pytest.approx(-f_ba, rel=1e-12, abs=1e-18)
-    assert np.sign(f_ab) == np.sign(pa - pb) or pa == pb
-
-
-def test_choked_flow_value():
-    c = 5.5e-8
-    m = iso6358_mass_flow(c, PS, 293.15, P0, 293.15, 0.3, 0.995)
-    assert m == pytest.approx(c * RHO0_ISO_KG_M3 * PS, rel=1e-12)
-    # upstream temperature factor sqrt(T0/T)
-    m_hot = iso6358_mass_flow(c, PS, 4 * 293.15, P0, 293.15, 0.3, 0.995)
-    assert m_hot == pytest.approx(0.5 * m, rel=1e-12)
-
-
-def test_flow_continuous_through_equal_pressures():
-    ps = np.linspace(5e5 - 50.0, 5e5 + 50.0, 201)
-    f = iso6358_mass_flow(5e-8, 5e5, 293.15, ps, 293.15, 0.3, 0.995)
-    assert np.all(np.diff(f) < 0)  # strictly decreasing in downstream pressure: no jump, finite slope
-    assert np.max(np.abs(np.diff(f))) < 2 * np.median(np.abs(np.diff(f)))
+def friction_of(fp: FrictionParams, v, z):
+    return friction(cylinder_records([replace(outer(), friction=fp)])[0], float(v), float(z))
 
 
 # ---------------------------------------------------------------- the 5/3 valve
@@ -98,7 +66,7 @@ def test_valve_path_signs_and_dead_zone():
     # inside the dead zone only the leakage flows, far less than an open path
     r_dz = cylinder_air_rates(cyl, GAS, x_spool=0.5 * cyl.valve.dead_zone, spool_target=0.0, **args)
     assert abs(r_dz.w2_kg_s) < 0.02 * abs(r_pos.w2_kg_s)
-    op, on = spool_openings(np.array([-1.0, -0.02, 0.0, 0.02, 1.0]), 0.02)
+    op, on = np.array([spool_openings(x, 0.02) for x in (-1.0, -0.02, 0.0, 0.02, 1.0)]).T
     assert op.tolist() == [0, 0, 0, 0, 1] and on.tolist() == [1, 0, 0, 0, 0]
     # no leakage, centred: nothing flows at all
     tight = outer(Effects(valve_leakage=False, piston_leakage=False))
@@ -125,7 +93,7 @@ def test_chamber_rates_obey_mass_and_first_law(p, t, v, vd, w, t_in, q):
     R, k = GAS.r_j_per_kgk, GAS.kappa
     cp = k * R / (k - 1)
     wt = w * t_in
-    pd, td = chamber_d1(p, t, v, vd, w, wt, q, GAS)
+    pd, td = chamber_d1(p, t, v, vd, w, wt, q, R, k)
     m_d1 = (pd * v + p * vd) / (R * t) - p * v * td / (R * t * t)
     u_d1 = (pd * v + p * vd) / (k - 1)
     assert m_d1 == pytest.approx(w, rel=1e-9, abs=1e-12)
@@ -169,7 +137,7 @@ def test_heat_exchange_relaxes_to_wall_at_closed_form_rate():
 
     def f(_t, y):
         q = cyl.h_wall_w_per_m2k * aw2 * (GAS.t_wall_k - y[1])
-        return np.array(chamber_d1(y[0], y[1], v2, 0.0, 0.0, 0.0, q, GAS), dtype=float)
+        return np.array(chamber_d1(y[0], y[1], v2, 0.0, 0.0, 0.0, q, GAS.r_j_per_kgk, GAS.kappa), dtype=float)
 
     sol = solve_ivp(f, (0, tau), [p, t], rtol=1e-11, atol=[1e-6, 1e-10])
     dt_end = sol.y[1, -1] - GAS.t_wall_k
@@ -183,9 +151,9 @@ def test_lugre_steady_state_is_the_stribeck_curve(v):
     fp = FrictionParams()
     g = fp.f_coulomb_n + (fp.f_static_n - fp.f_coulomb_n) * math.exp(-(v / fp.v_stribeck_mps) ** 2)
     z_ss = math.copysign(g / fp.sigma0_n_per_m, v)
-    r = friction(fp, v, z_ss)
-    assert abs(float(r.z_d1_m_s)) < 1e-12
-    assert float(r.force_n) == pytest.approx(math.copysign(g, v) + fp.viscous_ns_per_m * v, rel=1e-9)
+    force, z_d1 = friction_of(fp, v, z_ss)
+    assert abs(z_d1) < 1e-12
+    assert force == pytest.approx(math.copysign(g, v) + fp.viscous_ns_per_m * v, rel=1e-9)
 
 
 def test_stiction_holds_below_breakaway_and_slides_above():
@@ -193,12 +161,13 @@ def test_stiction_holds_below_breakaway_and_slides_above():
 
     Held at 90 % of breakaway (above Coulomb) it stays in pre-sliding; at 150 % it slides."""
     fp = FrictionParams()
+    c = cylinder_records([replace(outer(), friction=fp)])[0]
 
     def run(f_push):
         def rhs(t, y):
-            r = friction(fp, y[1], y[2])
+            force, z_d1 = friction(c, y[1], y[2])
             f = f_push * min(t / 0.5, 1.0)
-            return [y[1], (f - float(r.force_n)) / 50.0, float(r.z_d1_m_s)]
+            return [y[1], (f - force) / 50.0, z_d1]
         return solve_ivp(rhs, (0, 1.5), [0.0, 0.0, 0.0], method="LSODA", rtol=1e-9, atol=1e-12,
                          max_step=1e-3).y
 
@@ -214,7 +183,7 @@ def test_stiction_holds_below_breakaway_and_slides_above():
 @given(st.floats(-0.05, 0.55), st.floats(-2.0, 2.0))
 def test_end_stop_never_pulls_and_is_zero_inside(s, v):
     es = EndStopParams()
-    f = float(end_stop_force(es, s, v, 0.5))
+    f = end_stop_force(es.stiffness_n_per_m, es.damping_ns_per_m, s, v, 0.5)
     if 0.0 <= s <= 0.5:
         assert f == 0.0
     elif s < 0.0:
@@ -251,7 +220,7 @@ def test_mass_conservation_in_each_chamber():
         u = 0.6 * math.sin(2 * math.pi * 2.0 * t)
         d = single_cylinder_rhs(t, y[:8], u, cyl, GAS, PS, load_mass_kg=80.0, f_external_n=-80.0 * G0_MPS2)
         r = cylinder_air_rates(cyl, GAS, *y[[0, 1, 2, 3, 4, 5, 6, 7]], u, PS)
-        return np.concatenate([d, [float(r.w1_kg_s), float(r.w2_kg_s)]])
+        return np.concatenate([d, [r.w1_kg_s, r.w2_kg_s]])
 
     x0 = np.array([0.25, 0.0, 3e5, 5e5, 293.15, 293.15, 0.0, 0.0])
     m0 = np.array(chamber_masses_kg(cyl, GAS, x0[0], x0[2], x0[3], x0[4], x0[5]))

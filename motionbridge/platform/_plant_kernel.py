@@ -1,25 +1,31 @@
-"""The plant's hot path, compiled with numba (``@njit(cache=True)``) over flat float64 arrays.
+"""The simulated platform's equations of motion, f(t, x, u, params), and its RK4 tick, compiled with numba.
 
-Same equations as the readable reference (:mod:`motionbridge.platform.pneumatics` for the air side,
-:func:`motionbridge.platform.plant.platform_rhs_reference` for the rigid body), written again as
-scalar loops so that one control tick of the seven-cylinder platform costs microseconds; the tests
-check the two against each other at random states. Layouts of the state vector (``IX_*``), the
-per-cylinder parameter matrix (``C_*`` columns) and the global parameter vector (``G_*``) are
-defined here and packed by :mod:`motionbridge.platform.plant`.
+One implementation: :func:`rhs` is the model that :class:`~motionbridge.platform.plant.Plant` integrates
+with classic RK4 (:func:`rk4_step`, :func:`plant_tick`) and that the tests integrate with scipy's
+solve_ivp at tight tolerance (:func:`motionbridge.platform.plant.reference_run`). The cylinders' air
+side, friction, end stops and supply branches are :mod:`motionbridge.platform.pneumatics`' equations
+(:func:`~motionbridge.platform.pneumatics.cylinder_rates`, :func:`~motionbridge.platform.pneumatics.branch_rates`),
+ISO 6358 flow is :mod:`motionbridge.platform.iso6358`'s; this module adds the legs' kinematics, the
+rigid body (Newton-Euler about C's origin, docs/plant.md) and the supply (reservoir, line, manifold).
+Parameters are named numpy records, built once per plant by :func:`motionbridge.platform.plant.plant_model`:
+``cyl`` (7,) of :data:`~motionbridge.platform.pneumatics.CYLINDER_DTYPE` and ``par`` (1,) of
+:data:`PLANT_DTYPE` (gas, platform body and joints, supply); see pneumatics' GAS_DTYPE for why records and
+not NamedTuples. Under ``NUMBA_DISABLE_JIT=1`` the same code
+runs as Python.
 """
 
 from __future__ import annotations
 
 import math
-
 import numpy as np
 from numba import njit
 
-from motionbridge._jit import NO_NRT
+from motionbridge.platform.iso6358 import mass_flow
+from motionbridge.platform.pneumatics import GAS_FIELDS, backlash, branch_rates, cylinder_rates
 
 N_CYL = 7
 
-# ---------------------------------------------------------------- state vector
+# ---------------------------------------------------------------- state vector x
 IX_POS = 0  # (3) position of C's origin in B, m
 IX_VEL = 3  # (3) its velocity in B, m/s
 IX_QUAT = 6  # (4) attitude quaternion (w, x, y, z), C -> B
@@ -40,539 +46,258 @@ IX_QOUT = IX_M2 + N_CYL  # integral of heat lost to the walls, J
 IX_HIN = IX_QOUT + 1  # integral of enthalpy carried in through the valves, J
 N_STATE = IX_HIN + 1
 
-# ---------------------------------------------------------------- per-cylinder parameters (columns)
-C_A1, C_A2, C_STROKE, C_LRET, C_V01, C_V02, C_MPIST = 0, 1, 2, 3, 4, 5, 6
-C_CSUP, C_CEXH, C_B, C_RLAM, C_CLEAK, C_DZ, C_TAU, C_RATE, C_CTUBE = 7, 8, 9, 10, 11, 12, 13, 14, 15
-C_HWALL, C_BORE, C_ROD, C_PLEAK = 16, 17, 18, 19
-C_FS, C_FC, C_VISC, C_VS, C_SIG0, C_SIG1, C_VSIG1, C_VSMOOTH, C_STICTION = 20, 21, 22, 23, 24, 25, 26, 27, 28
-C_KSTOP, C_CSTOP = 29, 30
-# the supply shut-off (3/2 valve) and its branch (pneumatics.IsolationValveParams)
-C_ISOCIN, C_ISOCV, C_ISOB, C_ISORL, C_VBR, C_ISOTAU, C_ISORATE = 31, 32, 33, 34, 35, 36, 37
-N_CPAR_BASE = 38
-# derived columns: constants of the columns above that the RHS would otherwise divide by or evaluate at
-# every call (:func:`derive_columns` fills them from those; the RHS's divisions and square roots share
-# one divider, and these were about half of them: RHS 0.76 -> 0.61 us, session 5, docs/performance.md)
-C_VINV1B, C_VLAMK, C_INVSPAN, C_SLEAK, C_LEN01, C_LEN02 = 38, 39, 40, 41, 42, 43
-C_INVVS, C_INVVSIG1, C_INVVSMOOTH, C_IINV1B, C_ILAMK, C_INVISOTAU, C_INVVBR = 44, 45, 46, 47, 48, 49, 50
-N_CPAR = 51
+# ---------------------------------------------------------------- input vector u
+U_SPOOL = 0  # (7) spool targets (after the valve electronics' hysteresis and the tube delay)
+U_ISO = N_CYL  # (7) shut-off poppets' targets (after the solenoid's dead time): 1 supply through, 0 vented
+N_INPUT = 2 * N_CYL
 
-# ---------------------------------------------------------------- global parameters
-G_R, G_KAPPA, G_TS, G_TW, G_TAMB, G_P0 = 0, 1, 2, 3, 4, 5
-G_MASS, G_CG, G_IO = 6, 7, 10  # mass, cg (3), inertia about C's origin in C (9, row-major)
-G_GRAV = 19  # gravity along +z of B, m/s^2
-G_VRES, G_VMAN, G_CLINE, G_BLINE, G_RLAMLINE = 20, 21, 22, 23, 24
-G_COMPMAX, G_PSET, G_BAND = 25, 26, 27
-G_LINE_ON, G_SAG_ON = 28, 29
-G_ISO_ON = 30  # 1: the shut-off valves and branches as simulated states; 0: ideal instant shut-off
-N_GPAR = 31
-
-# ---------------------------------------------------------------- auxiliary outputs (per cylinder rows)
+# ---------------------------------------------------------------- outputs (per-cylinder rows of :func:`outputs`)
 A_STROKE, A_STROKE_D1, A_FPNEU, A_FFRIC, A_FSTOP, A_WSUP, A_LEN = 0, 1, 2, 3, 4, 5, 6
 N_AUX = 7
 
-RHO0 = 1.185
-T0 = 293.15
+
+#: The platform-wide parameters of :func:`rhs` (one record): the gas (pneumatics.GAS_FIELDS), the moving
+#: platform and its joints (B: base frame, C: platform frame; gravity +z of B), the supply (compressor ->
+#: reservoir -> line -> manifold; plant.SupplyParams; ``line_drop`` False: the manifold at the reservoir's
+#: pressure; ``reservoir_sag`` False: a stiff supply at its present pressure).
+PLANT_DTYPE = np.dtype(GAS_FIELDS + [
+    ("mass_kg", "f8"), ("cg_C_m", "f8", (3,)), ("inertia_origin_C_kgm2", "f8", (3, 3)), ("gravity_mps2", "f8"),
+    ("base_B_m", "f8", (N_CYL, 3)), ("top_C_m", "f8", (N_CYL, 3)), ("retracted_length_m", "f8", (N_CYL,)),
+    ("reservoir_volume_m3", "f8"), ("manifold_volume_m3", "f8"), ("line_c_m3_per_spa", "f8"),
+    ("line_b_critical", "f8"), ("line_ratio_laminar", "f8"), ("compressor_max_flow_kg_s", "f8"),
+    ("p_set_pa", "f8"), ("compressor_band_pa", "f8"), ("line_drop", "?"), ("reservoir_sag", "?"),
+], align=True)
+
+#: :func:`plant_tick`'s valve electronics, substep and sensors (the homing reference set at each reset).
+TICK_DTYPE = np.dtype([
+    ("hysteresis_width", "f8", (N_CYL,)), ("delay_steps", "i8", (N_CYL,)), ("substep_s", "f8"),
+    ("s_home_m", "f8", (N_CYL,)), ("s_home_reading_m", "f8", (N_CYL,)), ("resolution_m", "f8"), ("quantise", "?"),
+    ("p_lo_pa", "f8"), ("p_hi_pa", "f8"), ("p_supply_low_pa", "f8"),
+], align=True)
 
 
+# ---------------------------------------------------------------- kinematics
+@njit(cache=True, error_model="numpy", inline="always")
+def quat_to_R(q):
+    """Rotation matrix C -> B of the quaternion q = (w, x, y, z), normalised first."""
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    w, x, y, z = q[0] / n, q[1] / n, q[2] / n, q[3] / n
+    R = np.empty((3, 3))
+    R[0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    R[0, 1] = 2.0 * (x * y - w * z)
+    R[0, 2] = 2.0 * (x * z + w * y)
+    R[1, 0] = 2.0 * (x * y + w * z)
+    R[1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    R[1, 2] = 2.0 * (y * z - w * x)
+    R[2, 0] = 2.0 * (x * z - w * y)
+    R[2, 1] = 2.0 * (y * z + w * x)
+    R[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+    return R
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _rot(R, v0, v1, v2):
+    """R v for a 3-vector given by its components."""
+    return (R[0, 0] * v0 + R[0, 1] * v1 + R[0, 2] * v2, R[1, 0] * v0 + R[1, 1] * v1 + R[1, 2] * v2,
+            R[2, 0] * v0 + R[2, 1] * v1 + R[2, 2] * v2)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _cross(a0, a1, a2, b0, b1, b2):
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def leg(pos_B, vel_B, R_B_C, omega_C, base_B, top_C, J):
+    """One leg at a rigid-body state: returns (length L, L', bias) and writes ``J`` (6), the row that
+    maps the twist (v_B, omega_C) to L'. With l = pos + R top - base, n = l / L: J = [n, top x R^T n];
+    L'' = J xi' + bias with bias = n . (w x (w x r)) + (|l'|^2 - L'^2) / L (w = R omega_C, r = R top).
+    (Written out in components: small-array temporaries would cost more than the arithmetic.)"""
+    rx, ry, rz = _rot(R_B_C, top_C[0], top_C[1], top_C[2])
+    lx, ly, lz = pos_B[0] + rx - base_B[0], pos_B[1] + ry - base_B[1], pos_B[2] + rz - base_B[2]
+    L = math.sqrt(lx * lx + ly * ly + lz * lz)
+    nx, ny, nz = lx / L, ly / L, lz / L
+    wx, wy, wz = _rot(R_B_C, omega_C[0], omega_C[1], omega_C[2])
+    cx, cy, cz = _cross(wx, wy, wz, rx, ry, rz)  # w x r
+    vx, vy, vz = vel_B[0] + cx, vel_B[1] + cy, vel_B[2] + cz  # l'
+    L_d1 = nx * vx + ny * vy + nz * vz
+    ccx, ccy, ccz = _cross(wx, wy, wz, cx, cy, cz)  # w x (w x r)
+    bias = nx * ccx + ny * ccy + nz * ccz + (vx * vx + vy * vy + vz * vz - L_d1 * L_d1) / L
+    ncx = R_B_C[0, 0] * nx + R_B_C[1, 0] * ny + R_B_C[2, 0] * nz  # R^T n
+    ncy = R_B_C[0, 1] * nx + R_B_C[1, 1] * ny + R_B_C[2, 1] * nz
+    ncz = R_B_C[0, 2] * nx + R_B_C[1, 2] * ny + R_B_C[2, 2] * nz
+    J[0], J[1], J[2] = nx, ny, nz
+    J[3], J[4], J[5] = _cross(top_C[0], top_C[1], top_C[2], ncx, ncy, ncz)
+    return L, L_d1, bias
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def solve_spd(M, b):
+    """x with M x = b for a symmetric positive definite M (Cholesky; reads M's lower triangle)."""
+    n = b.shape[0]
+    L = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            acc = M[i, j]
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            L[i, j] = math.sqrt(acc) if i == j else acc / L[j, j]
+    y = np.empty(n)
+    for i in range(n):
+        acc = b[i]
+        for k in range(i):
+            acc -= L[i, k] * y[k]
+        y[i] = acc / L[i, i]
+    x = np.empty(n)
+    for i in range(n - 1, -1, -1):
+        acc = y[i]
+        for k in range(i + 1, n):
+            acc -= L[k, i] * x[k]
+        x[i] = acc / L[i, i]
+    return x
+
+
+# ---------------------------------------------------------------- the model
 @njit(cache=True, error_model="numpy")
-def psi_iso(r, b, rlam):
-    if r <= b:
-        return 1.0
-    if r <= rlam:
-        x = (r - b) / (1.0 - b)
-        v = 1.0 - x * x
-        return math.sqrt(v) if v > 0.0 else 0.0
-    xl = (rlam - b) / (1.0 - b)
-    pl = math.sqrt(1.0 - xl * xl)
-    rr = r if r < 1.0 else 1.0
-    return pl * (1.0 - rr) / (1.0 - rlam)
-
-
-@njit(cache=True, error_model="numpy")
-def flow_iso(c, pa, ta, pb, tb, b, rlam):
-    """Signed mass flow a -> b; also returns the upstream temperature."""
-    if c <= 0.0:
-        return 0.0, ta
-    if pa >= pb:
-        return c * RHO0 * pa * math.sqrt(T0 / ta) * psi_iso(pb / pa, b, rlam), ta
-    return -c * RHO0 * pb * math.sqrt(T0 / tb) * psi_iso(pa / pb, b, rlam), tb
-
-
-@njit(cache=True, error_model="numpy")
-def flow_iso_r(c, pa, ta, ra, pb, tb, rb, b, rlam):
-    """:func:`flow_iso` with the roots ``ra`` = sqrt(T0 / ta), ``rb`` = sqrt(T0 / tb) given (the RHS
-    computes each chamber's once per evaluation instead of once per flow path)."""
-    if c <= 0.0:
-        return 0.0, ta
-    if pa >= pb:
-        return c * RHO0 * pa * ra * psi_iso(pb / pa, b, rlam), ta
-    return -c * RHO0 * pb * rb * psi_iso(pa / pb, b, rlam), tb
-
-
-def _lam_slope(b, rlam):
-    """psi_iso's laminar tail, psi(r) = k (1 - r) for r > r_lam: k = psi(r_lam) / (1 - r_lam)."""
-    xl = (rlam - b) / (1.0 - b)
-    return np.sqrt(1.0 - xl * xl) / (1.0 - rlam)
-
-
-def derive_columns(P: np.ndarray) -> None:
-    """Fill the derived columns of the per-cylinder parameters ``P`` (7, N_CPAR) from its base columns
-    (in place): 1 / (1 - b) and the laminar tail's slope of the valve's and the shut-off's ISO 6358
-    flows, 1 / (1 - dead zone), the leak-only path's series conductance series_c(C_leak, C_tube), the
-    dead volumes as lengths V0 / A, and the reciprocals of the friction's velocity scales, the poppet's
-    time constant and the branch volume. (A zero base value gives inf, as the division would.)"""
-    b, rl = P[:, C_B], P[:, C_RLAM]
-    ib, irl = P[:, C_ISOB], P[:, C_ISORL]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        P[:, C_VINV1B] = 1.0 / (1.0 - b)
-        P[:, C_VLAMK] = _lam_slope(b, rl)
-        P[:, C_INVSPAN] = 1.0 / (1.0 - P[:, C_DZ])
-        for i in range(P.shape[0]):
-            P[i, C_SLEAK] = series_c(P[i, C_CLEAK], P[i, C_CTUBE])
-        P[:, C_LEN01] = P[:, C_V01] / P[:, C_A1]
-        P[:, C_LEN02] = P[:, C_V02] / P[:, C_A2]
-        P[:, C_INVVS] = 1.0 / P[:, C_VS]
-        P[:, C_INVVSIG1] = 1.0 / P[:, C_VSIG1]
-        P[:, C_INVVSMOOTH] = 1.0 / P[:, C_VSMOOTH]
-        P[:, C_IINV1B] = 1.0 / (1.0 - ib)
-        P[:, C_ILAMK] = _lam_slope(ib, irl)
-        P[:, C_INVISOTAU] = 1.0 / P[:, C_ISOTAU]
-        P[:, C_INVVBR] = 1.0 / P[:, C_VBR]
-
-
-@njit(cache=True, error_model="numpy", fastmath=True)
-def psi_iso_k(r, b, inv1b, rlam, klam):
-    """:func:`psi_iso` with ``inv1b`` = 1 / (1 - b) and ``klam`` = its laminar tail's slope
-    psi(r_lam) / (1 - r_lam) given (:func:`derive_columns`): no division, no square root in the tail."""
-    if r <= b:
-        return 1.0
-    if r <= rlam:
-        x = (r - b) * inv1b
-        v = 1.0 - x * x
-        return math.sqrt(v) if v > 0.0 else 0.0
-    rr = r if r < 1.0 else 1.0
-    return klam * (1.0 - rr)
-
-
-@njit(cache=True, error_model="numpy", fastmath=True)
-def flow_iso_k(c, pa, ia, ta, ra, pb, ib, tb, rb, b, inv1b, rlam, klam):
-    """:func:`flow_iso_r` with the reciprocals ``ia`` = 1 / pa, ``ib`` = 1 / pb given (the pressure
-    ratio a product) and :func:`psi_iso_k`'s constants."""
-    if c <= 0.0:
-        return 0.0, ta
-    if pa >= pb:
-        return c * RHO0 * pa * ra * psi_iso_k(pb * ia, b, inv1b, rlam, klam), ta
-    return -c * RHO0 * pb * rb * psi_iso_k(pa * ib, b, inv1b, rlam, klam), tb
-
-
-@njit(cache=True, error_model="numpy")
-def series_c(ca, cb):
-    if cb <= 0.0:
-        return ca
-    if ca <= 0.0:
-        return 0.0
-    return ca * cb / math.sqrt(ca * ca + cb * cb)
-
-
-N_WORK = 9 + 36 + 6 + 6 + 9 + 9 + 36 + 6 + 6 + 6
-
-
-@njit(cache=True, error_model="numpy", fastmath=True, **NO_NRT)
-def rhs(x, target, P, G, base, top, dx, aux, ws, iso_target):
-    """dx += f(x, u) (dx must come zeroed): ``target`` (7) spool targets, ``base``/``top`` (7, 3)
-    joints in B / C, ``aux`` (7, N_AUX) per-cylinder outputs, ``ws`` a work array of N_WORK floats,
-    ``iso_target`` (7) the shut-off poppets' targets (1 supply through, 0 vented; after the dead time)."""
-    R = G[G_R]
-    kap = G[G_KAPPA]
-    Ts = G[G_TS]
-    Tw = G[G_TW]
-    Tamb = G[G_TAMB]
-    p0 = G[G_P0]
-    cp = kap * R / (kap - 1.0)
-    grav = G[G_GRAV]
-
-    # ---------------- attitude
-    qw, qx, qy, qz = x[IX_QUAT], x[IX_QUAT + 1], x[IX_QUAT + 2], x[IX_QUAT + 3]
-    qn = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-    iqn = 1.0 / qn
-    a_, b_, c_, d_ = qw * iqn, qx * iqn, qy * iqn, qz * iqn
-    Rm = ws[0:9].reshape((3, 3))
-    Rm[0, 0] = 1.0 - 2.0 * (c_ * c_ + d_ * d_)
-    Rm[0, 1] = 2.0 * (b_ * c_ - a_ * d_)
-    Rm[0, 2] = 2.0 * (b_ * d_ + a_ * c_)
-    Rm[1, 0] = 2.0 * (b_ * c_ + a_ * d_)
-    Rm[1, 1] = 1.0 - 2.0 * (b_ * b_ + d_ * d_)
-    Rm[1, 2] = 2.0 * (c_ * d_ - a_ * b_)
-    Rm[2, 0] = 2.0 * (b_ * d_ - a_ * c_)
-    Rm[2, 1] = 2.0 * (c_ * d_ + a_ * b_)
-    Rm[2, 2] = 1.0 - 2.0 * (b_ * b_ + c_ * c_)
-    wc0, wc1, wc2 = x[IX_OMEGA], x[IX_OMEGA + 1], x[IX_OMEGA + 2]
-    wb0 = Rm[0, 0] * wc0 + Rm[0, 1] * wc1 + Rm[0, 2] * wc2
-    wb1 = Rm[1, 0] * wc0 + Rm[1, 1] * wc1 + Rm[1, 2] * wc2
-    wb2 = Rm[2, 0] * wc0 + Rm[2, 1] * wc1 + Rm[2, 2] * wc2
-    vx, vy, vz = x[IX_VEL], x[IX_VEL + 1], x[IX_VEL + 2]
-
-    M = ws[9:45].reshape((6, 6))
-    M[:, :] = 0.0
-    h = ws[45:51]
-    h[:] = 0.0
-    Jr = ws[51:57]
-
-    # ---------------- supply
+def evaluate(x, u, cyl, par, dx, aux):
+    """:func:`rhs` into ``dx`` (N_STATE), and the per-cylinder outputs into ``aux`` (7, N_AUX)."""
+    p = par[0]
+    ts, p0, t_amb = p["t_supply_k"], p["p_ambient_pa"], p["t_ambient_k"]
+    base, top, grav = p["base_B_m"], p["top_C_m"], p["gravity_mps2"]
+    pos, vel = x[IX_POS:IX_POS + 3], x[IX_VEL:IX_VEL + 3]
+    q = x[IX_QUAT:IX_QUAT + 4]
+    w_C = x[IX_OMEGA:IX_OMEGA + 3]
+    R = quat_to_R(q)
+    g_C = R[2, :] * grav  # gravity (0, 0, g) of B in C: R^T g_B
     p_res = x[IX_PRES]
-    p_man = x[IX_PMAN] if G[G_LINE_ON] > 0.5 else p_res
-    w_valves = 0.0
-    iso_on = G[G_ISO_ON] > 0.5
-    r_s = math.sqrt(T0 / Ts)  # flow_iso's sqrt(T0 / T) of the supply and of the ambient air
-    r_amb = math.sqrt(T0 / Tamb)
-    ip0 = 1.0 / p0
-    i_man = 1.0 / p_man
+    p_man = x[IX_PMAN] if p["line_drop"] else p_res
 
+    # Newton-Euler about C's origin, M xi' = h with xi = (v_B, omega_C) (docs/plant.md); the pistons move
+    # along their axes (m_i J_i^T J_i in M, -m_i J_i^T bias_i in h) and weigh at the top joints
+    M = np.zeros((6, 6))
+    h = np.zeros(6)
+    J = np.empty(6)
+    dx[:] = 0.0
+    w_valves = 0.0  # drawn from the manifold
     for i in range(N_CYL):
-        # kinematics of leg i
-        rx = Rm[0, 0] * top[i, 0] + Rm[0, 1] * top[i, 1] + Rm[0, 2] * top[i, 2]
-        ry = Rm[1, 0] * top[i, 0] + Rm[1, 1] * top[i, 1] + Rm[1, 2] * top[i, 2]
-        rz = Rm[2, 0] * top[i, 0] + Rm[2, 1] * top[i, 1] + Rm[2, 2] * top[i, 2]
-        lx = x[IX_POS] + rx - base[i, 0]
-        ly = x[IX_POS + 1] + ry - base[i, 1]
-        lz = x[IX_POS + 2] + rz - base[i, 2]
-        L = math.sqrt(lx * lx + ly * ly + lz * lz)
-        invL = 1.0 / L
-        nx, ny, nz = lx * invL, ly * invL, lz * invL
-        # joint velocity v + w_B x r
-        jvx = vx + wb1 * rz - wb2 * ry
-        jvy = vy + wb2 * rx - wb0 * rz
-        jvz = vz + wb0 * ry - wb1 * rx
-        Ld = nx * jvx + ny * jvy + nz * jvz
-        # w_B x (w_B x r)
-        cx = wb1 * rz - wb2 * ry
-        cy = wb2 * rx - wb0 * rz
-        cz = wb0 * ry - wb1 * rx
-        ccx = wb1 * cz - wb2 * cy
-        ccy = wb2 * cx - wb0 * cz
-        ccz = wb0 * cy - wb1 * cx
-        bias = nx * ccx + ny * ccy + nz * ccz + (jvx * jvx + jvy * jvy + jvz * jvz - Ld * Ld) * invL
-        # J row: [n, c x R^T n]
-        ncx = Rm[0, 0] * nx + Rm[1, 0] * ny + Rm[2, 0] * nz
-        ncy = Rm[0, 1] * nx + Rm[1, 1] * ny + Rm[2, 1] * nz
-        ncz = Rm[0, 2] * nx + Rm[1, 2] * ny + Rm[2, 2] * nz
-        tx, ty, tz = top[i, 0], top[i, 1], top[i, 2]
-        Jr[0] = nx
-        Jr[1] = ny
-        Jr[2] = nz
-        Jr[3] = ty * ncz - tz * ncy
-        Jr[4] = tz * ncx - tx * ncz
-        Jr[5] = tx * ncy - ty * ncx
-
-        s = L - P[i, C_LRET]
-        sd = Ld
-        A1 = P[i, C_A1]
-        A2 = P[i, C_A2]
-        S = P[i, C_STROKE]
-        V1 = P[i, C_V01] + A1 * (S - s)
-        V2 = P[i, C_V02] + A2 * s
-        V1d = -A1 * sd
-        V2d = A2 * sd
-        p1 = x[IX_P1 + i]
-        p2 = x[IX_P2 + i]
-        T1 = x[IX_T1 + i]
-        T2 = x[IX_T2 + i]
-        xs = x[IX_SPOOL + i]
-        z = x[IX_Z + i]
-
-        # valve
-        dz = P[i, C_DZ]
-        cl = P[i, C_CLEAK]
-        ct = P[i, C_CTUBE]
-        bb = P[i, C_B]
-        rl = P[i, C_RLAM]
-        ib1 = P[i, C_VINV1B]
-        kl = P[i, C_VLAMK]
-        sleak = P[i, C_SLEAK]  # = series_c(cl, ct): a path whose spool side is closed
-        if xs > dz:
-            op = (xs - dz) * P[i, C_INVSPAN]
-            c_p2 = series_c(P[i, C_CSUP] * op + cl, ct)
-            c_1r = series_c(P[i, C_CEXH] * op + cl, ct)
-        else:
-            c_p2 = sleak
-            c_1r = sleak
-        if -xs > dz:
-            on = (-xs - dz) * P[i, C_INVSPAN]
-            c_p1 = series_c(P[i, C_CSUP] * on + cl, ct)
-            c_2r = series_c(P[i, C_CEXH] * on + cl, ct)
-        else:
-            c_p1 = sleak
-            c_2r = sleak
-        # the P port: the supply branch behind the shut-off valve
-        if iso_on:
-            p_port = x[IX_PBR + i]
-            t_port = Ts
-            r_port = r_s
-        elif iso_target[i] >= 0.5:
-            p_port = p_man
-            t_port = Ts
-            r_port = r_s
-        else:
-            p_port = p0
-            t_port = Tamb
-            r_port = r_amb
-        r1 = math.sqrt(T0 / T1)
-        r2 = math.sqrt(T0 / T2)
-        ip1 = 1.0 / p1
-        ip2 = 1.0 / p2
-        i_port = 1.0 / p_port
-        w_p2, t_p2 = flow_iso_k(c_p2, p_port, i_port, t_port, r_port, p2, ip2, T2, r2, bb, ib1, rl, kl)
-        w_2r, t_2r = flow_iso_k(c_2r, p2, ip2, T2, r2, p0, ip0, Tamb, r_amb, bb, ib1, rl, kl)
-        w_p1, t_p1 = flow_iso_k(c_p1, p_port, i_port, t_port, r_port, p1, ip1, T1, r1, bb, ib1, rl, kl)
-        w_1r, t_1r = flow_iso_k(c_1r, p1, ip1, T1, r1, p0, ip0, Tamb, r_amb, bb, ib1, rl, kl)
-        w21 = P[i, C_PLEAK] * (p2 - p1)
-        tl = T2 if w21 >= 0.0 else T1
-        w1 = w_p1 - w_1r + w21
-        w2 = w_p2 - w_2r - w21
-        wt1v = w_p1 * t_p1 - w_1r * t_1r
-        wt2v = w_p2 * t_p2 - w_2r * t_2r
-        wt1 = wt1v + w21 * tl
-        wt2 = wt2v - w21 * tl
-        # heat exchange
-        hw = P[i, C_HWALL]
-        q1 = 0.0
-        q2 = 0.0
-        if hw > 0.0:
-            bore = P[i, C_BORE]
-            rod = P[i, C_ROD]
-            len1 = P[i, C_LEN01] + S - s
-            len2 = P[i, C_LEN02] + s
-            aw1 = math.pi * (bore + rod) * len1 + 2.0 * A1
-            aw2 = math.pi * bore * len2 + 2.0 * A2
-            q1 = hw * aw1 * (Tw - T1)
-            q2 = hw * aw2 * (Tw - T2)
-        iV1 = 1.0 / V1
-        iV2 = 1.0 / V2
-        p1d = (kap * R * wt1 + (kap - 1.0) * q1 - kap * p1 * V1d) * iV1
-        p2d = (kap * R * wt2 + (kap - 1.0) * q2 - kap * p2 * V2d) * iV2
-        dx[IX_P1 + i] = p1d
-        dx[IX_P2 + i] = p2d
-        dx[IX_T1 + i] = T1 * (p1d * ip1 + V1d * iV1) - R * T1 * T1 * w1 * (ip1 * iV1)
-        dx[IX_T2 + i] = T2 * (p2d * ip2 + V2d * iV2) - R * T2 * T2 * w2 * (ip2 * iV2)
-        dx[IX_M1 + i] = w1
-        dx[IX_M2 + i] = w2
-        dx[IX_QOUT] -= q1 + q2
-        dx[IX_HIN] += cp * (wt1v + wt2v)
-        if iso_on:
-            # shut-off poppet y: supply seat open 2y - 1, vent seat open 1 - 2y (pneumatics.branch_rates)
-            y = x[IX_ISO + i]
-            oin = 2.0 * y - 1.0
-            oin = 0.0 if oin < 0.0 else (1.0 if oin > 1.0 else oin)
-            ov = 1.0 - 2.0 * y
-            ov = 0.0 if ov < 0.0 else (1.0 if ov > 1.0 else ov)
-            ib = P[i, C_ISOB]
-            irl = P[i, C_ISORL]
-            iib1 = P[i, C_IINV1B]
-            ikl = P[i, C_ILAMK]
-            w_in, _t = flow_iso_k(P[i, C_ISOCIN] * oin, p_man, i_man, Ts, r_s, p_port, i_port, Ts, r_s, ib, iib1, irl,
-                                  ikl)
-            w_v, _t = flow_iso_k(P[i, C_ISOCV] * ov, p_port, i_port, Ts, r_s, p0, ip0, Tamb, r_amb, ib, iib1, irl, ikl)
-            dx[IX_PBR + i] = R * Ts * (w_in - w_v - w_p1 - w_p2) * P[i, C_INVVBR]
-            ydot = (iso_target[i] - y) * P[i, C_INVISOTAU]
-            yr = P[i, C_ISORATE]
-            if ydot > yr:
-                ydot = yr
-            elif ydot < -yr:
-                ydot = -yr
-            dx[IX_ISO + i] = ydot
+        c = cyl[i]
+        L, s_d1, bias = leg(pos, vel, R, w_C, base[i], top[i], J)
+        s = L - p["retracted_length_m"][i]
+        if c["isolation_branch"]:  # the P port sees the branch behind the shut-off valve
+            p_port, t_port = x[IX_PBR + i], ts
+        elif u[U_ISO + i] >= 0.5:  # an ideal shut-off, open
+            p_port, t_port = p_man, ts
+        else:  # an ideal shut-off, vented: the P port at atmosphere
+            p_port, t_port = p0, t_amb
+        r = cylinder_rates(c, p, s, s_d1, x[IX_P1 + i], x[IX_P2 + i], x[IX_T1 + i], x[IX_T2 + i],
+                           x[IX_SPOOL + i], x[IX_Z + i], u[U_SPOOL + i], p_port, t_port)
+        dx[IX_P1 + i], dx[IX_P2 + i] = r.p1_d1, r.p2_d1
+        dx[IX_T1 + i], dx[IX_T2 + i] = r.t1_d1, r.t2_d1
+        dx[IX_SPOOL + i], dx[IX_Z + i] = r.spool_d1, r.z_d1
+        dx[IX_M1 + i], dx[IX_M2 + i] = r.w1_kg_s, r.w2_kg_s
+        dx[IX_QOUT] += r.q_wall_out_w
+        dx[IX_HIN] += r.h_in_w
+        if c["isolation_branch"]:
+            p_d1, w_in, _w_vent, y_d1 = branch_rates(c, p, x[IX_ISO + i], u[U_ISO + i], x[IX_PBR + i], p_man,
+                                                     r.w_supply_kg_s)
+            dx[IX_PBR + i], dx[IX_ISO + i] = p_d1, y_d1
             w_valves += w_in
-        elif iso_target[i] >= 0.5:
-            w_valves += w_p1 + w_p2
-
-        # spool
-        dx[IX_SPOOL + i] = spool_rate(target[i], xs, P[i, C_TAU], P[i, C_RATE])
-
-        # friction
-        if P[i, C_STICTION] > 0.5:
-            Fs = P[i, C_FS]
-            Fc = P[i, C_FC]
-            vs = P[i, C_VS]
-            i_vs = P[i, C_INVVS]
-            i_v1 = P[i, C_INVVSIG1]
-            sv = sd * i_vs
-            e_s = math.exp(-sv * sv)
-            g = Fc + (Fs - Fc) * e_s
-            sig0 = P[i, C_SIG0]
-            zd = sd - sig0 * abs(sd) * z / g
-            if i_v1 == i_vs:  # the same velocity scale (the default): the same exponential
-                e_1 = e_s
-            else:
-                vv = sd * i_v1
-                e_1 = math.exp(-vv * vv)
-            ff = sig0 * z + P[i, C_SIG1] * e_1 * zd + P[i, C_VISC] * sd
-        else:
-            zd = 0.0
-            ff = P[i, C_FC] * math.tanh(sd * P[i, C_INVVSMOOTH]) + P[i, C_VISC] * sd
-        dx[IX_Z + i] = zd
-
-        # end stops
-        k = P[i, C_KSTOP]
-        c = P[i, C_CSTOP]
-        fst = 0.0
-        if s < 0.0:
-            f = k * (-s) - c * sd
-            if f > 0.0:
-                fst = f
-        elif s > S:
-            f = k * (s - S) + c * sd
-            if f > 0.0:
-                fst = -f
-        fpn = A2 * p2 - A1 * p1 - p0 * (A2 - A1)
-        fax = fpn - ff + fst
-        mp = P[i, C_MPIST]
-        # generalized forces: J^T (F - m bias) + piston weight at the top joint
-        fgen = fax - mp * bias
+        elif u[U_ISO + i] >= 0.5:
+            w_valves += r.w_supply_kg_s
+        mp = c["piston_mass_kg"]
+        f_gen = r.force_axial_n - mp * bias
         for a in range(6):
-            h[a] += Jr[a] * fgen
-            mj = mp * Jr[a]
-            for bcol in range(a + 1):
-                M[a, bcol] += mj * Jr[bcol]
-        # piston weight m g e_z at the joint: force (0,0,m g), moment c x R^T (0,0,m g)
-        wgt = mp * grav
-        gcx, gcy, gcz = Rm[2, 0] * wgt, Rm[2, 1] * wgt, Rm[2, 2] * wgt
-        h[2] += wgt
-        h[3] += ty * gcz - tz * gcy
-        h[4] += tz * gcx - tx * gcz
-        h[5] += tx * gcy - ty * gcx
+            h[a] += J[a] * f_gen
+            for b in range(6):
+                M[a, b] += mp * J[a] * J[b]
+        t = top[i]  # the piston's weight at the top joint: (0, 0, m g) in B, top x (m R^T g_B) in C
+        h[2] += mp * grav
+        mx, my, mz = _cross(t[0], t[1], t[2], mp * g_C[0], mp * g_C[1], mp * g_C[2])
+        h[3] += mx
+        h[4] += my
+        h[5] += mz
+        aux[i, A_STROKE], aux[i, A_STROKE_D1], aux[i, A_LEN] = s, s_d1, L
+        aux[i, A_FPNEU], aux[i, A_FFRIC], aux[i, A_FSTOP] = r.force_pneumatic_n, r.force_friction_n, r.force_end_stop_n
+        aux[i, A_WSUP] = r.w_supply_kg_s
 
-        aux[i, A_STROKE] = s
-        aux[i, A_STROKE_D1] = sd
-        aux[i, A_FPNEU] = fpn
-        aux[i, A_FFRIC] = ff
-        aux[i, A_FSTOP] = fst
-        aux[i, A_WSUP] = w_p1 + w_p2
-        aux[i, A_LEN] = L
-
-    # ---------------- supply dynamics (isothermal reservoir and manifold at the supply temperature)
-    if G[G_SAG_ON] > 0.5:
-        band = G[G_BAND]
-        frac = (G[G_PSET] - p_res) / band
-        if frac < 0.0:
-            frac = 0.0
-        elif frac > 1.0:
-            frac = 1.0
-        w_comp = G[G_COMPMAX] * frac
+    # the supply: isothermal reservoir and manifold at the supply temperature
+    rt = p["r_j_per_kgk"] * ts
+    w_comp = p["compressor_max_flow_kg_s"] * min(max((p["p_set_pa"] - p_res) / p["compressor_band_pa"], 0.0), 1.0)
+    if p["line_drop"]:
+        w_line = mass_flow(p["line_c_m3_per_spa"], p_res, ts, p_man, ts, p["line_b_critical"], p["line_ratio_laminar"])
+        dx[IX_PMAN] = rt * (w_line - w_valves) / p["manifold_volume_m3"]
+        dx[IX_PRES] = rt * (w_comp - w_line) / p["reservoir_volume_m3"] if p["reservoir_sag"] else 0.0
     else:
-        w_comp = -1.0  # marker: stiff supply
-    if G[G_LINE_ON] > 0.5:
-        w_line, _t = flow_iso(G[G_CLINE], p_res, Ts, p_man, Ts, G[G_BLINE], G[G_RLAMLINE])
-        dx[IX_PMAN] = R * Ts * (w_line - w_valves) / G[G_VMAN]
-        dx[IX_PRES] = R * Ts * (w_comp - w_line) / G[G_VRES] if w_comp >= 0.0 else 0.0
-    else:
-        dx[IX_PRES] = R * Ts * (w_comp - w_valves) / G[G_VRES] if w_comp >= 0.0 else 0.0
+        dx[IX_PRES] = rt * (w_comp - w_valves) / p["reservoir_volume_m3"] if p["reservoir_sag"] else 0.0
         dx[IX_PMAN] = dx[IX_PRES]
 
-    # ---------------- rigid body: body terms
-    m = G[G_MASS]
-    rcx, rcy, rcz = G[G_CG], G[G_CG + 1], G[G_CG + 2]
-    Io = ws[57:66].reshape((3, 3))
-    for a in range(3):
-        for bcol in range(3):
-            Io[a, bcol] = G[G_IO + 3 * a + bcol]
-    # M_body = [[m I, -m R [rc]x], [m [rc]x R^T, I_o]]
-    # [rc]x
-    S3 = ws[66:75].reshape((3, 3))
-    S3[:, :] = 0.0
-    S3[0, 1] = -rcz
-    S3[0, 2] = rcy
-    S3[1, 0] = rcz
-    S3[1, 2] = -rcx
-    S3[2, 0] = -rcy
-    S3[2, 1] = rcx
-    # (only the lower triangle is filled: the Cholesky factorisation below reads nothing else)
+    # the platform body: M_body = [[m I, -m R [rc]x], [m [rc]x R^T, I_o]],
+    # h_body = (m g_B - m R (w x (w x rc)), m rc x (R^T g_B) - w x I_o w)
+    m, rc, Io = p["mass_kg"], p["cg_C_m"], p["inertia_origin_C_kgm2"]
     for a in range(3):
         M[a, a] += m
-        for bcol in range(3):
-            acc = 0.0
-            for k3 in range(3):
-                acc += Rm[a, k3] * S3[k3, bcol]
-            M[3 + bcol, a] += -m * acc  # (m [rc]x R^T)[bcol, a] = -m (R [rc]x)[a, bcol]
-            if bcol <= a:
-                M[3 + a, 3 + bcol] += Io[a, bcol]
-    # w_C x (w_C x rc) in C, rotated to B
-    ux = wc1 * rcz - wc2 * rcy
-    uy = wc2 * rcx - wc0 * rcz
-    uz = wc0 * rcy - wc1 * rcx
-    ex = wc1 * uz - wc2 * uy
-    ey = wc2 * ux - wc0 * uz
-    ez = wc0 * uy - wc1 * ux
-    h[0] += -m * (Rm[0, 0] * ex + Rm[0, 1] * ey + Rm[0, 2] * ez)
-    h[1] += -m * (Rm[1, 0] * ex + Rm[1, 1] * ey + Rm[1, 2] * ez)
-    h[2] += m * grav - m * (Rm[2, 0] * ex + Rm[2, 1] * ey + Rm[2, 2] * ez)
-    # m rc x (R^T g) - w x I_o w
-    gx, gy, gz = Rm[2, 0] * m * grav, Rm[2, 1] * m * grav, Rm[2, 2] * m * grav
-    h[3] += rcy * gz - rcz * gy
-    h[4] += rcz * gx - rcx * gz
-    h[5] += rcx * gy - rcy * gx
-    iw0 = Io[0, 0] * wc0 + Io[0, 1] * wc1 + Io[0, 2] * wc2
-    iw1 = Io[1, 0] * wc0 + Io[1, 1] * wc1 + Io[1, 2] * wc2
-    iw2 = Io[2, 0] * wc0 + Io[2, 1] * wc1 + Io[2, 2] * wc2
-    h[3] -= wc1 * iw2 - wc2 * iw1
-    h[4] -= wc2 * iw0 - wc0 * iw2
-    h[5] -= wc0 * iw1 - wc1 * iw0
+        for b in range(3):
+            # (R [rc]x)[a, b] = R[a, :] . (rc x e_b)
+            ex0, ex1, ex2 = _cross(rc[0], rc[1], rc[2], 1.0 if b == 0 else 0.0, 1.0 if b == 1 else 0.0,
+                                   1.0 if b == 2 else 0.0)  # [rc]x e_b
+            rs = R[a, 0] * ex0 + R[a, 1] * ex1 + R[a, 2] * ex2
+            M[a, 3 + b] -= m * rs
+            M[3 + b, a] -= m * rs
+            M[3 + a, 3 + b] += Io[a, b]
+    ux, uy, uz = _cross(w_C[0], w_C[1], w_C[2], rc[0], rc[1], rc[2])
+    vx, vy, vz = _cross(w_C[0], w_C[1], w_C[2], ux, uy, uz)
+    ex, ey, ez = _rot(R, vx, vy, vz)  # R (w x (w x rc))
+    h[0] -= m * ex
+    h[1] -= m * ey
+    h[2] += m * grav - m * ez
+    gx, gy, gz = _cross(rc[0], rc[1], rc[2], g_C[0], g_C[1], g_C[2])  # rc x R^T g_B
+    iw0, iw1, iw2 = _rot(Io, w_C[0], w_C[1], w_C[2])
+    wx, wy, wz = _cross(w_C[0], w_C[1], w_C[2], iw0, iw1, iw2)  # w x I_o w
+    h[3] += m * gx - wx
+    h[4] += m * gy - wy
+    h[5] += m * gz - wz
+    acc = solve_spd(M, h)
 
-    # ---------------- solve M a = h (Cholesky, M is symmetric positive definite); the diagonal's
-    # reciprocals once (inv), so that the 27 divisions of the factorisation and the two triangular
-    # solves, a serial chain of the RHS, are multiplications
-    Lc = ws[75:111].reshape((6, 6))
-    Lc[:, :] = 0.0
-    inv = ws[123:129]
-    for a in range(6):
-        for bcol in range(a + 1):
-            acc = M[a, bcol]
-            for k3 in range(bcol):
-                acc -= Lc[a, k3] * Lc[bcol, k3]
-            if a == bcol:
-                d = math.sqrt(acc)
-                Lc[a, a] = d
-                inv[a] = 1.0 / d
-            else:
-                Lc[a, bcol] = acc * inv[bcol]
-    yv = ws[111:117]
-    for a in range(6):
-        acc = h[a]
-        for k3 in range(a):
-            acc -= Lc[a, k3] * yv[k3]
-        yv[a] = acc * inv[a]
-    av = ws[117:123]
-    for a in range(5, -1, -1):
-        acc = yv[a]
-        for k3 in range(a + 1, 6):
-            acc -= Lc[k3, a] * av[k3]
-        av[a] = acc * inv[a]
-
-    dx[IX_POS] = vx
-    dx[IX_POS + 1] = vy
-    dx[IX_POS + 2] = vz
-    dx[IX_VEL] = av[0]
-    dx[IX_VEL + 1] = av[1]
-    dx[IX_VEL + 2] = av[2]
-    # q' = 1/2 q (x) (0, w_C)
-    dx[IX_QUAT] = 0.5 * (-qx * wc0 - qy * wc1 - qz * wc2)
-    dx[IX_QUAT + 1] = 0.5 * (qw * wc0 + qy * wc2 - qz * wc1)
-    dx[IX_QUAT + 2] = 0.5 * (qw * wc1 + qz * wc0 - qx * wc2)
-    dx[IX_QUAT + 3] = 0.5 * (qw * wc2 + qx * wc1 - qy * wc0)
-    dx[IX_OMEGA] = av[3]
-    dx[IX_OMEGA + 1] = av[4]
-    dx[IX_OMEGA + 2] = av[5]
+    dx[IX_POS:IX_POS + 3] = vel
+    dx[IX_VEL:IX_VEL + 3] = acc[0:3]
+    # q' = 1/2 q (x) (0, omega_C)
+    dx[IX_QUAT] = 0.5 * (-q[1] * w_C[0] - q[2] * w_C[1] - q[3] * w_C[2])
+    dx[IX_QUAT + 1] = 0.5 * (q[0] * w_C[0] + q[2] * w_C[2] - q[3] * w_C[1])
+    dx[IX_QUAT + 2] = 0.5 * (q[0] * w_C[1] + q[3] * w_C[0] - q[1] * w_C[2])
+    dx[IX_QUAT + 3] = 0.5 * (q[0] * w_C[2] + q[1] * w_C[1] - q[2] * w_C[0])
+    dx[IX_OMEGA:IX_OMEGA + 3] = acc[3:6]
 
 
+@njit(cache=True, error_model="numpy")
+def rhs(t, x, u, cyl, par):
+    """dx/dt = f(t, x, u) of the whole plant (autonomous: ``t`` is unused). ``x``: the state (``IX_*``),
+    ``u``: the inputs (``U_*``: spool targets, shut-off targets); ``cyl``, ``par``: the module docstring."""
+    dx = np.empty(N_STATE)
+    evaluate(x, u, cyl, par, dx, np.empty((N_CYL, N_AUX)))
+    return dx
+
+
+@njit(cache=True, error_model="numpy")
+def outputs(x, u, cyl, par):
+    """Per-cylinder outputs (7, N_AUX) at (x, u): stroke, stroke rate, pneumatic/friction/end-stop
+    forces, supply flow, joint-to-joint length (``A_*``)."""
+    aux = np.empty((N_CYL, N_AUX))
+    evaluate(x, u, cyl, par, np.empty(N_STATE), aux)
+    return aux
+
+
+@njit(cache=True, error_model="numpy")
+def rk4_step(t, x, u, cyl, par, h):
+    """x after one classic Runge-Kutta step of h with u held."""
+    k1 = rhs(t, x, u, cyl, par)
+    k2 = rhs(t + 0.5 * h, x + 0.5 * h * k1, u, cyl, par)
+    k3 = rhs(t + 0.5 * h, x + 0.5 * h * k2, u, cyl, par)
+    k4 = rhs(t + h, x + h * k3, u, cyl, par)
+    return x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+# ---------------------------------------------------------------- one control tick
 @njit(cache=True)
-def rhs_eval(x, target, P, G, base, top, iso_target):
-    """rhs() returning fresh arrays (for tests and the reference comparison)."""
-    dx = np.zeros(N_STATE)
-    aux = np.zeros((N_CYL, N_AUX))
-    ws = np.zeros(N_WORK)
-    rhs(x, target, P, G, base, top, dx, aux, ws, iso_target)
-    return dx, aux
-
-
-@njit(cache=True, **NO_NRT)
 def delayed_target(hist, delay, u, i, k):
     """Spool target of cylinder i at substep k of this tick: the command ``delay[i]`` substeps ago.
 
@@ -583,191 +308,31 @@ def delayed_target(hist, delay, u, i, k):
     return hist[j, i] if j < dmax else u[i]
 
 
-@njit(cache=True, **NO_NRT)
+@njit(cache=True)
 def shift_history(hist, u, n):
     """Append n substeps of the command u to the history (keeping its length)."""
     dmax = hist.shape[0]
-    if n >= dmax:
-        for j in range(dmax):
-            for i in range(N_CYL):
-                hist[j, i] = u[i]
-        return
-    for j in range(dmax - n):
-        for i in range(N_CYL):
-            hist[j, i] = hist[j + n, i]
-    for j in range(dmax - n, dmax):
-        for i in range(N_CYL):
-            hist[j, i] = u[i]
+    m = min(n, dmax)
+    hist[:dmax - m] = hist[m:].copy()
+    for j in range(dmax - m, dmax):
+        hist[j] = u
 
 
-RK4_OK, RK4_NON_PHYSICAL, RK4_BAD_COMMAND, RK4_BAD_SCRATCH = 1, 0, -1, -2
-# a kernel standing in for plant_tick (Plant.tick_with) that did not run it: nothing touched
-TICK_DECLINED = 100
-
-
-# rk4_tick_into's scratch: k1..k4 and the stage state (N_STATE each), the RHS work array, the
-# substep's spool targets and the clipped, backlashed command (N_CYL each); then what the last tick's
-# final evaluation leaves for the next tick's first stage: its RHS, its state, its shut-off targets
-# (N_STATE, N_STATE, N_CYL) and a flag (1.0: valid)
-N_RK_SCRATCH = 5 * N_STATE + N_WORK + 2 * N_CYL
-N_RK_CARRY = 2 * N_STATE + N_CYL + 1
-N_RK_SCRATCH_ALL = N_RK_SCRATCH + N_RK_CARRY
-
-
-@njit(cache=True, error_model="numpy", fastmath=True, **NO_NRT)
-def spool_rate(target, xs, tau, rate):
-    """The spool's rate of :func:`rhs` (its only use of the target): the clipped target approached with
-    time constant ``tau``, rate-limited (the same expression, compiled the same way: the same bits)."""
-    tgt = target
-    if tgt > 1.0:
-        tgt = 1.0
-    elif tgt < -1.0:
-        tgt = -1.0
-    sdot = (tgt - xs) / tau
-    if sdot > rate:
-        sdot = rate
-    elif sdot < -rate:
-        sdot = -rate
-    return sdot
-
-
-@njit(cache=True)
-def rk4_tick(x, u_cmd, play, width, sat, hist, delay, n, h_s, P, G, base, top, target_last, aux, iso_target):
-    """:func:`rk4_tick_into` with its scratch allocated here (for tests and one-off calls)."""
-    return rk4_tick_into(x, u_cmd, play, width, sat, hist, delay, n, h_s, P, G, base, top, target_last, aux,
-                         iso_target, np.zeros(N_RK_SCRATCH_ALL))
-
-
-@njit(cache=True, **NO_NRT)
-def rk4_tick_into(x, u_cmd, play, width, sat, hist, delay, n, h_s, P, G, base, top, target_last, aux, iso_target,
-                  scratch):
-    """Advance x in place by n RK4 substeps of h_s with the valve command u_cmd (7) and the shut-off
-    poppets' targets ``iso_target`` (7, held over the tick).
-
-    The valve electronics clip the command to [-1, 1] (``sat`` flags where they did) and the
-    spool's hysteresis is a backlash of total ``width`` whose output ``play`` is updated in place
-    (pneumatics.backlash); that output, delayed per cylinder, is the spool's target.
-
-    Cylinder i's spool target at substep k is the command ``delay[i]`` substeps earlier (from
-    ``hist``, then u); the history is updated. The quaternion is renormalised after each substep.
-    On return ``aux`` holds the outputs at the final state and ``target_last`` the last targets.
-    Returns RK4_OK, RK4_BAD_COMMAND (a command not finite: nothing touched), RK4_BAD_SCRATCH (a state or
-    scratch of the wrong size: nothing touched) or RK4_NON_PHYSICAL as soon as the state becomes
-    non-finite or a pressure/temperature non-positive.
-
-    ``scratch``: N_RK_SCRATCH_ALL floats, zeroed when allocated: the first N_RK_SCRATCH any content (every
-    element is written before it is read), then the carry. The final evaluation at the end of a tick (for
-    ``aux``) is the RHS at the state the next tick starts from; it is kept, with that state and the
-    shut-offs' targets, and the next tick's first stage takes it instead of evaluating the RHS again when
-    the state and the targets are bit for bit the same (anything that changed them between the ticks,
-    a reset, a copy, a test writing the state, makes it evaluate), with the spool rates recomputed for
-    the new targets: the only part of the RHS that depends on them (:func:`spool_rate`). The result is
-    the same to the bit; one evaluation of 17 per tick fewer.
-    """
-    if x.shape[0] != N_STATE or scratch.shape[0] < N_RK_SCRATCH_ALL:  # (no bounds checks below)
-        return RK4_BAD_SCRATCH
-    for i in range(N_CYL):
-        if not math.isfinite(u_cmd[i]):
-            return RK4_BAD_COMMAND
-    ns = x.shape[0]
-    k1 = scratch[0:ns]
-    k2 = scratch[ns:2 * ns]
-    k3 = scratch[2 * ns:3 * ns]
-    k4 = scratch[3 * ns:4 * ns]
-    xt = scratch[4 * ns:5 * ns]
-    o = 5 * ns
-    ws = scratch[o:o + N_WORK]
-    tg = scratch[o + N_WORK:o + N_WORK + N_CYL]
-    u = scratch[o + N_WORK + N_CYL:o + N_WORK + 2 * N_CYL]
-    o = N_RK_SCRATCH
-    c_dx = scratch[o:o + ns]
-    c_x = scratch[o + ns:o + 2 * ns]
-    c_iso = scratch[o + 2 * ns:o + 2 * ns + N_CYL]
-    o_valid = o + 2 * ns + N_CYL
-    carry = scratch[o_valid] == 1.0
-    if carry:  # the state and the shut-offs' targets as the last tick left them, to the bit
-        xb, cb = x.view(np.int64), c_x.view(np.int64)
-        for j in range(ns):
-            if xb[j] != cb[j]:
-                carry = False
-                break
-        if carry:
-            ib, jb = iso_target.view(np.int64), c_iso.view(np.int64)
-            for i in range(N_CYL):
-                if ib[i] != jb[i]:
-                    carry = False
-                    break
-    scratch[o_valid] = 0.0
-    for i in range(N_CYL):
-        c = u_cmd[i]
-        sat[i] = c > 1.0 or c < -1.0
-        c = min(max(c, -1.0), 1.0)
-        hw = 0.5 * width[i]
-        play[i] = min(max(play[i], c - hw), c + hw)
-        u[i] = play[i]
-    for step in range(n):
-        for i in range(N_CYL):
-            tg[i] = delayed_target(hist, delay, u, i, step)
-        if step == 0 and carry:  # = rhs(x, tg, ...): the carried RHS with this tick's spool rates
-            for j in range(ns):
-                k1[j] = c_dx[j]
-            for i in range(N_CYL):
-                k1[IX_SPOOL + i] = spool_rate(tg[i], x[IX_SPOOL + i], P[i, C_TAU], P[i, C_RATE])
-        else:
-            k1[:] = 0.0
-            rhs(x, tg, P, G, base, top, k1, aux, ws, iso_target)
-        for j in range(ns):
-            xt[j] = x[j] + 0.5 * h_s * k1[j]
-        k2[:] = 0.0
-        rhs(xt, tg, P, G, base, top, k2, aux, ws, iso_target)
-        for j in range(ns):
-            xt[j] = x[j] + 0.5 * h_s * k2[j]
-        k3[:] = 0.0
-        rhs(xt, tg, P, G, base, top, k3, aux, ws, iso_target)
-        for j in range(ns):
-            xt[j] = x[j] + h_s * k3[j]
-        k4[:] = 0.0
-        rhs(xt, tg, P, G, base, top, k4, aux, ws, iso_target)
-        ok = True
-        for j in range(ns):
-            x[j] += h_s / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-            if not math.isfinite(x[j]):
-                ok = False
-        if not ok:
-            return RK4_NON_PHYSICAL
-        qn = math.sqrt(x[IX_QUAT] ** 2 + x[IX_QUAT + 1] ** 2 + x[IX_QUAT + 2] ** 2 + x[IX_QUAT + 3] ** 2)
-        for j in range(4):
-            x[IX_QUAT + j] /= qn
-        for i in range(N_CYL):
-            if x[IX_P1 + i] <= 0.0 or x[IX_P2 + i] <= 0.0 or x[IX_T1 + i] <= 0.0 or x[IX_T2 + i] <= 0.0 \
-                    or x[IX_PBR + i] <= 0.0:
-                return RK4_NON_PHYSICAL
-    for i in range(N_CYL):
-        target_last[i] = tg[i]
-    shift_history(hist, u, n)
-    k1[:] = 0.0
-    rhs(x, target_last, P, G, base, top, k1, aux, ws, iso_target)
-    for j in range(ns):  # the carry for the next tick's first stage
-        c_dx[j] = k1[j]
-        c_x[j] = x[j]
-    for i in range(N_CYL):
-        c_iso[i] = iso_target[i]
-    scratch[o_valid] = 1.0
-    return RK4_OK
-
-
-@njit(cache=True, **NO_NRT)
-def read_sensors(x, aux, s_home, s_home_reading, res, quantise, noise, lo, hi, p_low,
-                 stroke, p1, p2, flags):
+@njit(cache=True, error_model="numpy")
+def read_sensors(x, aux, tick, noise, stroke, p1, p2, flags):
     """Encoders (quantised relative to the homing reference) and pressure sensors (noise, range).
 
     ``noise`` (15): standard-normal draws times the sensors' sigma (p1 x 7, p2 x 7, supply);
-    ``flags`` (15): p1 clipped (7), p2 clipped (7), supply low. Returns the supply reading.
+    ``flags`` (15): p1 clipped (7), p2 clipped (7), supply low; ``tick``: (1,) TICK_DTYPE. Returns the
+    supply reading.
     """
+    sn = tick[0]
+    lo, hi = sn["p_lo_pa"], sn["p_hi_pa"]
     for i in range(N_CYL):
         s = aux[i, A_STROKE]
-        if quantise:
-            stroke[i] = s_home_reading[i] + np.round((s - s_home[i]) / res) * res
+        if sn["quantise"]:
+            res = sn["resolution_m"]
+            stroke[i] = sn["s_home_reading_m"][i] + np.round((s - sn["s_home_m"][i]) / res) * res
         else:
             stroke[i] = s
         a = x[IX_P1 + i] + noise[i]
@@ -777,47 +342,64 @@ def read_sensors(x, aux, s_home, s_home_reading, res, quantise, noise, lo, hi, p
         p1[i] = min(max(a, lo), hi)
         p2[i] = min(max(b, lo), hi)
     ps = x[IX_PMAN] + noise[2 * N_CYL]
-    flags[2 * N_CYL] = ps < p_low
+    flags[2 * N_CYL] = ps < sn["p_supply_low_pa"]
     return min(max(ps, lo), hi)
 
 
-# Plant.step's constants block (``plant_tick``'s ``C``): the backlash widths, the encoders' homing
-# reference (true strokes, readings), then h_s, the encoder resolution, quantise (0/1), the pressure
-# sensors' lower and upper bounds and the supply-low threshold
-PT_WIDTH, PT_SHOME, PT_SHOMER = 0, N_CYL, 2 * N_CYL
-PT_H, PT_RES, PT_QUANT, PT_LO, PT_HI, PT_PLOW = 3 * N_CYL, 3 * N_CYL + 1, 3 * N_CYL + 2, 3 * N_CYL + 3, \
-    3 * N_CYL + 4, 3 * N_CYL + 5
-PT_N = 3 * N_CYL + 6
+@njit(cache=True, error_model="numpy")
+def physical(x):
+    """The state is finite, with positive pressures and temperatures."""
+    for j in range(N_STATE):
+        if not math.isfinite(x[j]):
+            return False
+    for i in range(N_CYL):
+        if x[IX_P1 + i] <= 0.0 or x[IX_P2 + i] <= 0.0 or x[IX_T1 + i] <= 0.0 or x[IX_T2 + i] <= 0.0 \
+                or x[IX_PBR + i] <= 0.0:
+            return False
+    return True
 
 
-@njit(cache=True, **NO_NRT)
-def plant_tick(src, dst, u_cmd, sat, C, delay, n, P, G, base, top, iso_target, noise, stroke, p1, p2, flags,
-               scratch):
-    """One Plant.step in one call (the per-call cost of a compiled function grows with its arguments):
-    copy the state part of the bank ``src`` into the bank ``dst``, :func:`rk4_tick_into` on ``dst``'s arrays,
-    then, if it succeeded, :func:`read_sensors` into ``stroke``, ``p1``, ``p2``, ``flags``.
+RK4_OK, RK4_NON_PHYSICAL, RK4_BAD_COMMAND = 1, 0, -1
+# a kernel standing in for plant_tick (Plant.tick_with) that did not run it: nothing touched
+TICK_DECLINED = 100
 
-    A bank is one flat float64 array: x (N_STATE), the backlash play (7), the command history (d x 7),
-    the last targets (7), then aux (7 x N_AUX), which is not copied (rk4_tick writes it). ``C``: the
-    constants (``PT_*``); ``scratch``: :data:`N_RK_SCRATCH_ALL` floats for rk4_tick_into (zeroed when allocated). The arrays handed to
-    the two kernels have the types (and the values) of separate arrays. Returns (rk4_tick's status, the supply reading: 0.0 unless RK4_OK).
+
+@njit(cache=True, error_model="numpy")
+def plant_tick(x, x_next, u_cmd, sat, cyl, par, n, play, hist, target, iso_target, aux, noise, stroke, p1, p2,
+               flags, tick):
+    """One control tick: n RK4 substeps from ``x`` into ``x_next`` with the valve commands ``u_cmd`` (7)
+    held and the shut-off targets ``iso_target`` (7); then the sensors.
+
+    The valve electronics clip the command to [-1, 1] (``sat`` flags where they did) and pass it through
+    the hysteresis (a backlash, output ``play``); delayed per cylinder by its tube (``hist``, the last
+    substeps' outputs; ``tick``'s delay_steps), that is the spool's target. The quaternion is renormalised
+    after each substep. On success ``play``, ``hist``, ``target`` (the last spool targets) and ``aux``
+    (:func:`outputs` at the final state) are updated and the sensors read into ``stroke``, ``p1``, ``p2``,
+    ``flags`` (:func:`read_sensors`, ``noise`` its draws). Returns (status, the supply reading): RK4_OK;
+    RK4_BAD_COMMAND (a command not finite: nothing touched); RK4_NON_PHYSICAL as soon as the state is
+    non-finite or a pressure or temperature non-positive (``x``, ``play``, ``hist``, ``target``, ``aux`` kept).
     """
-    ns = N_STATE
-    d = (src.shape[0] - ns - 2 * N_CYL - N_CYL * N_AUX) // N_CYL
-    o_hist = ns + N_CYL
-    o_tgt = o_hist + d * N_CYL
-    o_aux = o_tgt + N_CYL
-    for j in range(o_aux):
-        dst[j] = src[j]
-    x = dst[:ns]
-    play = dst[ns:o_hist]
-    hist = dst[o_hist:o_tgt].reshape((d, N_CYL))
-    target = dst[o_tgt:o_aux]
-    aux = dst[o_aux:].reshape((N_CYL, N_AUX))
-    ok = rk4_tick_into(x, u_cmd, play, C[PT_WIDTH:PT_WIDTH + N_CYL], sat, hist, delay, n, C[PT_H], P, G, base,
-                       top, target, aux, iso_target, scratch)
-    if ok != RK4_OK:
-        return ok, 0.0
-    ps = read_sensors(x, aux, C[PT_SHOME:PT_SHOME + N_CYL], C[PT_SHOMER:PT_SHOMER + N_CYL], C[PT_RES],
-                      C[PT_QUANT] != 0.0, noise, C[PT_LO], C[PT_HI], C[PT_PLOW], stroke, p1, p2, flags)
-    return ok, ps
+    for i in range(N_CYL):
+        if not math.isfinite(u_cmd[i]):
+            return RK4_BAD_COMMAND, 0.0
+    tk = tick[0]
+    played = np.empty(N_CYL)
+    for i in range(N_CYL):
+        sat[i] = u_cmd[i] > 1.0 or u_cmd[i] < -1.0
+        played[i] = backlash(min(max(u_cmd[i], -1.0), 1.0), play[i], tk["hysteresis_width"][i])
+    u = np.empty(N_INPUT)
+    u[U_ISO:] = iso_target
+    xk = x.copy()
+    for k in range(n):
+        for i in range(N_CYL):
+            u[U_SPOOL + i] = delayed_target(hist, tk["delay_steps"], played, i, k)
+        xk = rk4_step(0.0, xk, u, cyl, par, tk["substep_s"])
+        xk[IX_QUAT:IX_QUAT + 4] /= math.sqrt(np.sum(xk[IX_QUAT:IX_QUAT + 4] ** 2))
+        if not physical(xk):
+            return RK4_NON_PHYSICAL, 0.0
+    x_next[:] = xk
+    play[:] = played
+    shift_history(hist, played, n)
+    target[:] = u[U_SPOOL:U_SPOOL + N_CYL]
+    aux[:, :] = outputs(xk, u, cyl, par)
+    return RK4_OK, read_sensors(xk, aux, tick, noise, stroke, p1, p2, flags)

@@ -20,16 +20,16 @@ Model (docs/plant.md has the derivations, parameter sources and the step-size st
   :meth:`Plant.reset`), chamber pressure sensors with Gaussian noise and a 0-10 bar gauge range,
   a supply pressure sensor; all noise from one seeded numpy Generator, so runs repeat.
 * Integration: classic RK4 at a fixed substep (``[plant] substep_s``, chosen by the convergence study
-  in docs/plant.md) inside each :meth:`Plant.step`; the hot path is the numba kernel
-  :mod:`motionbridge.platform._plant_kernel`; :func:`platform_rhs_reference` is the same model in
-  plain numpy for the tests.
+  in docs/plant.md) inside each :meth:`Plant.step`. The model f(t, x, u, params) is the compiled
+  :func:`motionbridge.platform._plant_kernel.rhs` over the records of :func:`plant_model`; the tests
+  and the step-size study integrate the same function with scipy's solve_ivp (:func:`reference_run`).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Any, Mapping
+from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 
@@ -48,37 +48,18 @@ from motionbridge.platform.pneumatics import (
     ValveParams,
     apply_effects,
     backlash,
-    branch_rates,
-    cylinder_air_rates,
+    cylinder_records,
     end_stop_energy_j,
-    iso6358_mass_flow,
+    gas_fields,
+    record,
 )
 
 N_CYL = K.N_CYL
 _SHAPE7 = (N_CYL,)
 _N2 = 2 * N_CYL
-_plant_tick, _read_sensors = K.plant_tick, K.read_sensors
-_RK4_OK, _RK4_BAD_COMMAND, _RK4_BAD_SCRATCH = K.RK4_OK, K.RK4_BAD_COMMAND, K.RK4_BAD_SCRATCH
-_TICK_DECLINED = K.TICK_DECLINED
-_new = object.__new__
+_plant_tick = K.plant_tick
+_RK4_OK, _RK4_BAD_COMMAND, _TICK_DECLINED = K.RK4_OK, K.RK4_BAD_COMMAND, K.TICK_DECLINED
 _NOISE_BATCH = 64  # sensor reads per block of noise draws (Plant._read)
-
-
-def _readings(t_s, stroke, p1, p2, p_supply, flags, saturated) -> "SensorReadings":
-    """``SensorReadings(t_s=..., ...)`` from the sensor kernel's outputs, without the frozen dataclass'
-    per-field setattr (every tick)."""
-    r = _new(SensorReadings)
-    d = r.__dict__
-    d["t_s"] = t_s
-    d["stroke_m"] = stroke
-    d["p1_pa"] = p1
-    d["p2_pa"] = p2
-    d["p_supply_pa"] = float(p_supply)
-    d["p1_clipped"] = flags[:N_CYL]
-    d["p2_clipped"] = flags[N_CYL:_N2]
-    d["supply_low"] = bool(flags[_N2])
-    d["command_saturated"] = saturated
-    return r
 
 
 # ====================================================================== parameters
@@ -201,76 +182,33 @@ def cylinders_for(params: PlantParams, geom: PlatformGeometry) -> tuple[Cylinder
     return tuple(out)
 
 
-# ====================================================================== packing for the kernel
-@dataclass(frozen=True, eq=False)
-class PackedModel:
-    """The flat arrays the kernel reads (built once per plant)."""
+# ====================================================================== the model's parameter records
+class PlantModel(NamedTuple):
+    """The parameters of :func:`~motionbridge.platform._plant_kernel.rhs` (``rhs(t, x, u, *model)``):
+    ``cyl`` (7,) pneumatics.CYLINDER_DTYPE records, ``par`` (1,) _plant_kernel.PLANT_DTYPE."""
 
-    P: np.ndarray  # (7, N_CPAR)
-    G: np.ndarray  # (N_GPAR,)
-    base_B_m: np.ndarray  # (7, 3)
-    top_C_m: np.ndarray  # (7, 3)
+    cyl: np.ndarray
+    par: np.ndarray
 
 
-def pack(params: PlantParams, geom: PlatformGeometry) -> PackedModel:
-    cyls = cylinders_for(params, geom)
-    P = np.zeros((N_CYL, K.N_CPAR))
-    for i, c in enumerate(cyls):
-        v, f, e = c.valve, c.friction, c.end_stop
-        row = P[i]
-        row[K.C_A1], row[K.C_A2], row[K.C_STROKE] = c.area_1_m2, c.area_2_m2, c.stroke_m
-        row[K.C_LRET] = geom.retracted_length_m[i]
-        row[K.C_V01] = c.dead_volume_1_m3 + c.tube_volume_m3
-        row[K.C_V02] = c.dead_volume_2_m3 + c.tube_volume_m3
-        row[K.C_MPIST] = c.piston_mass_kg
-        row[K.C_CSUP], row[K.C_CEXH] = v.c_supply_m3_per_spa, v.c_exhaust_m3_per_spa
-        row[K.C_B], row[K.C_RLAM], row[K.C_CLEAK] = v.b_critical, v.ratio_laminar, v.c_leak_m3_per_spa
-        row[K.C_DZ], row[K.C_TAU], row[K.C_RATE] = v.dead_zone, v.tau_s, v.rate_max_per_s
-        row[K.C_CTUBE] = c.c_tube_m3_per_spa
-        row[K.C_HWALL], row[K.C_BORE], row[K.C_ROD] = c.h_wall_w_per_m2k, c.bore_m, c.rod_m
-        row[K.C_PLEAK] = c.piston_leak_kg_per_spa
-        row[K.C_FS], row[K.C_FC], row[K.C_VISC] = f.f_static_n, f.f_coulomb_n, f.viscous_ns_per_m
-        row[K.C_VS], row[K.C_SIG0], row[K.C_SIG1] = f.v_stribeck_mps, f.sigma0_n_per_m, f.sigma1_ns_per_m
-        row[K.C_VSIG1], row[K.C_VSMOOTH] = f.v_sigma1_mps, f.v_smooth_mps
-        row[K.C_STICTION] = 1.0 if f.stiction else 0.0
-        row[K.C_KSTOP], row[K.C_CSTOP] = e.stiffness_n_per_m, e.damping_ns_per_m
-        iso = c.isolation
-        row[K.C_ISOCIN], row[K.C_ISOCV] = iso.c_supply_m3_per_spa, iso.c_vent_m3_per_spa
-        row[K.C_ISOB], row[K.C_ISORL], row[K.C_VBR] = iso.b_critical, iso.ratio_laminar, iso.branch_volume_m3
-        row[K.C_ISOTAU], row[K.C_ISORATE] = iso.tau_s, iso.rate_max_per_s
-    K.derive_columns(P)
+def plant_model(params: PlantParams, geom: PlatformGeometry) -> PlantModel:
+    """The records :func:`~motionbridge.platform._plant_kernel.rhs` takes (built once per plant)."""
     g, s, fx = params.gas, params.supply, params.effects
-    G = np.zeros(K.N_GPAR)
-    G[K.G_R], G[K.G_KAPPA], G[K.G_TS] = g.r_j_per_kgk, g.kappa, g.t_supply_k
-    G[K.G_TW], G[K.G_TAMB], G[K.G_P0] = g.t_wall_k, g.t_ambient_k, g.p_ambient_pa
-    G[K.G_MASS] = geom.mass_kg
-    G[K.G_CG:K.G_CG + 3] = geom.cg_C_m
-    G[K.G_IO:K.G_IO + 9] = geom.inertia_origin_C_kgm2.reshape(9)
-    G[K.G_GRAV] = G0_MPS2
-    G[K.G_VRES], G[K.G_VMAN] = s.reservoir_volume_m3, s.manifold_volume_m3
-    G[K.G_CLINE], G[K.G_BLINE], G[K.G_RLAMLINE] = s.line_c_m3_per_spa, s.line_b_critical, s.line_ratio_laminar
-    G[K.G_COMPMAX] = s.compressor_max_flow_kg_s
-    G[K.G_PSET] = g.p_ambient_pa + s.p_supply_gauge_pa
-    G[K.G_BAND] = s.compressor_band_pa
-    G[K.G_LINE_ON] = 1.0 if fx.supply_line_drop else 0.0
-    G[K.G_SAG_ON] = 1.0 if fx.reservoir_sag else 0.0
-    G[K.G_ISO_ON] = 1.0 if fx.isolation_branch else 0.0
-    base = np.vstack([geom.base_joints_B_m, geom.mid_base_B_m[None, :]])
-    top = np.vstack([geom.top_joints_C_m, geom.mid_top_C_m[None, :]])
-    for a in (P, G, base, top):
-        a.setflags(write=False)
-    return PackedModel(P, G, np.ascontiguousarray(base), np.ascontiguousarray(top))
+    par = record(K.PLANT_DTYPE, dict(
+        gas_fields(g),
+        mass_kg=geom.mass_kg, cg_C_m=geom.cg_C_m, inertia_origin_C_kgm2=geom.inertia_origin_C_kgm2,
+        gravity_mps2=G0_MPS2, base_B_m=np.vstack([geom.base_joints_B_m, geom.mid_base_B_m[None, :]]),
+        top_C_m=np.vstack([geom.top_joints_C_m, geom.mid_top_C_m[None, :]]),
+        retracted_length_m=geom.retracted_length_m,
+        reservoir_volume_m3=s.reservoir_volume_m3, manifold_volume_m3=s.manifold_volume_m3,
+        line_c_m3_per_spa=s.line_c_m3_per_spa, line_b_critical=s.line_b_critical,
+        line_ratio_laminar=s.line_ratio_laminar, compressor_max_flow_kg_s=s.compressor_max_flow_kg_s,
+        p_set_pa=g.p_ambient_pa + s.p_supply_gauge_pa, compressor_band_pa=s.compressor_band_pa,
+        line_drop=fx.supply_line_drop, reservoir_sag=fx.reservoir_sag))
+    return PlantModel(cylinder_records(cylinders_for(params, geom)), par)
 
 
-# ====================================================================== readable reference of the RHS
-def quat_to_R(q) -> np.ndarray:
-    """Rotation matrix C -> B of the quaternion q = (w, x, y, z) (normalised first)."""
-    w, x, y, z = np.asarray(q, dtype=float) / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+quat_to_R = K.quat_to_R  # rotation matrix C -> B of a quaternion (w, x, y, z)
 
 
 def R_to_quat(R) -> np.ndarray:
@@ -294,21 +232,6 @@ def R_to_quat(R) -> np.ndarray:
 
 
 @dataclass(frozen=True, eq=False)
-class ReferenceModel:
-    """What :func:`platform_rhs_reference` needs: the simulated cylinders, gas, supply and geometry."""
-
-    cylinders: tuple[CylinderParams, ...]
-    gas: GasParams
-    supply: SupplyParams
-    effects: Effects
-    geometry: PlatformGeometry
-
-    @classmethod
-    def build(cls, params: PlantParams, geom: PlatformGeometry) -> "ReferenceModel":
-        return cls(cylinders_for(params, geom), params.gas, params.supply, params.effects, geom)
-
-
-@dataclass(frozen=True, eq=False)
 class LegKinematics:
     """Per-leg quantities at a rigid-body state (B axes unless named): J rows in twist coordinates."""
 
@@ -321,116 +244,16 @@ class LegKinematics:
 
 
 def leg_kinematics(geom: PlatformGeometry, pos_B, vel_B, R_B_C, omega_C) -> LegKinematics:
+    """:func:`~motionbridge.platform._plant_kernel.leg` for the seven legs (the plant's own kinematics)."""
     base = np.vstack([geom.base_joints_B_m, geom.mid_base_B_m])
     top = np.vstack([geom.top_joints_C_m, geom.mid_top_C_m])
-    r = top @ R_B_C.T
-    a = pos_B + r
-    l = a - base
-    L = np.linalg.norm(l, axis=1)
-    n = l / L[:, None]
-    w_B = R_B_C @ omega_C
-    jv = vel_B + np.cross(w_B, r)
-    Ld = np.einsum("ij,ij->i", n, jv)
-    # l'' = v' + w' x r + w x (w x r); L'' = n . l'' + (|l'|^2 - L'^2) / L
-    bias = np.einsum("ij,ij->i", n, np.cross(w_B, np.cross(w_B, r))) + (np.einsum("ij,ij->i", jv, jv) - Ld**2) / L
-    n_C = n @ R_B_C  # rows: R^T n_i
-    J = np.hstack([n, np.cross(top, n_C)])
-    return LegKinematics(L, Ld, n, J, bias, a)
-
-
-def platform_rhs_reference(t, x, spool_target, model: ReferenceModel, iso_target=None) -> np.ndarray:
-    """f(t, x, u, params) of the whole plant in plain numpy (the kernel's independent twin).
-
-    State layout as :mod:`motionbridge.platform._plant_kernel` (``IX_*``); ``spool_target`` (7);
-    ``iso_target`` (7): the shut-off poppets' targets after their dead time (1 supply through, 0
-    vented; default all through).
-    """
-    x = np.asarray(x, dtype=float)
-    geom, gas = model.geometry, model.gas
-    g_B = np.array([0.0, 0.0, G0_MPS2])
-    pos, vel = x[K.IX_POS:K.IX_POS + 3], x[K.IX_VEL:K.IX_VEL + 3]
-    q = x[K.IX_QUAT:K.IX_QUAT + 4]
-    w_C = x[K.IX_OMEGA:K.IX_OMEGA + 3]
-    R = quat_to_R(q)
-    lk = leg_kinematics(geom, pos, vel, R, w_C)
-    s = lk.length_m - geom.retracted_length_m
-    sd = lk.length_d1_mps
-    sl = lambda ix: x[ix:ix + N_CYL]  # noqa: E731
-    p1, p2, t1, t2, xs, z = (sl(ix) for ix in (K.IX_P1, K.IX_P2, K.IX_T1, K.IX_T2, K.IX_SPOOL, K.IX_Z))
-    p_res = x[K.IX_PRES]
-    p_man = x[K.IX_PMAN] if model.effects.supply_line_drop else p_res
-    iso_tgt = np.ones(N_CYL) if iso_target is None else np.asarray(iso_target, dtype=float)
-    p_br, y_iso = sl(K.IX_PBR), sl(K.IX_ISO)
-
-    dx = np.zeros_like(x)
-    f_axial = np.zeros(N_CYL)
-    w_valves = 0.0
-    for i, cyl in enumerate(model.cylinders):
-        if cyl.isolation_branch:  # the P port sees the branch behind the shut-off valve
-            p_port, t_port = p_br[i], gas.t_supply_k
-        elif iso_tgt[i] >= 0.5:  # an ideal shut-off, open
-            p_port, t_port = p_man, gas.t_supply_k
-        else:  # an ideal shut-off, vented: the P port at atmosphere
-            p_port, t_port = gas.p_ambient_pa, gas.t_ambient_k
-        r = cylinder_air_rates(cyl, gas, s[i], sd[i], p1[i], p2[i], t1[i], t2[i], xs[i], z[i],
-                               spool_target[i], p_port, t_port)
-        dx[K.IX_P1 + i], dx[K.IX_P2 + i] = r.p1_d1, r.p2_d1
-        dx[K.IX_T1 + i], dx[K.IX_T2 + i] = r.t1_d1, r.t2_d1
-        dx[K.IX_SPOOL + i], dx[K.IX_Z + i] = r.spool_d1, r.z_d1
-        dx[K.IX_M1 + i], dx[K.IX_M2 + i] = r.w1_kg_s, r.w2_kg_s
-        dx[K.IX_QOUT] += r.q_wall_out_w
-        dx[K.IX_HIN] += r.h_in_w
-        f_axial[i] = r.force_axial_n
-        if cyl.isolation_branch:
-            br = branch_rates(cyl.isolation, gas, y_iso[i], iso_tgt[i], p_br[i], p_man, r.w_supply_kg_s)
-            dx[K.IX_PBR + i], dx[K.IX_ISO + i] = br.p_d1, br.y_d1
-            w_valves += float(br.w_manifold_kg_s)
-        elif iso_tgt[i] >= 0.5:
-            w_valves += float(r.w_supply_kg_s)
-
-    # supply: isothermal reservoir and manifold
-    sp = model.supply
-    RT = gas.r_j_per_kgk * gas.t_supply_k
-    p_set = gas.p_ambient_pa + sp.p_supply_gauge_pa
-    w_comp = sp.compressor_max_flow_kg_s * min(max((p_set - p_res) / sp.compressor_band_pa, 0.0), 1.0)
-    if model.effects.supply_line_drop:
-        w_line = float(iso6358_mass_flow(sp.line_c_m3_per_spa, p_res, gas.t_supply_k, p_man, gas.t_supply_k,
-                                         sp.line_b_critical, sp.line_ratio_laminar))
-        dx[K.IX_PMAN] = RT * (w_line - w_valves) / sp.manifold_volume_m3
-        dx[K.IX_PRES] = RT * (w_comp - w_line) / sp.reservoir_volume_m3 if model.effects.reservoir_sag else 0.0
-    else:
-        dx[K.IX_PRES] = RT * (w_comp - w_valves) / sp.reservoir_volume_m3 if model.effects.reservoir_sag else 0.0
-        dx[K.IX_PMAN] = dx[K.IX_PRES]
-
-    # rigid body, Newton-Euler about C's origin: M_body xi' = h, xi = (v_B, omega_C)
-    m = geom.mass_kg
-    rc = geom.cg_C_m
-    Io = geom.inertia_origin_C_kgm2
-    Src = np.array([[0, -rc[2], rc[1]], [rc[2], 0, -rc[0]], [-rc[1], rc[0], 0]])
-    M = np.zeros((6, 6))
-    M[:3, :3] = m * np.eye(3)
-    M[:3, 3:] = -m * R @ Src
-    M[3:, :3] = m * Src @ R.T
-    M[3:, 3:] = Io
-    h = np.zeros(6)
-    h[:3] = m * g_B - m * R @ np.cross(w_C, np.cross(w_C, rc))
-    h[3:] = m * np.cross(rc, R.T @ g_B) - np.cross(w_C, Io @ w_C)
-    # pistons: inertia along the axis, weight at the top joints
-    mp = np.array([c.piston_mass_kg for c in model.cylinders])
-    top = np.vstack([geom.top_joints_C_m, geom.mid_top_C_m])
-    M += (lk.J.T * mp) @ lk.J
-    h += lk.J.T @ (f_axial - mp * lk.bias_mps2)
-    h[:3] += mp.sum() * g_B
-    h[3:] += np.cross(top, (R.T @ g_B)[None, :] * mp[:, None]).sum(axis=0)
-    acc = np.linalg.solve(M, h)
-    qw, qx, qy, qz = q
-    Omega = np.array([[0, -w_C[0], -w_C[1], -w_C[2]], [w_C[0], 0, w_C[2], -w_C[1]],
-                      [w_C[1], -w_C[2], 0, w_C[0]], [w_C[2], w_C[1], -w_C[0], 0]])
-    dx[K.IX_POS:K.IX_POS + 3] = vel
-    dx[K.IX_VEL:K.IX_VEL + 3] = acc[:3]
-    dx[K.IX_QUAT:K.IX_QUAT + 4] = 0.5 * Omega @ q
-    dx[K.IX_OMEGA:K.IX_OMEGA + 3] = acc[3:]
-    return dx
+    pos, vel = np.asarray(pos_B, dtype=float), np.asarray(vel_B, dtype=float)
+    R, w = np.ascontiguousarray(R_B_C, dtype=float), np.asarray(omega_C, dtype=float)
+    J = np.empty((N_CYL, 6))
+    L, Ld, bias = np.empty(N_CYL), np.empty(N_CYL), np.empty(N_CYL)
+    for i in range(N_CYL):
+        L[i], Ld[i], bias[i] = K.leg(pos, vel, R, w, base[i], top[i], J[i])
+    return LegKinematics(L, Ld, J[:, :3].copy(), J, bias, pos + top @ R.T)
 
 
 # ====================================================================== outputs
@@ -539,7 +362,7 @@ class Plant:
         self.geometry = geometry
         self.seed = int(seed)
         self.cylinders = cylinders_for(params, geometry)
-        self._packed = pack(params, geometry)
+        self.model = plant_model(params, geometry)  # K.rhs(t, x, u, *self.model)
         self._h = params.substep_s
         self._delay_steps = np.array(
             [int(round(c.tube_delay_s(params.gas) / self._h)) for c in self.cylinders], dtype=np.int64)
@@ -552,18 +375,12 @@ class Plant:
         self._sigma_p = sn.pressure_noise_pa if sn.noise else 0.0
         self._p_lo, self._p_hi = p0 + sn.pressure_range_gauge_pa[0], p0 + sn.pressure_range_gauge_pa[1]
         self._p_low = p0 + params.supply.supply_low_gauge_pa
-        self._sn_res_q = (sn.encoder_resolution_m, sn.quantise)
         # the sensors' noise, drawn _NOISE_BATCH reads at a time: row k of the block = the 15 draws of the
         # k-th read (Generator.standard_normal fills in order: the same draws in the same order as one
         # standard_normal(15) per read; only this plant's _read draws from its generator), times sigma
         self._noise_block = np.empty((_NOISE_BATCH, 2 * N_CYL + 1))
         self._noise_rows = list(self._noise_block)
         self._noise_i = _NOISE_BATCH
-        c = np.zeros(K.PT_N)  # K.plant_tick's constants (the homing reference: set at reset)
-        c[K.PT_WIDTH:K.PT_WIDTH + N_CYL] = self._hyst_width
-        c[K.PT_H], c[K.PT_RES], c[K.PT_QUANT] = self._h, sn.encoder_resolution_m, 1.0 if sn.quantise else 0.0
-        c[K.PT_LO], c[K.PT_HI], c[K.PT_PLOW] = self._p_lo, self._p_hi, self._p_low
-        self._kconst = c
         self._x = np.zeros(K.N_STATE)
         self.reset()
 
@@ -682,72 +499,19 @@ class Plant:
         self._iso_pending = False
         x[K.IX_PBR:K.IX_PBR + N_CYL] = p0 + ps_g
         x[K.IX_ISO:K.IX_ISO + N_CYL] = 1.0
-        self._aux_now = self._aux_eval()
-        self._bank_install()
+        self._aux_now = K.outputs(x, self._inputs(), *self.model)
         self._rng = np.random.default_rng(self.seed)
         self._noise_i = _NOISE_BATCH  # (the next read draws a new block from the new generator)
         self._s_home = s.copy()
         res = self.params.sensors.encoder_resolution_m
         self._s_home_reading = np.round(s / res) * res if self.params.sensors.quantise else s.copy()
-        self._kconst[K.PT_SHOME:K.PT_SHOME + N_CYL] = self._s_home
-        self._kconst[K.PT_SHOMER:K.PT_SHOMER + N_CYL] = self._s_home_reading
+        self._tick = record(K.TICK_DTYPE, dict(
+            hysteresis_width=self._hyst_width, delay_steps=self._delay_steps, substep_s=self._h,
+            s_home_m=self._s_home, s_home_reading_m=self._s_home_reading, resolution_m=res,
+            quantise=self.params.sensors.quantise, p_lo_pa=self._p_lo, p_hi_pa=self._p_hi, p_supply_low_pa=self._p_low))
         self._m0 = self._chamber_masses()
         self._last_sat = np.zeros(N_CYL, dtype=bool)
         return self._read()
-
-    # ------------------------------------------------------------------ double buffers
-    def _bank_install(self) -> None:
-        """Put the present state (``_x``, ``_u_play``, ``_u_hist``, ``_target_now``, ``_aux_now``) into
-        one of two preallocated banks, each one float block with those five arrays as views, and make
-        the views the plant's state. :meth:`step` has the kernel (``K.plant_tick``) copy the current
-        bank's state part into the other bank (instead of four copies and an allocation here) and
-        advance it there (in place: it may be left half-done on failure); the banks swap on success
-        only, so the old state stays intact on failure, as with the copies."""
-        ns, d = K.N_STATE, self._u_hist.shape[0]
-        o_play, o_hist = ns, ns + N_CYL
-        o_tgt = o_hist + d * N_CYL
-        o_aux = o_tgt + N_CYL
-        total = o_aux + N_CYL * K.N_AUX
-        # one block for everything the kernel reads and writes per tick: the two banks, its scratch, copies
-        # of the packed parameters and the shut-offs' targets. Separate allocations put these arrays at
-        # addresses that vary from run to run, and when a store to one and a load from another fall on
-        # the same offset within a 4 KiB page the processor stalls the load (4K aliasing): measured, the
-        # RHS ran 0.77 or 1.01 us by the work array's address alone; inside one block their relative
-        # offsets are fixed, and so is the cost (docs/performance.md, session 4)
-        pk = self._packed
-        n_par = pk.P.size + pk.G.size + pk.base_B_m.size + pk.top_C_m.size
-        block = np.zeros(2 * total + K.N_RK_SCRATCH_ALL + n_par + N_CYL)
-        banks = []
-        for b in range(2):
-            blk = block[b * total:(b + 1) * total]
-            views = (blk[:ns], blk[o_play:o_hist], blk[o_hist:o_tgt].reshape(d, N_CYL), blk[o_tgt:o_aux],
-                     blk[o_aux:].reshape(N_CYL, K.N_AUX))
-            banks.append((blk, views))  # (the bank as K.plant_tick takes it, the five views)
-        o = 2 * total
-        self._rk_scratch = block[o:o + K.N_RK_SCRATCH_ALL]  # K.plant_tick's scratch and carry (zeroed: no carry)
-        o += K.N_RK_SCRATCH_ALL
-        par = []
-        for a in (pk.P, pk.G, pk.base_B_m, pk.top_C_m):
-            v = block[o:o + a.size].reshape(a.shape)
-            v[...] = a
-            v.setflags(write=a.flags.writeable)  # (read-only as the packed arrays: the same compiled kernel)
-            par.append(v)
-            o += a.size
-        self._kparams = tuple(par)
-        iso = block[o:o + N_CYL]  # the shut-offs' targets live in the block (written in place)
-        iso[:] = self._iso_target
-        self._iso_target = iso
-        cur = banks[0][1]
-        for dst, src in zip(cur, (self._x, self._u_play, self._u_hist, self._target_now, self._aux_now)):
-            dst[...] = src
-        self._banks = banks
-        self._block = block  # (what every view's .base is: a deep copy's views own their data)
-        self._bank = 0
-        self._x, self._u_play, self._u_hist, self._target_now, self._aux_now = cur
-
-    def _bank_sync(self) -> None:
-        """Someone replaced a state array (not only wrote into it): take the arrays as they are now."""
-        self._bank_install()
 
     # ------------------------------------------------------------------ supply shut-offs
     def set_isolation(self, mask) -> None:
@@ -780,7 +544,7 @@ class Plant:
         """Apply the commands whose dead time has elapsed to the poppets' targets."""
         due = self._t - self._iso_switch_t >= self._iso_dead_s - 1e-12
         want = np.where(self._iso_cmd, 0.0, 1.0)
-        self._iso_target[:] = np.where(due, want, self._iso_target)  # (in place: a view of the kernel's block)
+        self._iso_target[:] = np.where(due, want, self._iso_target)
         self._iso_pending = bool(np.any(self._iso_target != want))
 
     # ------------------------------------------------------------------ stepping
@@ -818,16 +582,6 @@ class Plant:
             if n < 1 or abs(n * self._h - dt_s) > 1e-9 * max(1.0, dt_s) + 1e-12:
                 raise ValueError(f"dt_s must be a positive multiple of the substep {self._h} s, got {dt_s!r}")
             self._dt_last, self._n_last = dt_s, n
-        banks = self._banks
-        k = self._bank
-        cur = banks[k][1]
-        if (self._x is not cur[0] or self._u_play is not cur[1] or self._u_hist is not cur[2]
-                or self._target_now is not cur[3] or self._aux_now is not cur[4] or cur[0].base is not self._block):
-            self._bank_sync()  # a state array was replaced (or the plant copied): start from it
-            banks, k = self._banks, self._bank
-        src = banks[k][0]
-        k ^= 1
-        dst, nxt = banks[k]
         if self._iso_pending:
             self._iso_update()
         i = self._noise_i
@@ -841,28 +595,25 @@ class Plant:
         p1 = np.empty(N_CYL)
         p2 = np.empty(N_CYL)
         flags = np.empty(_N2 + 1, dtype=np.bool_)
-        P, G, base, top = self._kparams
-        # = x, play, hist, target copied, K.rk4_tick_into on the copies, then (on success) self._read()
-        ok, ps = kernel(src, dst, u, sat, self._kconst, self._delay_steps, n, P, G, base, top, self._iso_target,
-                        self._noise_rows[i], stroke, p1, p2, flags, self._rk_scratch, *extra)
+        x_next = np.empty(K.N_STATE)
+        aux = np.empty((N_CYL, K.N_AUX))
+        cyl, par = self.model
+        ok, ps = kernel(self._x, x_next, u, sat, cyl, par, n, self._u_play, self._u_hist, self._target_now,
+                        self._iso_target, aux, self._noise_rows[i], stroke, p1, p2, flags, self._tick, *extra)
         if ok != _RK4_OK:
             if ok == _TICK_DECLINED:
                 return None
-            if ok == _RK4_BAD_SCRATCH:  # (the plant's own block: never, unless its layout is broken)
-                raise RuntimeError(f"plant kernel refused its state or scratch (sizes {self._x.shape}, "
-                                   f"{self._rk_scratch.shape}, want ({K.N_STATE},), >= {K.N_RK_SCRATCH_ALL})")
             if ok == _RK4_BAD_COMMAND:  # checked by the kernel before it touched anything
                 raise ValueError(f"u_cmd must be finite, got {u.tolist()}")
             raise FloatingPointError(
                 f"plant state became non-physical (non-finite or non-positive pressure/temperature) "
                 f"between t = {self._t:.4f} s and {self._t + n * self._h:.4f} s; last state kept")
         self._noise_i = i + 1
-        self._bank = k
-        self._x, self._u_play, self._u_hist, self._target_now, self._aux_now = nxt
+        self._x, self._aux_now = x_next, aux
         self._n_sub += n
         t = self._t = self._n_sub * self._h
         self._last_sat = sat
-        return _readings(t, stroke, p1, p2, ps, flags, sat)  # = self._read()
+        return SensorReadings(t, stroke, p1, p2, float(ps), flags[:N_CYL], flags[N_CYL:_N2], bool(flags[_N2]), sat)
 
     # ------------------------------------------------------------------ sensors
     def _read(self) -> SensorReadings:
@@ -878,16 +629,17 @@ class Plant:
         p1 = np.empty(N_CYL)
         p2 = np.empty(N_CYL)
         flags = np.empty(2 * N_CYL + 1, dtype=np.bool_)
-        res, quantise = self._sn_res_q
-        ps = _read_sensors(self._x, self._aux_now, self._s_home, self._s_home_reading, res, quantise, noise,
-                           self._p_lo, self._p_hi, self._p_low, stroke, p1, p2, flags)
-        return _readings(self._t, stroke, p1, p2, ps, flags, self._last_sat)
+        ps = K.read_sensors(self._x, self._aux_now, self._tick, noise, stroke, p1, p2, flags)
+        return SensorReadings(self._t, stroke, p1, p2, float(ps), flags[:N_CYL], flags[N_CYL:_N2], bool(flags[_N2]),
+                              self._last_sat)
 
     # ------------------------------------------------------------------ truth
-    def _aux_eval(self) -> np.ndarray:
-        _, aux = K.rhs_eval(self._x, self._target_now, self._packed.P, self._packed.G,
-                            self._packed.base_B_m, self._packed.top_C_m, self._iso_target)
-        return aux
+    def _inputs(self) -> np.ndarray:
+        """The model's input vector u (``K.U_*``) now: the spool targets and the shut-offs' targets."""
+        u = np.empty(K.N_INPUT)
+        u[K.U_SPOOL:K.U_SPOOL + N_CYL] = self._target_now
+        u[K.U_ISO:K.U_ISO + N_CYL] = self._iso_target
+        return u
 
     def _aux(self) -> np.ndarray:
         return self._aux_now
@@ -964,13 +716,6 @@ class Plant:
         """A copy of the full state (layout ``_plant_kernel.IX_*``): for tests and the step-size study."""
         return self._x.copy()
 
-    def reference_model(self) -> ReferenceModel:
-        return ReferenceModel.build(self.params, self.geometry)
-
-    @property
-    def packed(self) -> PackedModel:
-        return self._packed
-
 
 # ====================================================================== step-size study
 @dataclass(frozen=True)
@@ -1023,7 +768,8 @@ def _state_scale() -> np.ndarray:
 
 def reference_run(plant: "Plant", u_ticks: np.ndarray, tick_s: float, rtol: float = 1e-10,
                   method: str = "DOP853") -> np.ndarray:
-    """Integrate the numpy reference RHS with scipy's solve_ivp from the plant's current state.
+    """Integrate the plant's model (:func:`~motionbridge.platform._plant_kernel.rhs`, the function
+    :meth:`Plant.step` integrates with RK4) with scipy's solve_ivp from the plant's current state.
 
     Valve commands u_ticks (n, 7), one per tick, pass through the same clip, backlash and tube
     delay as in :meth:`Plant.step` (the delays must be whole ticks: see :func:`step_size_study`);
@@ -1040,17 +786,19 @@ def reference_run(plant: "Plant", u_ticks: np.ndarray, tick_s: float, rtol: floa
     play = np.zeros(N_CYL)
     played = np.empty_like(u_ticks)
     for k, u in enumerate(u_ticks):
-        play = backlash(np.clip(u, -1.0, 1.0), play, width)
+        for i in range(N_CYL):
+            play[i] = backlash(min(max(float(u[i]), -1.0), 1.0), play[i], width[i])
         played[k] = play
-    model = plant.reference_model()
+    model = plant.model
     x = plant.state_vector()
-    iso = plant.isolation_target
     atol = rtol * _state_scale()
     out = np.empty((len(u_ticks), K.N_STATE))
+    u_in = np.empty(K.N_INPUT)
+    u_in[K.U_ISO:K.U_ISO + N_CYL] = plant.isolation_target
     for k in range(len(u_ticks)):
-        tgt = np.array([played[k - d[i], i] if k - d[i] >= 0 else 0.0 for i in range(N_CYL)])
-        sol = solve_ivp(lambda t, y: platform_rhs_reference(t, y, tgt, model, iso), (k * tick_s, (k + 1) * tick_s), x,
-                        method=method, rtol=rtol, atol=atol)
+        u_in[K.U_SPOOL:K.U_SPOOL + N_CYL] = [played[k - d[i], i] if k - d[i] >= 0 else 0.0 for i in range(N_CYL)]
+        sol = solve_ivp(K.rhs, (k * tick_s, (k + 1) * tick_s), x, method=method, rtol=rtol, atol=atol,
+                        args=(u_in.copy(), *model))
         if not sol.success:
             raise RuntimeError(f"reference integration failed at tick {k}: {sol.message}")
         x = sol.y[:, -1]
@@ -1126,8 +874,8 @@ def step_size_study(params: PlantParams, geometry: PlatformGeometry,
 
 
 __all__ = [
-    "CylinderConfig", "SupplyParams", "SensorParams", "PlantParams", "cylinders_for", "PackedModel", "pack",
-    "quat_to_R", "R_to_quat", "ReferenceModel", "LegKinematics", "leg_kinematics", "platform_rhs_reference",
+    "CylinderConfig", "SupplyParams", "SensorParams", "PlantParams", "cylinders_for", "PlantModel", "plant_model",
+    "quat_to_R", "R_to_quat", "LegKinematics", "leg_kinematics",
     "SensorReadings", "PlantTruth", "EnergyBookkeeping", "Plant", "StepStudyRow", "StepStudy",
     "excitation_commands", "reference_run", "whole_tick_delays", "step_size_study",
 ]

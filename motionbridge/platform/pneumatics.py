@@ -41,15 +41,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from motionbridge.config import check_range, require
 from motionbridge.conventions import P_ATM_PA
+from motionbridge.platform.iso6358 import RHO0_KG_M3, T0_K, mass_flow, series_conductance
 
 #: ISO 6358 reference conditions (ISO 8778): 100 kPa, 293.15 K, 65 % humidity -> 1.185 kg/m^3.
-RHO0_ISO_KG_M3 = 1.185
-T0_ISO_K = 293.15
+RHO0_ISO_KG_M3 = RHO0_KG_M3
+T0_ISO_K = T0_K
 
 
 # ====================================================================== parameters
@@ -387,164 +390,154 @@ def apply_effects(cyl: CylinderParams, fx: Effects) -> CylinderParams:
     )
 
 
-# ====================================================================== valve flow (ISO 6358)
-def iso6358_psi(ratio, b: float, ratio_laminar: float):
-    """ISO 6358 flow function psi(r), r = p_down / p_up in [0, 1] (eq 22, corrected).
+# ====================================================================== records for the compiled equations
+#: The gas as the compiled equations read it (a numpy record; :func:`gas_record`). numpy structured
+#: records rather than NamedTuples: numba resolves a structured array's type at a call in about a
+#: microsecond, a NamedTuple of arrays in tens to a hundred (measured: 140 us for the plant's), and
+#: the plant's records cross from Python into the compiled tick once per control tick.
+GAS_FIELDS = [("r_j_per_kgk", "f8"), ("kappa", "f8"), ("t_supply_k", "f8"), ("t_wall_k", "f8"),
+              ("t_ambient_k", "f8"), ("p_ambient_pa", "f8")]
+GAS_DTYPE = np.dtype(GAS_FIELDS, align=True)
 
-    psi = 1 for r <= b (choked); sqrt(1 - ((r - b)/(1 - b))^2) for b < r <= r_lam (subsonic);
-    psi(r_lam) (1 - r)/(1 - r_lam) for r_lam < r <= 1 (laminar: finite slope at r -> 1, zero at 1).
-    """
-    r = np.clip(np.asarray(ratio, dtype=float), 0.0, 1.0)
-    x_lam = (ratio_laminar - b) / (1.0 - b)
-    psi_lam = math.sqrt(1.0 - x_lam * x_lam)
-    x = np.clip((r - b) / (1.0 - b), 0.0, 1.0)
-    sub = np.sqrt(np.maximum(1.0 - x * x, 0.0))
-    lam = psi_lam * (1.0 - r) / (1.0 - ratio_laminar)
-    return np.where(r <= b, 1.0, np.where(r <= ratio_laminar, sub, lam))
-
-
-def iso6358_mass_flow(c_m3_per_spa, p_a_pa, t_a_k, p_b_pa, t_b_k, b: float, ratio_laminar: float):
-    """Signed mass flow from a to b through a restriction of sonic conductance C (kg/s).
-
-    m' = C rho0 p_up sqrt(T0 / T_up) psi(p_down / p_up) (ISO 6358, eq 20's form); negative when
-    p_b > p_a (the flow reverses and the upstream state is b's).
-    """
-    pa = np.asarray(p_a_pa, dtype=float)
-    pb = np.asarray(p_b_pa, dtype=float)
-    fwd = pa >= pb
-    p_up = np.where(fwd, pa, pb)
-    p_dn = np.where(fwd, pb, pa)
-    t_up = np.where(fwd, t_a_k, t_b_k)
-    psi = iso6358_psi(p_dn / p_up, b, ratio_laminar)
-    m = np.asarray(c_m3_per_spa) * RHO0_ISO_KG_M3 * p_up * np.sqrt(T0_ISO_K / t_up) * psi
-    return np.where(fwd, m, -m)
-
-
-def series_conductance(c_a, c_b):
-    """Two restrictions in series (ISO 6358 approximation 1/C^2 = 1/C_a^2 + 1/C_b^2); c_b = 0: none."""
-    ca = np.asarray(c_a, dtype=float)
-    cb = np.asarray(c_b, dtype=float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        both = ca * cb / np.sqrt(ca * ca + cb * cb)
-    return np.where(cb <= 0.0, ca, np.where(ca <= 0.0, 0.0, both))
+#: One cylinder as the compiled equations read it (SI; :func:`cylinder_records`). The chambers' dead
+#: volumes include the tubes'; ``c_tube_m3_per_spa`` = 0 is no tube restriction.
+CYLINDER_DTYPE = np.dtype([
+    ("area1_m2", "f8"), ("area2_m2", "f8"), ("stroke_m", "f8"), ("bore_m", "f8"), ("rod_m", "f8"),
+    ("dead_volume1_m3", "f8"), ("dead_volume2_m3", "f8"), ("piston_mass_kg", "f8"), ("h_wall_w_per_m2k", "f8"),
+    ("piston_leak_kg_per_spa", "f8"),
+    # valve and tube (ValveParams, TubeParams)
+    ("c_supply_m3_per_spa", "f8"), ("c_exhaust_m3_per_spa", "f8"), ("c_leak_m3_per_spa", "f8"),
+    ("c_tube_m3_per_spa", "f8"), ("b_critical", "f8"), ("ratio_laminar", "f8"), ("dead_zone", "f8"),
+    ("spool_tau_s", "f8"), ("spool_rate_max_per_s", "f8"),
+    # friction (FrictionParams)
+    ("stiction", "?"), ("f_static_n", "f8"), ("f_coulomb_n", "f8"), ("viscous_ns_per_m", "f8"),
+    ("v_stribeck_mps", "f8"), ("sigma0_n_per_m", "f8"), ("sigma1_ns_per_m", "f8"), ("v_sigma1_mps", "f8"),
+    ("v_smooth_mps", "f8"),
+    # end stops (EndStopParams)
+    ("stop_stiffness_n_per_m", "f8"), ("stop_damping_ns_per_m", "f8"),
+    # the supply shut-off and its branch (IsolationValveParams); isolation_branch False: an ideal shut-off
+    ("isolation_branch", "?"), ("iso_c_supply_m3_per_spa", "f8"), ("iso_c_vent_m3_per_spa", "f8"),
+    ("iso_b_critical", "f8"), ("iso_ratio_laminar", "f8"), ("branch_volume_m3", "f8"), ("iso_tau_s", "f8"),
+    ("iso_rate_max_per_s", "f8"),
+], align=True)
 
 
-def spool_openings(x_spool, dead_zone: float):
-    """Openings (positive, negative) in [0, 1] of a spool at x in [-1, 1] with overlap ``dead_zone``.
+def gas_fields(gas: GasParams) -> dict:
+    return {"r_j_per_kgk": gas.r_j_per_kgk, "kappa": gas.kappa, "t_supply_k": gas.t_supply_k,
+            "t_wall_k": gas.t_wall_k, "t_ambient_k": gas.t_ambient_k, "p_ambient_pa": gas.p_ambient_pa}
 
-    positive: the P->2 and 1->R paths (x > 0, extending); negative: P->1 and 2->R (x < 0).
-    """
-    x = np.asarray(x_spool, dtype=float)
+
+def record(dtype: np.dtype, values: dict) -> np.ndarray:
+    """A read-only (1,) structured array of ``dtype`` with every field from ``values``."""
+    require(set(values) == set(dtype.names), f"record fields {sorted(set(dtype.names) ^ set(values))} unmatched")
+    r = np.zeros(1, dtype=dtype)
+    for k, v in values.items():
+        r[k] = v
+    r.setflags(write=False)
+    return r
+
+
+def gas_record(gas: GasParams) -> np.ndarray:
+    """(1,) GAS_DTYPE: the gas record of the compiled equations (read ``g = gas_record(gas)[0]``)."""
+    return record(GAS_DTYPE, gas_fields(gas))
+
+
+def cylinder_records(cyls) -> np.ndarray:
+    """(n,) CYLINDER_DTYPE, read-only: the cylinders of a sequence of :class:`CylinderParams`."""
+    out = np.zeros(len(cyls), dtype=CYLINDER_DTYPE)
+    for i, c in enumerate(cyls):
+        v, f, e, iso = c.valve, c.friction, c.end_stop, c.isolation
+        row = dict(
+            area1_m2=c.area_1_m2, area2_m2=c.area_2_m2, stroke_m=c.stroke_m, bore_m=c.bore_m, rod_m=c.rod_m,
+            dead_volume1_m3=c.dead_volume_1_m3 + c.tube_volume_m3, dead_volume2_m3=c.dead_volume_2_m3 + c.tube_volume_m3,
+            piston_mass_kg=c.piston_mass_kg, h_wall_w_per_m2k=c.h_wall_w_per_m2k,
+            piston_leak_kg_per_spa=c.piston_leak_kg_per_spa,
+            c_supply_m3_per_spa=v.c_supply_m3_per_spa, c_exhaust_m3_per_spa=v.c_exhaust_m3_per_spa,
+            c_leak_m3_per_spa=v.c_leak_m3_per_spa, c_tube_m3_per_spa=c.c_tube_m3_per_spa, b_critical=v.b_critical,
+            ratio_laminar=v.ratio_laminar, dead_zone=v.dead_zone, spool_tau_s=v.tau_s,
+            spool_rate_max_per_s=v.rate_max_per_s,
+            stiction=f.stiction, f_static_n=f.f_static_n, f_coulomb_n=f.f_coulomb_n, viscous_ns_per_m=f.viscous_ns_per_m,
+            v_stribeck_mps=f.v_stribeck_mps, sigma0_n_per_m=f.sigma0_n_per_m, sigma1_ns_per_m=f.sigma1_ns_per_m,
+            v_sigma1_mps=f.v_sigma1_mps, v_smooth_mps=f.v_smooth_mps,
+            stop_stiffness_n_per_m=e.stiffness_n_per_m, stop_damping_ns_per_m=e.damping_ns_per_m,
+            isolation_branch=c.isolation_branch, iso_c_supply_m3_per_spa=iso.c_supply_m3_per_spa,
+            iso_c_vent_m3_per_spa=iso.c_vent_m3_per_spa, iso_b_critical=iso.b_critical,
+            iso_ratio_laminar=iso.ratio_laminar, branch_volume_m3=iso.branch_volume_m3, iso_tau_s=iso.tau_s,
+            iso_rate_max_per_s=iso.rate_max_per_s)
+        require(set(row) == set(CYLINDER_DTYPE.names), "cylinder record fields unmatched")
+        for k, val in row.items():
+            out[i][k] = val
+    out.setflags(write=False)
+    return out
+
+
+# ====================================================================== the valve (scalar, compiled)
+@njit(cache=True, error_model="numpy", inline="always")
+def spool_openings(x_spool, dead_zone):
+    """Openings (positive, negative) in [0, 1] of a spool at x in [-1, 1] with overlap ``dead_zone``:
+    positive opens the P->2 and 1->R paths (x > 0, extending), negative P->1 and 2->R (x < 0)."""
     span = 1.0 - dead_zone
-    return np.maximum(x - dead_zone, 0.0) / span, np.maximum(-x - dead_zone, 0.0) / span
+    return max(x_spool - dead_zone, 0.0) / span, max(-x_spool - dead_zone, 0.0) / span
 
 
-def spool_d1(x_spool, target, tau_s: float, rate_max_per_s: float):
-    """Spool velocity: first-order lag to the (delayed, hysteretic, saturated) target, rate-limited."""
-    tgt = np.clip(np.asarray(target, dtype=float), -1.0, 1.0)
-    return np.clip((tgt - np.asarray(x_spool)) / tau_s, -rate_max_per_s, rate_max_per_s)
+@njit(cache=True, error_model="numpy", inline="always")
+def spool_d1(x_spool, target, tau_s, rate_max_per_s):
+    """Spool velocity: first-order lag to the (delayed, hysteretic) target clipped to [-1, 1], rate-limited."""
+    tgt = min(max(target, -1.0), 1.0)
+    return min(max((tgt - x_spool) / tau_s, -rate_max_per_s), rate_max_per_s)
 
 
-def backlash(command, previous_output, width: float):
-    """The valve's hysteresis as a backlash (play) operator of total width ``width``.
-
-    The output follows the command only once the command has moved more than width/2 away from it.
-    """
+@njit(cache=True, error_model="numpy", inline="always")
+def backlash(command, previous_output, width):
+    """The valve's hysteresis as a backlash (play) operator of total width ``width``: the output follows
+    the command only once the command has moved more than width/2 away from it."""
     h = 0.5 * width
-    return np.minimum(np.maximum(np.asarray(previous_output, dtype=float), np.asarray(command) - h),
-                      np.asarray(command) + h)
+    return min(max(previous_output, command - h), command + h)
 
 
-@dataclass(frozen=True, eq=False)
-class ValveFlows:
-    """Mass flows of one valve (kg/s; arrays per cylinder) and the temperature each carries.
-
-    ``w_p2``: supply -> chamber 2, ``w_2r``: chamber 2 -> exhaust, ``w_p1``: supply -> chamber 1,
-    ``w_1r``: chamber 1 -> exhaust; negative values are reverse flow.
-    """
-
-    w_p2: np.ndarray
-    w_2r: np.ndarray
-    w_p1: np.ndarray
-    w_1r: np.ndarray
-
-    @property
-    def from_supply_kg_s(self):
-        return self.w_p1 + self.w_p2
+@njit(cache=True, error_model="numpy", inline="always")
+def valve_conductances(c, x_spool):
+    """Sonic conductances (P->2, 2->R, P->1, 1->R) of cylinder ``c``'s 5/3 valve at spool x, each path in
+    series with the tube (eqs 18-21, corrected: one path each; the leakage every path keeps)."""
+    op, on = spool_openings(x_spool, c["dead_zone"])
+    cl, ct = c["c_leak_m3_per_spa"], c["c_tube_m3_per_spa"]
+    cs, ce = c["c_supply_m3_per_spa"], c["c_exhaust_m3_per_spa"]
+    return (series_conductance(cs * op + cl, ct), series_conductance(ce * on + cl, ct),
+            series_conductance(cs * on + cl, ct), series_conductance(ce * op + cl, ct))
 
 
-def valve_flows(cyl: CylinderParams, x_spool, p1_pa, t1_k, p2_pa, t2_k, p_supply_pa, gas: GasParams,
-                t_source_k: float | None = None):
-    """The four flows of the 5/3 valve at spool x (eqs 18-21, corrected: one path each); the P port at
-    ``p_supply_pa`` and ``t_source_k`` (default the supply temperature)."""
-    v = cyl.valve
-    op, on = spool_openings(x_spool, v.dead_zone)
-    ct = cyl.c_tube_m3_per_spa
-    c_p2 = series_conductance(v.c_supply_m3_per_spa * op + v.c_leak_m3_per_spa, ct)
-    c_1r = series_conductance(v.c_exhaust_m3_per_spa * op + v.c_leak_m3_per_spa, ct)
-    c_p1 = series_conductance(v.c_supply_m3_per_spa * on + v.c_leak_m3_per_spa, ct)
-    c_2r = series_conductance(v.c_exhaust_m3_per_spa * on + v.c_leak_m3_per_spa, ct)
-    b, rl = v.b_critical, v.ratio_laminar
-    ps, p0, t0 = p_supply_pa, gas.p_ambient_pa, gas.t_ambient_k
-    ts = gas.t_supply_k if t_source_k is None else t_source_k
-    return ValveFlows(
-        w_p2=iso6358_mass_flow(c_p2, ps, ts, p2_pa, t2_k, b, rl),
-        w_2r=iso6358_mass_flow(c_2r, p2_pa, t2_k, p0, t0, b, rl),
-        w_p1=iso6358_mass_flow(c_p1, ps, ts, p1_pa, t1_k, b, rl),
-        w_1r=iso6358_mass_flow(c_1r, p1_pa, t1_k, p0, t0, b, rl),
-    )
-
-
-# ====================================================================== chambers
-def chamber_d1(p_pa, t_k, v_m3, v_d1_m3ps, w_in_kg_s, wt_in_kgk_s, q_in_w, gas: GasParams):
-    """(p', T') of one open chamber from its net mass inflow and enthalpy inflow (eqs 15-17, corrected).
-
-    ``w_in_kg_s`` = sum of inflows w_k (outflows negative); ``wt_in_kgk_s`` = sum w_k T_k with T_k the
-    upstream temperature of each flow; ``q_in_w`` = heat from the walls into the air.
-    """
-    R, k = gas.r_j_per_kgk, gas.kappa
-    p = np.asarray(p_pa)
-    t = np.asarray(t_k)
-    v = np.asarray(v_m3)
-    p_d1 = (k * R * np.asarray(wt_in_kgk_s) + (k - 1.0) * np.asarray(q_in_w) - k * p * np.asarray(v_d1_m3ps)) / v
-    t_d1 = t * (p_d1 / p + np.asarray(v_d1_m3ps) / v) - R * t * t * np.asarray(w_in_kg_s) / (p * v)
+# ====================================================================== chambers, friction, end stops
+@njit(cache=True, error_model="numpy", inline="always")
+def chamber_d1(p_pa, t_k, v_m3, v_d1_m3ps, w_in_kg_s, wt_in_kgk_s, q_in_w, r_j_per_kgk, kappa):
+    """(p', T') of one open chamber from its net mass inflow ``w_in_kg_s``, its enthalpy inflow
+    ``wt_in_kgk_s`` = sum w_k T_k (T_k each flow's upstream temperature) and the wall heat ``q_in_w``
+    (eqs 15-17, corrected; the module docstring)."""
+    p_d1 = (kappa * r_j_per_kgk * wt_in_kgk_s + (kappa - 1.0) * q_in_w - kappa * p_pa * v_d1_m3ps) / v_m3
+    t_d1 = t_k * (p_d1 / p_pa + v_d1_m3ps / v_m3) - r_j_per_kgk * t_k * t_k * w_in_kg_s / (p_pa * v_m3)
     return p_d1, t_d1
 
 
-def upstream_temperature(w_kg_s, t_source_k, t_chamber_k):
-    """The temperature a flow into the chamber carries: the source's for inflow, the chamber's for outflow."""
-    return np.where(np.asarray(w_kg_s) >= 0.0, t_source_k, t_chamber_k)
+@njit(cache=True, error_model="numpy", inline="always")
+def friction(c, v_mps, z_m):
+    """(force opposing the motion, bristle rate z') of the seals of cylinder ``c`` (:class:`FrictionParams`)."""
+    if not c["stiction"]:
+        return c["f_coulomb_n"] * math.tanh(v_mps / c["v_smooth_mps"]) + c["viscous_ns_per_m"] * v_mps, 0.0
+    fs, fc, sig0 = c["f_static_n"], c["f_coulomb_n"], c["sigma0_n_per_m"]
+    g = fc + (fs - fc) * math.exp(-(v_mps / c["v_stribeck_mps"]) ** 2)
+    z_d1 = v_mps - sig0 * abs(v_mps) * z_m / g
+    sig1 = c["sigma1_ns_per_m"] * math.exp(-(v_mps / c["v_sigma1_mps"]) ** 2)
+    return sig0 * z_m + sig1 * z_d1 + c["viscous_ns_per_m"] * v_mps, z_d1
 
 
-# ====================================================================== friction and end stops
-@dataclass(frozen=True, eq=False)
-class FrictionResult:
-    force_n: np.ndarray  # opposes the motion (subtract from the driving force)
-    z_d1_m_s: np.ndarray  # bristle state derivative (0 without stiction)
-
-
-def friction(fp: FrictionParams, v_mps, z_m) -> FrictionResult:
-    """Seal friction force and the LuGre bristle dynamics (see :class:`FrictionParams`)."""
-    v = np.asarray(v_mps, dtype=float)
-    z = np.asarray(z_m, dtype=float)
-    if not fp.stiction:
-        f = fp.f_coulomb_n * np.tanh(v / fp.v_smooth_mps) + fp.viscous_ns_per_m * v
-        return FrictionResult(f, np.zeros_like(v + z))
-    g = fp.f_coulomb_n + (fp.f_static_n - fp.f_coulomb_n) * np.exp(-(v / fp.v_stribeck_mps) ** 2)
-    z_d1 = v - fp.sigma0_n_per_m * np.abs(v) * z / g
-    s1 = fp.sigma1_ns_per_m * np.exp(-(v / fp.v_sigma1_mps) ** 2)
-    f = fp.sigma0_n_per_m * z + s1 * z_d1 + fp.viscous_ns_per_m * v
-    return FrictionResult(f, z_d1)
-
-
-def end_stop_force(es: EndStopParams, s_m, s_d1_mps, stroke_m: float):
-    """Axial force of the cushioned end stops (positive extends): one-sided spring-damper, never pulls."""
-    s = np.asarray(s_m, dtype=float)
-    v = np.asarray(s_d1_mps, dtype=float)
-    k, c = es.stiffness_n_per_m, es.damping_ns_per_m
-    lo = np.where(s < 0.0, np.maximum(k * (-s) + c * (-v), 0.0), 0.0)
-    hi = np.where(s > stroke_m, np.maximum(k * (s - stroke_m) + c * v, 0.0), 0.0)
-    return lo - hi
+@njit(cache=True, error_model="numpy", inline="always")
+def end_stop_force(stiffness_n_per_m, damping_ns_per_m, s_m, s_d1_mps, stroke_m):
+    """Axial force of the cushioned end stops (positive extends): a one-sided spring-damper beyond
+    s = 0 and s = S that never pulls."""
+    if s_m < 0.0:
+        return max(stiffness_n_per_m * (-s_m) - damping_ns_per_m * s_d1_mps, 0.0)
+    if s_m > stroke_m:
+        return -max(stiffness_n_per_m * (s_m - stroke_m) + damping_ns_per_m * s_d1_mps, 0.0)
+    return 0.0
 
 
 def end_stop_energy_j(es: EndStopParams, s_m, stroke_m: float):
@@ -554,120 +547,104 @@ def end_stop_energy_j(es: EndStopParams, s_m, stroke_m: float):
     return 0.5 * es.stiffness_n_per_m * d * d
 
 
-# ====================================================================== one cylinder's air side
-@dataclass(frozen=True, eq=False)
-class CylinderAirRates:
-    """Everything one cylinder's air side produces at one instant (arrays per cylinder).
+# ====================================================================== one cylinder
+class CylinderRates(NamedTuple):
+    """What one cylinder produces at one instant: rates of its states, its axial forces, and the flows
+    for bookkeeping (``w1_kg_s``/``w2_kg_s`` net mass inflow of each chamber, ``w_supply_kg_s`` drawn at
+    the P port, ``h_in_w`` the enthalpy carried in through the valve, ``q_wall_out_w`` heat lost to the
+    walls). ``force_axial_n`` = pneumatic - friction + end stop (positive extends)."""
 
-    Rates of the air states, the axial forces, and the flows for bookkeeping: ``w1_kg_s``/``w2_kg_s``
-    net mass inflow of each chamber (through the valve and across the piston), ``h_in_w`` the
-    enthalpy carried in through the valve (c_p sum w T over the valve paths; the piston leak moves
-    enthalpy between the chambers and is internal), ``q_wall_out_w`` heat lost to the walls.
-    """
-
-    p1_d1: np.ndarray
-    p2_d1: np.ndarray
-    t1_d1: np.ndarray
-    t2_d1: np.ndarray
-    spool_d1: np.ndarray
-    z_d1: np.ndarray
-    force_pneumatic_n: np.ndarray
-    force_friction_n: np.ndarray
-    force_end_stop_n: np.ndarray
-    w1_kg_s: np.ndarray
-    w2_kg_s: np.ndarray
-    w_supply_kg_s: np.ndarray
-    h_in_w: np.ndarray
-    q_wall_out_w: np.ndarray
-
-    @property
-    def force_axial_n(self):
-        """Net axial force on the piston from air, friction and end stops (positive extends)."""
-        return self.force_pneumatic_n - self.force_friction_n + self.force_end_stop_n
+    p1_d1: float
+    p2_d1: float
+    t1_d1: float
+    t2_d1: float
+    spool_d1: float
+    z_d1: float
+    force_pneumatic_n: float
+    force_friction_n: float
+    force_end_stop_n: float
+    force_axial_n: float
+    w1_kg_s: float
+    w2_kg_s: float
+    w_supply_kg_s: float
+    h_in_w: float
+    q_wall_out_w: float
 
 
-def cylinder_air_rates(cyl: CylinderParams, gas: GasParams, s_m, s_d1_mps, p1_pa, p2_pa, t1_k, t2_k,
-                       x_spool, z_m, spool_target, p_supply_pa, t_source_k: float | None = None) -> CylinderAirRates:
-    """Air, spool and friction dynamics of one cylinder whose piston moves at (s, s').
-
-    ``spool_target`` is the spool's target position after the valve electronics (hysteresis) and the
-    tube delay; ``p_supply_pa`` the pressure at the valve's P port (the supply branch's, behind the
-    shut-off valve) and ``t_source_k`` the temperature of the air it delivers (default: the supply's).
-    """
-    R, k = gas.r_j_per_kgk, gas.kappa
-    cp = k * R / (k - 1.0)
-    v1, v2, v1_d1, v2_d1 = cyl.volumes_m3(s_m, s_d1_mps)
-    fl = valve_flows(cyl, x_spool, p1_pa, t1_k, p2_pa, t2_k, p_supply_pa, gas, t_source_k)
-    t_src = gas.t_supply_k if t_source_k is None else t_source_k
-    w_21 = cyl.piston_leak_kg_per_spa * (np.asarray(p2_pa) - np.asarray(p1_pa))  # 2 -> 1, laminar
-    t_p2 = upstream_temperature(fl.w_p2, t_src, t2_k)
-    t_r2 = upstream_temperature(-fl.w_2r, gas.t_ambient_k, t2_k)
-    t_p1 = upstream_temperature(fl.w_p1, t_src, t1_k)
-    t_r1 = upstream_temperature(-fl.w_1r, gas.t_ambient_k, t1_k)
-    t_leak = np.where(w_21 >= 0.0, t2_k, t1_k)
-    w1 = fl.w_p1 - fl.w_1r + w_21
-    w2 = fl.w_p2 - fl.w_2r - w_21
-    wt1_valve = fl.w_p1 * t_p1 - fl.w_1r * t_r1
-    wt2_valve = fl.w_p2 * t_p2 - fl.w_2r * t_r2
-    wt1 = wt1_valve + w_21 * t_leak
-    wt2 = wt2_valve - w_21 * t_leak
-    aw1, aw2 = cyl.wall_areas_m2(s_m)
-    h = cyl.h_wall_w_per_m2k
-    q1 = h * aw1 * (gas.t_wall_k - np.asarray(t1_k))
-    q2 = h * aw2 * (gas.t_wall_k - np.asarray(t2_k))
-    p1_d1, t1_d1 = chamber_d1(p1_pa, t1_k, v1, v1_d1, w1, wt1, q1, gas)
-    p2_d1, t2_d1 = chamber_d1(p2_pa, t2_k, v2, v2_d1, w2, wt2, q2, gas)
-    fr = friction(cyl.friction, s_d1_mps, z_m)
-    return CylinderAirRates(
-        p1_d1=p1_d1, p2_d1=p2_d1, t1_d1=t1_d1, t2_d1=t2_d1,
-        spool_d1=spool_d1(x_spool, spool_target, cyl.valve.tau_s, cyl.valve.rate_max_per_s),
-        z_d1=fr.z_d1_m_s,
-        force_pneumatic_n=cyl.force_n(p1_pa, p2_pa, gas.p_ambient_pa),
-        force_friction_n=fr.force_n,
-        force_end_stop_n=end_stop_force(cyl.end_stop, s_m, s_d1_mps, cyl.stroke_m),
-        w1_kg_s=w1, w2_kg_s=w2, w_supply_kg_s=fl.from_supply_kg_s,
-        h_in_w=cp * (wt1_valve + wt2_valve), q_wall_out_w=-(q1 + q2),
-    )
+@njit(cache=True, error_model="numpy", inline="always")
+def cylinder_rates(c, g, s_m, s_d1_mps, p1_pa, p2_pa, t1_k, t2_k, x_spool, z_m,
+                   spool_target, p_port_pa, t_port_k) -> CylinderRates:
+    """Air, spool and friction dynamics of the cylinder ``c`` (a CYLINDER_DTYPE record; ``g`` a gas record) whose piston moves at (s, s'), its valve's P port at
+    (``p_port_pa``, ``t_port_k``) and its spool moving to ``spool_target`` (after the hysteresis and the
+    tube delay). Chamber 1 (rod side) holds A1 (S - s) + V01, chamber 2 (bore) A2 s + V02."""
+    R, kap = g["r_j_per_kgk"], g["kappa"]
+    p0, t_amb = g["p_ambient_pa"], g["t_ambient_k"]
+    a1, a2, stroke = c["area1_m2"], c["area2_m2"], c["stroke_m"]
+    v1 = c["dead_volume1_m3"] + a1 * (stroke - s_m)
+    v2 = c["dead_volume2_m3"] + a2 * s_m
+    v1_d1, v2_d1 = -a1 * s_d1_mps, a2 * s_d1_mps
+    # the valve's four paths (signed flows: negative is reverse flow) and each flow's upstream temperature
+    c_p2, c_2r, c_p1, c_1r = valve_conductances(c, x_spool)
+    b, rl = c["b_critical"], c["ratio_laminar"]
+    w_p2 = mass_flow(c_p2, p_port_pa, t_port_k, p2_pa, t2_k, b, rl)
+    w_2r = mass_flow(c_2r, p2_pa, t2_k, p0, t_amb, b, rl)
+    w_p1 = mass_flow(c_p1, p_port_pa, t_port_k, p1_pa, t1_k, b, rl)
+    w_1r = mass_flow(c_1r, p1_pa, t1_k, p0, t_amb, b, rl)
+    t_p2 = t_port_k if w_p2 >= 0.0 else t2_k
+    t_2r = t2_k if w_2r >= 0.0 else t_amb
+    t_p1 = t_port_k if w_p1 >= 0.0 else t1_k
+    t_1r = t1_k if w_1r >= 0.0 else t_amb
+    w_21 = c["piston_leak_kg_per_spa"] * (p2_pa - p1_pa)  # across the piston, laminar
+    t_leak = t2_k if w_21 >= 0.0 else t1_k
+    wt1_valve = w_p1 * t_p1 - w_1r * t_1r
+    wt2_valve = w_p2 * t_p2 - w_2r * t_2r
+    w1 = w_p1 - w_1r + w_21
+    w2 = w_p2 - w_2r - w_21
+    # wall heat: each chamber a barrel of the bore (dead volume and tube as length V0 / A) and two end faces
+    q1 = q2 = 0.0
+    h = c["h_wall_w_per_m2k"]
+    if h > 0.0:
+        bore, rod = c["bore_m"], c["rod_m"]
+        aw1 = math.pi * (bore + rod) * (c["dead_volume1_m3"] / a1 + stroke - s_m) + 2.0 * a1
+        aw2 = math.pi * bore * (c["dead_volume2_m3"] / a2 + s_m) + 2.0 * a2
+        q1 = h * aw1 * (g["t_wall_k"] - t1_k)
+        q2 = h * aw2 * (g["t_wall_k"] - t2_k)
+    p1_d1, t1_d1 = chamber_d1(p1_pa, t1_k, v1, v1_d1, w1, wt1_valve + w_21 * t_leak, q1, R, kap)
+    p2_d1, t2_d1 = chamber_d1(p2_pa, t2_k, v2, v2_d1, w2, wt2_valve - w_21 * t_leak, q2, R, kap)
+    f_fric, z_d1 = friction(c, s_d1_mps, z_m)
+    f_stop = end_stop_force(c["stop_stiffness_n_per_m"], c["stop_damping_ns_per_m"], s_m, s_d1_mps, stroke)
+    f_pneu = a2 * p2_pa - a1 * p1_pa - p0 * (a2 - a1)
+    cp = kap * R / (kap - 1.0)
+    return CylinderRates(p1_d1, p2_d1, t1_d1, t2_d1,
+                         spool_d1(x_spool, spool_target, c["spool_tau_s"], c["spool_rate_max_per_s"]), z_d1,
+                         f_pneu, f_fric, f_stop, f_pneu - f_fric + f_stop, w1, w2, w_p1 + w_p2,
+                         cp * (wt1_valve + wt2_valve), -(q1 + q2))
 
 
 # ====================================================================== the supply shut-off and its branch
+@njit(cache=True, error_model="numpy", inline="always")
 def isolation_openings(y):
     """(supply, vent) openings in [0, 1] of the shut-off poppet at position y (1 = supply through,
     0 = vented): the supply seat closes before the vent seat lifts (both shut at y = 1/2)."""
-    y = np.asarray(y, dtype=float)
-    return np.clip(2.0 * y - 1.0, 0.0, 1.0), np.clip(1.0 - 2.0 * y, 0.0, 1.0)
+    return min(max(2.0 * y - 1.0, 0.0), 1.0), min(max(1.0 - 2.0 * y, 0.0), 1.0)
 
 
-def isolation_d1(y, target, tau_s: float, rate_max_per_s: float):
-    """The poppet's velocity: first-order lag to its target (0 or 1, after the dead time), rate-limited."""
-    return np.clip((np.asarray(target, dtype=float) - np.asarray(y)) / tau_s, -rate_max_per_s, rate_max_per_s)
-
-
-@dataclass(frozen=True, eq=False)
-class BranchRates:
-    """The supply branch of one valve: ``p_d1`` of its (isothermal) air, ``w_manifold_kg_s`` drawn from
-    the manifold (negative: back into it), ``w_vent_kg_s`` vented to atmosphere, ``y_d1`` the poppet's rate."""
-
-    p_d1: np.ndarray
-    w_manifold_kg_s: np.ndarray
-    w_vent_kg_s: np.ndarray
-    y_d1: np.ndarray
-
-
-def branch_rates(iso: IsolationValveParams, gas: GasParams, y, y_target, p_branch_pa, p_manifold_pa,
-                 w_to_valve_kg_s) -> BranchRates:
-    """The branch between the shut-off valve and the proportional valve's P port: an isothermal volume
-    at the supply temperature (a hose of 0.1 l exchanges heat with its wall within tens of ms),
-    fed from the manifold through the supply seat, vented through the vent seat (ISO 6358 both), and
-    drained by the valve's P->1 and P->2 flows ``w_to_valve_kg_s``:
-    p' = R T_s (w_in - w_vent - w_valve) / V_branch."""
+@njit(cache=True, error_model="numpy", inline="always")
+def branch_rates(c, g, y, y_target, p_branch_pa, p_manifold_pa, w_to_valve_kg_s):
+    """(p', w from the manifold, w vented, y') of cylinder ``c``'s supply branch: an isothermal volume at the
+    supply temperature (a hose of 0.1 l exchanges heat with its wall within tens of ms), fed from the
+    manifold through the supply seat, vented through the vent seat (ISO 6358 both), drained by the
+    valve's P port flows ``w_to_valve_kg_s``: p' = R T_s (w_in - w_vent - w_valve) / V_branch; the poppet
+    a first-order lag to its target, rate-limited."""
     op_in, op_v = isolation_openings(y)
-    ts, p0, t0 = gas.t_supply_k, gas.p_ambient_pa, gas.t_ambient_k
-    b, rl = iso.b_critical, iso.ratio_laminar
-    w_in = iso6358_mass_flow(iso.c_supply_m3_per_spa * op_in, p_manifold_pa, ts, p_branch_pa, ts, b, rl)
-    w_v = iso6358_mass_flow(iso.c_vent_m3_per_spa * op_v, p_branch_pa, ts, p0, t0, b, rl)
-    p_d1 = gas.r_j_per_kgk * ts * (w_in - w_v - np.asarray(w_to_valve_kg_s)) / iso.branch_volume_m3
-    return BranchRates(p_d1, w_in, w_v, isolation_d1(y, y_target, iso.tau_s, iso.rate_max_per_s))
+    ts = g["t_supply_k"]
+    b, rl = c["iso_b_critical"], c["iso_ratio_laminar"]
+    w_in = mass_flow(c["iso_c_supply_m3_per_spa"] * op_in, p_manifold_pa, ts, p_branch_pa, ts, b, rl)
+    w_v = mass_flow(c["iso_c_vent_m3_per_spa"] * op_v, p_branch_pa, ts, g["p_ambient_pa"], g["t_ambient_k"], b, rl)
+    p_d1 = g["r_j_per_kgk"] * ts * (w_in - w_v - w_to_valve_kg_s) / c["branch_volume_m3"]
+    rate = c["iso_rate_max_per_s"]
+    y_d1 = min(max((y_target - y) / c["iso_tau_s"], -rate), rate)
+    return p_d1, w_in, w_v, y_d1
 
 
 def branch_vent_closed_form(iso: IsolationValveParams, gas: GasParams, p0_pa: float, t_s):
@@ -687,17 +664,18 @@ SINGLE_STATE = ("s_m", "s_d1_mps", "p1_pa", "p2_pa", "t1_k", "t2_k", "spool", "z
 
 def single_cylinder_rhs(t, x, spool_target, cyl: CylinderParams, gas: GasParams, p_supply_pa: float,
                         load_mass_kg: float = 0.0, f_external_n: float = 0.0):
-    """f(t, x, u, params) of one cylinder moving a mass along its axis (a test rig, not the platform).
+    """f(t, x, u, params) of one cylinder moving a mass along its axis (a test rig, not the platform):
+    :func:`cylinder_rates` with the P port at ``p_supply_pa`` and the supply temperature.
 
     x = (s, s', p1, p2, T1, T2, x_spool, z) (:data:`SINGLE_STATE`); the moving mass is the piston's
     plus ``load_mass_kg``; ``f_external_n`` acts along the axis (positive extends; a weight carried
     by a vertical cylinder is -m g). Newton: (M + m_load) s'' = F - F_R + F_stop + f_ext (eq 13).
     """
     s, v, p1, p2, t1, t2, xs, z = (float(a) for a in x)
-    r = cylinder_air_rates(cyl, gas, s, v, p1, p2, t1, t2, xs, z, spool_target, p_supply_pa)
-    acc = (float(r.force_axial_n) + f_external_n) / (cyl.piston_mass_kg + load_mass_kg)
-    return np.array([v, acc, float(r.p1_d1), float(r.p2_d1), float(r.t1_d1), float(r.t2_d1),
-                     float(r.spool_d1), float(r.z_d1)])
+    r = cylinder_rates(cylinder_records([cyl])[0], gas_record(gas)[0], s, v, p1, p2, t1, t2, xs, z,
+                       float(spool_target), float(p_supply_pa), gas.t_supply_k)
+    acc = (r.force_axial_n + f_external_n) / (cyl.piston_mass_kg + load_mass_kg)
+    return np.array([v, acc, r.p1_d1, r.p2_d1, r.t1_d1, r.t2_d1, r.spool_d1, r.z_d1])
 
 
 def chamber_masses_kg(cyl: CylinderParams, gas: GasParams, s_m, p1_pa, p2_pa, t1_k, t2_k):
@@ -709,10 +687,8 @@ def chamber_masses_kg(cyl: CylinderParams, gas: GasParams, s_m, p1_pa, p2_pa, t1
 
 __all__ = [
     "RHO0_ISO_KG_M3", "T0_ISO_K", "GasParams", "ValveParams", "TubeParams", "FrictionParams",
-    "EndStopParams", "IsolationValveParams", "CylinderParams", "Effects", "apply_effects", "iso6358_psi", "iso6358_mass_flow",
-    "series_conductance", "spool_openings", "spool_d1", "backlash", "ValveFlows", "valve_flows",
-    "chamber_d1", "upstream_temperature", "FrictionResult", "friction", "end_stop_force",
-    "end_stop_energy_j", "CylinderAirRates", "cylinder_air_rates", "SINGLE_STATE", "single_cylinder_rhs",
-    "chamber_masses_kg", "isolation_openings", "isolation_d1", "BranchRates", "branch_rates",
-    "branch_vent_closed_form",
+    "EndStopParams", "IsolationValveParams", "CylinderParams", "Effects", "apply_effects", "GAS_DTYPE", "gas_record",
+    "CYLINDER_DTYPE", "cylinder_records", "record", "spool_openings", "spool_d1", "backlash", "valve_conductances", "chamber_d1",
+    "friction", "end_stop_force", "end_stop_energy_j", "CylinderRates", "cylinder_rates", "isolation_openings",
+    "branch_rates", "branch_vent_closed_form", "SINGLE_STATE", "single_cylinder_rhs", "chamber_masses_kg",
 ]
