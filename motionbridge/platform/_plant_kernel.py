@@ -133,28 +133,23 @@ def leg(pos_B, vel_B, R_B_C, omega_C, base_B, top_C, J):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def solve_spd(M, b):
-    """x with M x = b for a symmetric positive definite M (Cholesky; reads M's lower triangle)."""
+    """Solve M x = b for a symmetric positive definite M in place: M's lower triangle becomes its
+    Cholesky factor L (M = L L^T), b becomes x (forward then back substitution)."""
     n = b.shape[0]
-    L = np.zeros((n, n))
     for i in range(n):
         for j in range(i + 1):
             acc = M[i, j]
             for k in range(j):
-                acc -= L[i, k] * L[j, k]
-            L[i, j] = math.sqrt(acc) if i == j else acc / L[j, j]
-    y = np.empty(n)
+                acc -= M[i, k] * M[j, k]
+            M[i, j] = math.sqrt(acc) if i == j else acc / M[j, j]
     for i in range(n):
-        acc = b[i]
         for k in range(i):
-            acc -= L[i, k] * y[k]
-        y[i] = acc / L[i, i]
-    x = np.empty(n)
+            b[i] -= M[i, k] * b[k]
+        b[i] /= M[i, i]
     for i in range(n - 1, -1, -1):
-        acc = y[i]
         for k in range(i + 1, n):
-            acc -= L[k, i] * x[k]
-        x[i] = acc / L[i, i]
-    return x
+            b[i] -= M[k, i] * b[k]
+        b[i] /= M[i, i]
 
 
 # ---------------------------------------------------------------- the model
@@ -168,7 +163,7 @@ def evaluate(x, u, cyl, par, dx, aux):
     q = x[IX_QUAT:IX_QUAT + 4]
     w_C = x[IX_OMEGA:IX_OMEGA + 3]
     R = quat_to_R(q)
-    g_C = R[2, :] * grav  # gravity (0, 0, g) of B in C: R^T g_B
+    g_C0, g_C1, g_C2 = R[2, 0] * grav, R[2, 1] * grav, R[2, 2] * grav  # gravity (0, 0, g) of B in C: R^T g_B
     p_res = x[IX_PRES]
     p_man = x[IX_PMAN] if p["line_drop"] else p_res
 
@@ -212,7 +207,7 @@ def evaluate(x, u, cyl, par, dx, aux):
                 M[a, b] += mp * J[a] * J[b]
         t = top[i]  # the piston's weight at the top joint: (0, 0, m g) in B, top x (m R^T g_B) in C
         h[2] += mp * grav
-        mx, my, mz = _cross(t[0], t[1], t[2], mp * g_C[0], mp * g_C[1], mp * g_C[2])
+        mx, my, mz = _cross(t[0], t[1], t[2], mp * g_C0, mp * g_C1, mp * g_C2)
         h[3] += mx
         h[4] += my
         h[5] += mz
@@ -250,13 +245,14 @@ def evaluate(x, u, cyl, par, dx, aux):
     h[0] -= m * ex
     h[1] -= m * ey
     h[2] += m * grav - m * ez
-    gx, gy, gz = _cross(rc[0], rc[1], rc[2], g_C[0], g_C[1], g_C[2])  # rc x R^T g_B
+    gx, gy, gz = _cross(rc[0], rc[1], rc[2], g_C0, g_C1, g_C2)  # rc x R^T g_B
     iw0, iw1, iw2 = _rot(Io, w_C[0], w_C[1], w_C[2])
     wx, wy, wz = _cross(w_C[0], w_C[1], w_C[2], iw0, iw1, iw2)  # w x I_o w
     h[3] += m * gx - wx
     h[4] += m * gy - wy
     h[5] += m * gz - wz
-    acc = solve_spd(M, h)
+    solve_spd(M, h)  # h becomes the twist's rate xi'
+    acc = h
 
     dx[IX_POS:IX_POS + 3] = vel
     dx[IX_VEL:IX_VEL + 3] = acc[0:3]
