@@ -284,11 +284,14 @@ def outputs(x, u, cyl, par):
 
 @njit(cache=True, error_model="numpy")
 def rk4_step(t, x, u, cyl, par, h):
-    """x after one classic Runge-Kutta step of h with u held."""
-    k1 = rhs(t, x, u, cyl, par)
-    k2 = rhs(t + 0.5 * h, x + 0.5 * h * k1, u, cyl, par)
-    k3 = rhs(t + 0.5 * h, x + 0.5 * h * k2, u, cyl, par)
-    k4 = rhs(t + h, x + h * k3, u, cyl, par)
+    """x after one classic Runge-Kutta step of h with u held (= rhs at the four stages; the outputs of
+    the stages, not needed, share one scratch array)."""
+    aux = np.empty((N_CYL, N_AUX))
+    k1, k2, k3, k4 = np.empty(N_STATE), np.empty(N_STATE), np.empty(N_STATE), np.empty(N_STATE)
+    evaluate(x, u, cyl, par, k1, aux)
+    evaluate(x + 0.5 * h * k1, u, cyl, par, k2, aux)
+    evaluate(x + 0.5 * h * k2, u, cyl, par, k3, aux)
+    evaluate(x + h * k3, u, cyl, par, k4, aux)
     return x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
