@@ -1,9 +1,10 @@
 """Pneumatic drive model: gas, 5/3 proportional valve (ISO 6358), chambers, tubes, friction, end stops.
 
-This is the readable reference of every element the simulated plant integrates
-(:mod:`motionbridge.platform.plant`); the compiled kernel (:mod:`motionbridge.platform._plant_kernel`)
-writes the same equations again in flat loops and the tests check one against the other. All
-functions work on scalars or numpy arrays (one entry per cylinder). SI, absolute pressures.
+The parameters (frozen dataclasses, the ``[plant]`` tables) and the equations of one cylinder, its valve
+and its supply branch, compiled with numba: the functions the simulated plant's model
+(:func:`motionbridge.platform._plant_kernel.rhs`) calls for each cylinder, and the tests call directly
+(scalars; a cylinder as a :data:`CYLINDER_DTYPE` record, the gas as a :data:`GAS_DTYPE` record). ISO 6358
+flow is :mod:`motionbridge.platform.iso6358`'s. SI, absolute pressures.
 
 Cylinder coordinates (FACTS.md, docs/architecture.md): ``s`` is the piston position from the fully
 retracted end; chamber 1 is the rod side (annulus A1, volume A1 (L01 + S - s) + tube), chamber 2 the
@@ -29,12 +30,13 @@ Corrections to the paper (section 2.5), each checked by a test in ``tests/test_p
   eq 17's volume term has the wrong sign as printed (V2 grows with s: p2' = (kappa R T m2' -
   kappa p2 A2 s')/V2), as FACTS.md's errata say; eq 16 is right (V1 shrinks with s).
 * eq 18-21 use one flow function for both chambers; a 5/3 valve has four paths (P->2 and 1->R open
-  for spool x > 0, P->1 and 2->R for x < 0), each with its own conductance (:func:`valve_flows`).
+  for spool x > 0, P->1 and 2->R for x < 0), each with its own conductance (:func:`valve_conductances`).
 * eq 20's rho0 is the ISO 6358 reference density (1.185 kg/m^3 at 100 kPa, 293.15 K), and the
   upstream-temperature factor sqrt(T0/T_up) of ISO 6358 is kept (chambers heat and cool).
 * eq 22's second branch holds for b < r < 1 (printed "<= b" twice); at r >= 1 the flow reverses
   (chamber pressure above supply occurs), and the square root's infinite slope at r -> 1 is replaced
-  by a linear (laminar) region for r > r_lam (:func:`iso6358_psi`), as ISO 6358-1:2013 does.
+  by a linear (laminar) region for r > r_lam (:func:`motionbridge.platform.iso6358.flow_function`), as
+  ISO 6358-1:2013 does.
 """
 
 from __future__ import annotations
