@@ -16,6 +16,7 @@ from motionbridge.io.buses import (
     fd_frame,
     open_bus,
     parse_ip_link_json,
+    send_fd_frame,
     socketcan_setup_command,
     timing_mismatches,
 )
@@ -99,63 +100,38 @@ def test_fd_frame_is_the_constructors_frame():
     assert type(c.data) is bytearray and {n: getattr(c, n) for n in _SLOTS} == {n: getattr(d, n) for n in _SLOTS}
 
 
-def test_the_in_process_bus_copies_as_python_can_does():
-    """Every receiver gets its own copy, stamped, with the fields python-can's own virtual bus gives
-    (its receive path is python-can's, plain: compared on the same channel)."""
+def test_the_in_process_bus_is_python_cans_virtual_bus_and_each_receiver_gets_its_own_frame():
+    """open_bus("virtual") is a python-can VirtualBus on the channel: frames cross to and from
+    python-can's own bus object in both directions; every receiver gets its own frame and payload,
+    stamped, with ``channel`` and ``is_rx`` set; a closed bus refuses to send; ``receive_own_messages``."""
     from can.interfaces.virtual import VirtualBus
 
     a, b = open_bus("virtual", "test-copy"), open_bus("virtual", "test-copy")
     plain = VirtualBus(channel="test-copy", protocol=can.CanProtocol.CAN_FD)
     try:
-        sent = fd_frame(0x31, bytearray(b"\x01\x02\x03"))
-        a.send(sent)
+        assert isinstance(a, VirtualBus)
+        payload = bytearray(b"\x01\x02\x03")
+        t0 = time.time()
+        send_fd_frame(a, 0x31, payload)
         m, p = b.recv(0.0), plain.recv(1.0)
-        assert m is not None and p is not None and m is not sent and m.data is not sent.data
-        sent.data[0] = 9  # the sender's buffer is its own
-        assert bytes(m.data) == bytes(p.data) == b"\x01\x02\x03"
-        for n in _SLOTS:
-            if n != "timestamp":
-                assert getattr(m, n) == getattr(p, n), n
-        assert m.is_rx and m.channel == "test-copy" and abs(m.timestamp - p.timestamp) < 1.0
+        assert m is not None and p is not None and m is not p and m.data is not p.data and m.data is not payload
+        payload[0] = 9  # the sender's buffer is its own
+        for f in (m, p):
+            assert bytes(f.data) == b"\x01\x02\x03" and f.arbitration_id == 0x31 and f.dlc == 3
+            assert f.is_fd and f.bitrate_switch and not f.is_extended_id and not f.is_remote_frame
+            assert f.is_rx and f.channel == "test-copy" and abs(f.timestamp - t0) < 5.0
+        assert a.recv(0.0) is None  # not to itself
         plain.send(fd_frame(0x32, bytearray(2)))  # python-can's own sender reaches ours
         assert b.recv(0.0).arbitration_id == 0x32 and b.recv(0.0) is None and b.recv(0.01) is None
     finally:
         for bus in (a, b, plain):
             bus.shutdown()
-
-
-def test_send_fd_is_send_of_fd_frame():
-    """``send_fd(id, data)`` delivers what ``send(fd_frame(id, data))`` does, to every other receiver
-    (python-can's own virtual bus among them), each its own copy; a closed bus refuses it as send does."""
-    from can.interfaces.virtual import VirtualBus
-
-    from motionbridge.io.buses import is_fast_virtual
-
-    a, b, c = (open_bus("virtual", "test-send-fd") for _ in range(3))
-    plain = VirtualBus(channel="test-send-fd", protocol=can.CanProtocol.CAN_FD)
-    try:
-        assert is_fast_virtual(a) and not is_fast_virtual(plain)
-        payload = bytearray(range(20))
-        a.send(fd_frame(0x33, bytearray(payload)))
-        a.send_fd(0x33, payload)
-        payload[0] = 99  # the sender's buffer stays its own
-        for rx in (b, c, plain):
-            m1, m2 = rx.recv(0.0) if rx is not plain else rx.recv(1.0), rx.recv(0.0) if rx is not plain else rx.recv(1.0)
-            assert m1 is not None and m2 is not None and m1 is not m2 and m1.data is not m2.data
-            for n in _SLOTS:
-                if n != "timestamp":
-                    assert getattr(m1, n) == getattr(m2, n), n
-            assert bytes(m2.data) == bytes(range(20)) and abs(m2.timestamp - m1.timestamp) < 1.0
-        assert a.recv(0.0) is None  # not to itself
-    finally:
-        for bus in (a, b, c, plain):
-            bus.shutdown()
     with pytest.raises(can.CanOperationError):
-        a.send_fd(0x33, bytearray(2))
-    own = open_bus("virtual", "test-send-fd-own")
+        send_fd_frame(a, 0x33, bytearray(2))
+    own = open_bus("virtual", "test-send-own")
     own.receive_own_messages = True  # (python-can's option: the sender's own queue gets a copy too)
     try:
-        own.send_fd(0x34, bytearray(b"\x05"))
+        send_fd_frame(own, 0x34, bytearray(b"\x05"))
         m = own.recv(0.0)
         assert m is not None and m.arbitration_id == 0x34 and not m.is_rx and bytes(m.data) == b"\x05"
     finally:

@@ -1,4 +1,5 @@
-"""The CAN message set: the DBC, the compiled codec against cantools, CRC, counters and the frame checker."""
+"""The CAN message set: the DBC, the codec against cantools (both directions), the CRC against AUTOSAR's check
+values and a bitwise CRC, counters against a hand-written spec, malformed frames, the frame checker."""
 
 from __future__ import annotations
 
@@ -25,6 +26,7 @@ from motionbridge.io.messages import (
     ValveCommand,
     ValveMode,
     crc8h2f,
+    isolation_mask,
     frame_crc,
     load_database,
     load_message_set,
@@ -60,7 +62,10 @@ def test_crc8h2f_autosar_vectors(hexdata, expected):
 
 
 def test_crc8h2f_check_value():
-    assert crc8h2f(b"123456789") == 0xDF
+    # AUTOSAR's check value of CRC8H2F is for "123456789" 0xDF (0x12 is its value for 00 00 00 00, above)
+    assert crc8h2f(b"123456789") == 0xDF == crc8h2f_bitwise(b"123456789")
+    assert crc8h2f(b"12345", final_xor=False) ^ 0xFF == crc8h2f(b"12345")
+    assert crc8h2f(b"6789", crc8h2f(b"12345", final_xor=False)) == 0xDF  # continued
 
 
 @given(st.binary(min_size=0, max_size=80))
@@ -427,3 +432,167 @@ def test_a_valid_payload_under_another_id_of_the_same_length_fails_the_crc():
     ch = FrameChecker(CODEC, MS.names)
     assert ch.check(bh.frame_id, data, 0.0) is None and ch.drops.bad_crc == 1
     assert ch.check(fid, data, 0.0) is not None
+
+
+# ---------------------------------------------------------------- every message against cantools, both ways
+@pytest.mark.parametrize("name", ["EStop", "ValveCommand", "Sensors", "BridgeHeartbeat", "NodeHeartbeat"])
+def test_every_message_decodes_cantools_frames_and_encodes_them_back(name):
+    """cantools encodes random raw values (CRC and counter set here as the DBC's comments say) -> the codec
+    decodes the typed message, whose physical values are cantools' decode; the codec encodes that message
+    with the frame's counter -> the same bytes cantools encoded."""
+    lay = MS[name]
+    msg = DB.get_message_by_name(name)
+    enum_of = {"VC_Mode": ValveMode, "SN_NodeState": NodeState, "NH_State": NodeState, "BH_State": SupervisorCode,
+               "ES_Reason": EStopReason}
+
+    def member_ok(raws):  # raw values the DBC's range allows but the enum does not are excluded
+        return all(r in {int(m) for m in enum_of[s.name]} for s, r in zip(lay.signals, raws) if s.name in enum_of)
+
+    @given(_raw_strategy(lay).filter(member_ok))
+    @settings(max_examples=40, deadline=None)
+    def check(raws):
+        raws = list(raws)
+        raws[0] = 0
+        data = bytearray(msg.encode(dict(zip((s.name for s in lay.signals), raws)), scaling=False))
+        data[0] = crc8h2f_bitwise(bytes([lay.frame_id & 0xFF, lay.frame_id >> 8]) + bytes(data[1:]))
+        typed = CODEC.decode(lay.frame_id, bytes(data))
+        phys = msg.decode(bytes(data), decode_choices=False)
+        if name == "Sensors":
+            for attr, sig in (("stroke_m", "SN_Pos"), ("p1_pa", "SN_P1_"), ("p2_pa", "SN_P2_")):
+                np.testing.assert_allclose(getattr(typed, attr), [phys[f"{sig}{i}"] for i in range(7)], rtol=1e-15)
+            for attr, sig in (("p1_clipped", "SN_P1Clip"), ("p2_clipped", "SN_P2Clip"), ("saturated", "SN_Sat"),
+                              ("safe", "SN_Safe"), ("isolated", "SN_Iso")):
+                assert getattr(typed, attr).tolist() == [bool(phys[f"{sig}{i}"]) for i in range(7)]
+            assert typed.p_supply_pa == pytest.approx(phys["SN_PSupply"], rel=1e-15)
+            assert (typed.cmd_echo, int(typed.node_state), typed.supply_low, typed.node_tick) == (
+                phys["SN_CmdEcho"], phys["SN_NodeState"], bool(phys["SN_SupplyLow"]), phys["SN_NodeTick"])
+        elif name == "ValveCommand":
+            np.testing.assert_allclose(typed.u, [phys[f"VC_U{i}"] for i in range(7)], rtol=1e-15)
+            assert (int(typed.mode), isolation_mask(typed.isolate), typed.iso_reset) == (
+                phys["VC_Mode"], phys["VC_Isolate"], bool(phys["VC_IsoReset"]))
+        fid, again = CODEC.encode(typed, raws[1])
+        assert fid == lay.frame_id and again == bytes(data)
+
+    check()
+
+
+def test_valve_command_rounds_half_to_even_and_keeps_its_limits():
+    """raw = rint(u / scale): ties go to the even raw value; +-1 are the raw range's ends (+-32767)."""
+    vc = MS["ValveCommand"]
+    scale = vc.spec("VC_U0").scale
+    u = np.array([0.5 * scale, 1.5 * scale, -2.5 * scale, 1.0, -1.0, 0.0, 1e-9])
+    fid, data = CODEC.encode_valve_command(u, ValveMode.ENABLE, 9)
+    raws = DB.decode_message(fid, bytes(data), decode_choices=False, scaling=False)
+    assert [raws[f"VC_U{i}"] for i in range(7)] == [0, 2, -2, 32767, -32767, 0, 0]
+
+
+@pytest.mark.parametrize("make", [bytes, bytearray, memoryview, lambda d: np.frombuffer(d, dtype=np.uint8)])
+def test_the_checker_takes_any_buffer(make):
+    u = np.linspace(-1, 1, 7)
+    fid, data = CODEC.encode(ValveCommand(u), 3)
+    ch = FrameChecker(CODEC, ("ValveCommand",))
+    acc = ch.check(fid, make(data), 0.0)
+    assert acc is not None and acc.counter == 3
+    np.testing.assert_allclose(acc.message.u, u, atol=0.5 * MS["ValveCommand"].spec("VC_U0").scale)
+    _, later = CODEC.encode(ValveCommand(u), 5)  # counter arithmetic on Python ints: one frame lost
+    assert ch.check(fid, make(later), 1e-3).lost == 1
+
+
+def test_decoded_messages_own_their_arrays():
+    ch = FrameChecker(CODEC, ("Sensors", "ValveCommand"))
+    a = ch.check(*CODEC.encode(_sensors(stroke=np.full(7, 0.1)), 0), 0.0).message
+    b = ch.check(*CODEC.encode(_sensors(stroke=np.full(7, 0.2)), 1), 0.0).message
+    assert a.stroke_m.tolist() == [0.1] * 7 and b.stroke_m.tolist() == [0.2] * 7
+    v = ch.check(*CODEC.encode(ValveCommand(np.full(7, 0.25)), 0), 0.0).message
+    assert not v.u.flags.writeable and v.u.dtype == np.float64
+
+
+# ---------------------------------------------------------------- counters against a hand-written spec
+# Each row: the counters of a ValveCommand stream as received, and what the checker does with each
+# (A = accepted with that many frames lost before it, R = repeated, S = stale), from the rules in
+# FrameChecker's docstring: d = (c - last accepted) mod 256; d == 0 R; d >= 128 S; else accepted, d - 1 lost.
+_COUNTER_SPEC = [
+    ([0, 1, 2, 3], ["A0", "A0", "A0", "A0"]),
+    ([254, 255, 0, 1], ["A0", "A0", "A0", "A0"]),  # the wrap
+    ([10, 10, 11], ["A0", "R", "A0"]),
+    ([10, 12, 17], ["A0", "A1", "A4"]),
+    ([10, 9, 11], ["A0", "S", "A0"]),  # one behind: an old, delayed frame
+    ([10, 137, 138], ["A0", "A126", "A0"]),  # 127 ahead: still a gap
+    ([10, 138, 11], ["A0", "S", "A0"]),  # 128 ahead = 128 behind: stale
+    ([200, 72, 201], ["A0", "S", "A0"]),
+    ([5, 5, 5, 6], ["A0", "R", "R", "A0"]),
+]
+
+
+@pytest.mark.parametrize("counters, expected", _COUNTER_SPEC)
+def test_counter_sequences_follow_the_spec(counters, expected):
+    ch = FrameChecker(CODEC, ("ValveCommand",))
+    got = []
+    for c in counters:
+        acc = ch.check(*CODEC.encode(ValveCommand(np.zeros(7)), c), 0.0)
+        got.append(f"A{acc.lost}" if acc is not None else None)
+    drops = ch.drops
+    assert [g is not None for g in got] == [e.startswith("A") for e in expected]
+    assert [g for g in got if g] == [e for e in expected if e.startswith("A")]
+    assert drops.repeated == expected.count("R") and drops.stale == expected.count("S")
+    assert drops.lost == sum(int(e[1:]) for e in expected if e.startswith("A"))
+
+
+def test_a_resync_accepts_the_next_counter_whatever_it_is():
+    ch = FrameChecker(CODEC, ("ValveCommand",))
+    for c in (10, 11):
+        assert ch.check(*CODEC.encode(ValveCommand(np.zeros(7)), c), 0.0) is not None
+    ch.resync("ValveCommand")
+    acc = ch.check(*CODEC.encode(ValveCommand(np.zeros(7)), 11), 0.0)  # would be REPEATED without it
+    assert acc is not None and acc.lost == 0 and ch.drops == DropCounts()
+
+
+def test_drop_counts_order_and_totals():
+    d = DropCounts.from_list(range(8))
+    assert d.as_list() == list(range(8)) and d.dropped == sum(range(6))
+    assert d.as_dict() == {r.name.lower(): i for i, r in enumerate(DropReason)}
+
+
+def test_out_of_range_raw_values_are_dropped_with_a_valid_crc():
+    ch = FrameChecker(CODEC, ("Sensors",))
+    lay = MS["Sensors"]
+    raws = [s.raw_min for s in lay.signals]
+    i = lay.index("SN_NodeState")
+    raws[i] = lay.signals[i].raw_max + 1  # (a raw value the signal's width carries, beyond its range)
+    x = 0
+    for r, s in zip(raws, lay.signals):
+        x |= (r & s.mask) << s.start_bit
+    data = bytearray(x.to_bytes(lay.length, "little"))
+    data[0] = frame_crc(lay.frame_id, data)
+    assert ch.check(lay.frame_id, data, 0.0) is None and ch.drops.out_of_range == 1
+    with pytest.raises(OutOfRange, match="SN_NodeState"):
+        CODEC.decode(lay.frame_id, bytes(data))
+
+
+def test_the_codec_runs_the_same_without_the_jit():
+    """NUMBA_DISABLE_JIT=1: the same functions as Python give the same frames and decisions."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    script = (
+        "import json, numpy as np\n"
+        "from motionbridge.io.messages import Codec, FrameChecker, NodeState, ValveMode, crc8h2f\n"
+        "c = Codec(); b7 = np.zeros(7, bool)\n"
+        "f1 = c.encode_valve_command(np.linspace(-1, 1, 7), ValveMode.ENABLE, 7, 5, True)\n"
+        "f2 = c.encode_sensors_si(np.linspace(-1, 2, 7), np.full(7, 2e6), np.full(7, 5e5), 9e5, b7, b7, b7, b7, 3,"
+        " NodeState.ACTIVE, True, 2**33, 4, b7)\n"
+        "ch = FrameChecker(c, ('ValveCommand',))\n"
+        "acc = ch.check(f1[0], f1[1], 0.0)\n"
+        "print(json.dumps([bytes(f1[1]).hex(), bytes(f2[1]).hex(), crc8h2f(b'123456789'), acc.message.u.tolist()]))\n")
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    vc_hex, sn_hex, check, u = json.loads(out.stdout.strip().splitlines()[-1])
+    b7 = np.zeros(7, bool)
+    assert vc_hex == bytes(CODEC.encode_valve_command(np.linspace(-1, 1, 7), ValveMode.ENABLE, 7, 5, True)[1]).hex()
+    assert sn_hex == bytes(CODEC.encode_sensors_si(np.linspace(-1, 2, 7), np.full(7, 2e6), np.full(7, 5e5), 9e5, b7, b7,
+                                                   b7, b7, 3, NodeState.ACTIVE, True, 2**33, 4, b7)[1]).hex()
+    assert check == 0xDF
+    assert u == CODEC.decode(*CODEC.encode_valve_command(np.linspace(-1, 1, 7), ValveMode.ENABLE, 7, 5, True)).u.tolist()

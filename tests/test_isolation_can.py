@@ -4,6 +4,7 @@ cylinder, and the supervisor's request / confirmation / hand-over / reset."""
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
 import numpy as np
@@ -45,12 +46,12 @@ def test_isolation_mask_round_trips_through_the_valve_command(mask, reset, mode,
     u = np.linspace(-1.0, 1.0, 7)
     fid, data = CODEC.encode_valve_command(u, mode, counter, mask, reset)
     ref_fid, ref = CODEC.encode(ValveCommand(u, mode, isolation_bits(mask), reset), counter)
-    assert (fid, bytes(data)) == (ref_fid, ref)  # compiled == reference
+    assert (fid, bytes(data)) == (ref_fid, ref)  # without the message object == with it
     sig = DB.decode_message(fid, bytes(data))  # cantools reads the same signals
     assert sig["VC_Isolate"] == mask and sig["VC_IsoReset"] == int(reset)
     m = CODEC.decode(fid, bytes(data))
     assert isolation_mask(m.isolate) == mask and m.iso_reset == reset and m.mode == mode
-    acc = FrameChecker(CODEC, ("ValveCommand",)).check(fid, data, 0.0)  # the receive path (compiled)
+    acc = FrameChecker(CODEC, ("ValveCommand",)).check(fid, data, 0.0)  # the receive path
     assert isolation_mask(acc.message.isolate) == mask and acc.message.iso_reset == reset
 
 
@@ -80,7 +81,8 @@ def test_isolated_bits_round_trip_through_the_sensors_frame(iso, counter):
     assert CODEC.decode(fid, bytes(data)).isolated.tolist() == iso
     acc = FrameChecker(CODEC, ("Sensors",)).check(fid, data, 0.0)
     assert acc.message.isolated.tolist() == iso
-    assert Sensors(*CODEC.sensors_from_si(*args).__dict__.values()).isolated.tolist() == [False] * 7
+    s = CODEC.sensors_from_si(*args)
+    assert Sensors(*(getattr(s, f.name) for f in dataclasses.fields(s))).isolated.tolist() == [False] * 7
 
 
 # ---------------------------------------------------------------- the node

@@ -51,9 +51,10 @@ class BridgePortParams:
         return from_table(cls, section(cfg, "can.bridge"), "can.bridge")
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class CommandSent:
-    """What :meth:`BridgeCanPort.send_commands` put on the bus: the command's counter and stamp."""
+    """What :meth:`BridgeCanPort.send_commands` put on the bus: the command's counter and stamp (a plain
+    slotted dataclass, one per tick: treat it as immutable)."""
 
     counter: int
     sent_ns: int
@@ -62,7 +63,7 @@ class CommandSent:
     estop_sent: bool
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False, slots=True)
 class SensorSet:
     """The latest the bridge knows of the node after :meth:`BridgeCanPort.receive`.
 
@@ -72,7 +73,8 @@ class SensorSet:
     its stamp minus the send stamp of the command it echoes, for the first Sensors frame that echoes
     that command (None otherwise: no new command applied); ``node``, ``node_age_s``,
     ``node_stale``: the latest NodeHeartbeat likewise; ``drops``: the bridge's own drop counters;
-    ``lost_sensor_frames``: Sensors frames missed in counter gaps since the port opened.
+    ``lost_sensor_frames``: Sensors frames missed in counter gaps since the port opened. (A plain
+    slotted dataclass, one per tick: treat it as immutable.)
     """
 
     sensors: Sensors | None
@@ -151,23 +153,16 @@ class BridgeCanPort:
             es = True
         mode = ValveMode.ENABLE if enable and self._estop is None else ValveMode.SAFE
         c = self._counter["ValveCommand"]
-        # = codec.encode(ValveCommand(u, mode), c), compiled, as the bytearray python-can keeps without
-        # a copy; raises (ValueError) before anything is counted or stamped
+        # = codec.encode(ValveCommand(u, mode), c), as the bytearray python-can keeps without a copy;
+        # raises (ValueError) before anything is counted or stamped
         fid, data = self.codec.encode_valve_command(u, mode, c, isolate, iso_reset)
         self._counter["ValveCommand"] = (c + 1) & 0xFF
         sent_ns = time.perf_counter_ns()
-        send_fd_frame(self.bus, fid, data)  # = bus.send(can.Message(arbitration_id=fid, data=data, is_fd=True, ...))
+        send_fd_frame(self.bus, fid, data)
         self.frames_sent += 1
         self._sent_ns[c] = sent_ns
         self._sent_valid[c] = True
-        out = object.__new__(CommandSent)  # = CommandSent(c, sent_ns, mode, hb, es), every tick
-        d = out.__dict__
-        d["counter"] = c
-        d["sent_ns"] = sent_ns
-        d["mode"] = mode
-        d["heartbeat_sent"] = hb
-        d["estop_sent"] = es
-        return out
+        return CommandSent(c, sent_ns, mode, hb, es)
 
     def assert_estop(self, reason: EStopReason = EStopReason.OPERATOR) -> None:
         """Assert the e-stop now; it is repeated with every ``send_commands`` until released."""
@@ -218,23 +213,10 @@ class BridgeCanPort:
         age = _INF if last is None else t_s - last
         last = last_t[self._fid_nh]
         node_age = _INF if last is None else t_s - last
-        # = SensorSet(sensors=..., new=..., ...), without the frozen dataclass' per-field setattr (every tick)
-        out = object.__new__(SensorSet)
-        d = out.__dict__
-        d["sensors"] = self._sensors
-        d["new"] = new > 0
-        d["frames_new"] = new
-        d["counter"] = self._sensors_counter
-        d["age_s"] = age
-        d["stale"] = not (age <= self.params.sensor_timeout_s)
-        d["received_ns"] = self._sensors_ns
-        d["round_trip_ns"] = self._round_trip_ns
-        d["node"] = self._node
-        d["node_age_s"] = node_age
-        d["node_stale"] = not (node_age <= self.params.node_timeout_s)
-        d["drops"] = self.checker.drops
-        d["lost_sensor_frames"] = self._lost_sensors
-        return out
+        return SensorSet(self._sensors, new > 0, new, self._sensors_counter, age,
+                         not (age <= self.params.sensor_timeout_s), self._sensors_ns, self._round_trip_ns, self._node,
+                         node_age, not (node_age <= self.params.node_timeout_s), self.checker.drops,
+                         self._lost_sensors)
 
     def close(self) -> None:
         """Shut the bus down."""

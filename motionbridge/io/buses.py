@@ -252,127 +252,58 @@ def _check_socketcan(cfg: BusConfig) -> None:
 
 
 # ====================================================================== frames
-# can.Message's fields (python-can 4.x): the builders below fill them directly (its __init__ costs
-# ~1 us, a frame is built twice a tick on each side); any other layout uses the constructor
-_MESSAGE_SLOTS = frozenset({"__weakref__", "arbitration_id", "bitrate_switch", "channel", "data", "dlc",
-                            "error_state_indicator", "is_error_frame", "is_extended_id", "is_fd",
-                            "is_remote_frame", "is_rx", "timestamp"})
-
-
-def _message_class():
-    """(can.Message, whether its fields are the known ones), imported on first use."""
-    global _MESSAGE
-    if _MESSAGE is None:
-        import can
-
-        _MESSAGE = (can.Message, set(getattr(can.Message, "__slots__", ())) == _MESSAGE_SLOTS)
-    return _MESSAGE
-
-
-_MESSAGE = None
-_new = object.__new__
-
-
-def fd_frame(arbitration_id: int, data: bytearray):
+def fd_frame(arbitration_id: int, data):
     """``can.Message(arbitration_id=..., data=data, is_fd=True, bitrate_switch=True,
     is_extended_id=False)``: a CAN FD data frame with bit rate switch and an 11-bit id, the only kind
     the message set sends. A bytearray ``data`` is kept as it is, anything else is copied into one (as
     the constructor does)."""
-    M, known = _MESSAGE or _message_class()
-    if type(data) is not bytearray:  # as can.Message keeps its payload
-        data = bytearray(data)
-    if not known:
-        return M(arbitration_id=arbitration_id, data=data, is_fd=True, bitrate_switch=True, is_extended_id=False)
-    m = _new(M)
-    m.timestamp = 0.0
-    m.arbitration_id = arbitration_id
-    m.is_extended_id = False
-    m.is_remote_frame = False
-    m.is_error_frame = False
-    m.channel = None
-    m.is_fd = True
-    m.is_rx = True
-    m.bitrate_switch = True
-    m.error_state_indicator = False
-    m.data = data
-    m.dlc = len(data)
-    return m
+    import can
 
-
-def _copy_frame(msg, timestamp: float, channel, is_rx: bool):
-    """A receiver's own copy of a sent frame, as python-can's virtual bus makes it (its ``deepcopy``:
-    a new payload; ``timestamp``, ``channel`` and ``is_rx`` set)."""
-    M, known = _MESSAGE or _message_class()
-    if not known:
-        return M(timestamp=timestamp, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
-                 is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame, channel=channel,
-                 dlc=msg.dlc, data=bytearray(msg.data), is_fd=msg.is_fd, is_rx=is_rx,
-                 bitrate_switch=msg.bitrate_switch, error_state_indicator=msg.error_state_indicator, check=False)
-    c = _new(M)
-    c.timestamp = timestamp
-    c.arbitration_id = msg.arbitration_id
-    c.is_extended_id = msg.is_extended_id
-    c.is_remote_frame = msg.is_remote_frame
-    c.is_error_frame = msg.is_error_frame
-    c.channel = channel
-    c.dlc = msg.dlc
-    c.data = bytearray(msg.data)
-    c.is_fd = msg.is_fd
-    c.is_rx = is_rx
-    c.bitrate_switch = msg.bitrate_switch
-    c.error_state_indicator = msg.error_state_indicator
-    return c
-
-
-# ====================================================================== the in-process bus
-def is_fast_virtual(bus) -> bool:
-    """Whether ``bus`` is exactly :func:`open_bus`'s in-process bus (with ``send_fd``), not a wrapper of it."""
-    return _FAST_VIRTUAL is not None and type(bus) is _FAST_VIRTUAL
+    return can.Message(arbitration_id=arbitration_id, data=data, is_fd=True, bitrate_switch=True,
+                       is_extended_id=False, check=False)
 
 
 def send_fd_frame(bus, arbitration_id: int, data) -> None:
-    """``bus.send(fd_frame(arbitration_id, data))``; on :func:`open_bus`'s in-process bus itself its
-    ``send_fd`` (no sender frame). A wrapper put around that bus (the fault scenarios' ``BusFault``)
-    is another type and gets its own ``send``."""
-    if _FAST_VIRTUAL is not None and type(bus) is _FAST_VIRTUAL:
-        bus.send_fd(arbitration_id, data)
-    else:
-        bus.send(fd_frame(arbitration_id, data))
+    """``bus.send(fd_frame(arbitration_id, data))``: the 1 kHz loops' send."""
+    bus.send(fd_frame(arbitration_id, data))
 
 
-def _fast_virtual_bus_class():
-    """:class:`FastVirtualBus`, defined on first use (python-can is imported lazily)."""
-    global _FAST_VIRTUAL
-    if _FAST_VIRTUAL is not None:
-        return _FAST_VIRTUAL
+# ====================================================================== the in-process bus
+def _in_process_bus_class():
+    """:class:`InProcessBus`, defined on first use (python-can is imported lazily)."""
+    global _IN_PROCESS_BUS
+    if _IN_PROCESS_BUS is not None:
+        return _IN_PROCESS_BUS
     import can
     from can.interfaces.virtual import VirtualBus
 
-    class FastVirtualBus(VirtualBus):
+    class InProcessBus(VirtualBus):
         """python-can's ``virtual`` bus (same channels, same queues, interoperable with any
-        ``can.Bus(interface="virtual")`` on the channel), with a cheaper per-receiver copy in ``send``:
-        python-can's ``copy.deepcopy`` of each frame costs about 10 us a receiver, a direct
-        ``can.Message`` with a copied payload about 2 us. Every receiver still gets its own frame
-        (own ``bytearray``), stamped, with ``channel`` and ``is_rx`` set as python-can sets them
-        (:func:`_copy_frame`)."""
+        ``can.Bus(interface="virtual")`` on the channel), with two public methods done more cheaply:
+
+        * ``send``: each receiver's copy is made with the ``can.Message`` constructor (its own payload,
+          stamped, ``channel`` and ``is_rx`` set, as python-can's ``send`` sets them) instead of
+          ``copy.deepcopy`` (python-can's generic copy costs several times the constructor);
+        * ``recv`` with ``timeout=0`` and no filters (the 1 kHz loops' poll): an empty queue returns None
+          without raising and catching ``queue.Empty`` (``BusABC.recv``'s path).
+
+        Both use only the ``queue.Queue`` API (``put``, ``empty``, ``get_nowait``), so python-can's
+        blocking readers and writers on the same channel work unchanged."""
 
         def send(self, msg, timeout=None) -> None:
-            if not getattr(self, "_open", False):  # = self._check_if_open() (python-can's test, inline; should
-                self._check_if_open()  # python-can rename its flag, its own check runs every time)
+            self._check_if_open()
             timestamp = msg.timestamp if self.preserve_timestamps else time.time()
             all_sent = True
+            own = self.queue
             for bus_queue in self.channel:
-                if bus_queue is self.queue and not self.receive_own_messages:
+                if bus_queue is own and not self.receive_own_messages:
                     continue
-                copy = _copy_frame(msg, timestamp, self.channel_id, bus_queue is not self.queue)
-                if bus_queue.maxsize <= 0:  # unbounded (python-can's default): queue.Queue.put's own
-                    with bus_queue.mutex:  # steps, without its method layers
-                        bus_queue.queue.append(copy)
-                        bus_queue.unfinished_tasks += 1
-                        cond = bus_queue.not_empty
-                        if getattr(cond, "_waiters", True):  # = cond.notify(): a no-op with no reader waiting
-                            cond.notify()
-                    continue
+                copy = can.Message(timestamp=timestamp, arbitration_id=msg.arbitration_id,
+                                   is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                                   is_error_frame=msg.is_error_frame, channel=self.channel_id, dlc=msg.dlc,
+                                   data=bytearray(msg.data), is_fd=msg.is_fd, is_rx=bus_queue is not own,
+                                   bitrate_switch=msg.bitrate_switch, error_state_indicator=msg.error_state_indicator,
+                                   check=False)
                 try:
                     bus_queue.put(copy, block=True, timeout=timeout)
                 except queue.Full:
@@ -380,76 +311,22 @@ def _fast_virtual_bus_class():
             if not all_sent:
                 raise can.CanOperationError("Could not send message to one or more recipients")
 
-        def send_fd(self, arbitration_id: int, data: bytearray) -> None:
-            """= ``send(fd_frame(arbitration_id, data))`` without building the sender's frame: each
-            receiver's copy (its own payload, stamped, ``channel`` and ``is_rx`` set) made directly
-            from the id and the payload (the 1 kHz loops' frames: CAN FD, bit rate switch, 11-bit id)."""
-            M, known = _MESSAGE or _message_class()
-            if not known or not getattr(self, "_open", False):
-                self.send(fd_frame(arbitration_id, data))  # (the general path: python-can's own checks)
-                return
-            timestamp = 0.0 if self.preserve_timestamps else time.time()
-            own = self.queue
-            channel_id = self.channel_id
-            n = len(data)
-            for bus_queue in self.channel:
-                if bus_queue is own and not self.receive_own_messages:
-                    continue
-                if bus_queue.maxsize > 0:  # a bounded queue: python-can's blocking put, via send
-                    self.send(fd_frame(arbitration_id, data))
-                    return
-            for bus_queue in self.channel:
-                if bus_queue is own and not self.receive_own_messages:
-                    continue
-                c = _new(M)  # = _copy_frame(fd_frame(arbitration_id, data), timestamp, channel_id, ...)
-                c.timestamp = timestamp
-                c.arbitration_id = arbitration_id
-                c.is_extended_id = False
-                c.is_remote_frame = False
-                c.is_error_frame = False
-                c.channel = channel_id
-                c.dlc = n
-                c.data = bytearray(data)
-                c.is_fd = True
-                c.is_rx = bus_queue is not own
-                c.bitrate_switch = True
-                c.error_state_indicator = False
-                with bus_queue.mutex:  # = queue.Queue.put on an unbounded queue (see send)
-                    bus_queue.queue.append(c)
-                    bus_queue.unfinished_tasks += 1
-                    cond = bus_queue.not_empty
-                    if getattr(cond, "_waiters", True):
-                        cond.notify()
-
         def recv(self, timeout=None):
-            """python-can's ``recv``; the non-blocking poll of the 1 kHz loops (``timeout`` 0, no
-            filters) is answered without ``BusABC.recv``'s timing loop and without the ``queue.Empty``
-            exception that ends every poll: an empty queue returns None at once. ``send`` and this
-            poll take the ``queue.Queue``'s own lock and conditions, as its ``put``/``get`` do, so
-            python-can's blocking readers and writers on the same channel work unchanged. Both
-            notify a condition only when a thread waits on it (``threading.Condition._waiters``,
-            read under the lock as ``notify`` reads it; without that attribute they always notify)."""
-            if timeout == 0.0 and self._filters is None:
-                if not getattr(self, "_open", False):  # = self._check_if_open() (see send)
-                    self._check_if_open()
-                q = self.queue
-                if not q.queue:  # the deque behind the queue.Queue: nothing waiting
+            if timeout == 0.0 and self.filters is None:
+                self._check_if_open()
+                if self.queue.empty():
                     return None
-                with q.mutex:  # = q.get_nowait(): queue.Queue.get's own steps, without its layers
-                    if not q.queue:  # taken by another reader of this bus object in between
-                        return None
-                    msg = q.queue.popleft()
-                    cond = q.not_full
-                    if getattr(cond, "_waiters", True):  # = cond.notify() (see send)
-                        cond.notify()
-                    return msg
+                try:
+                    return self.queue.get_nowait()
+                except queue.Empty:  # (taken by another reader of this bus object in between)
+                    return None
             return super().recv(timeout)
 
-    _FAST_VIRTUAL = FastVirtualBus
-    return FastVirtualBus
+    _IN_PROCESS_BUS = InProcessBus
+    return InProcessBus
 
 
-_FAST_VIRTUAL = None
+_IN_PROCESS_BUS = None
 
 
 # ====================================================================== the factory
@@ -467,7 +344,7 @@ def open_bus(kind: str | None = None, channel: str | None = None, config: BusCon
     cfg = (config or BusConfig()).with_bus(kind, channel)
     try:
         if cfg.kind == "virtual":
-            return _fast_virtual_bus_class()(channel=cfg.channel, protocol=can.CanProtocol.CAN_FD)
+            return _in_process_bus_class()(channel=cfg.channel, protocol=can.CanProtocol.CAN_FD)
         if cfg.kind == "socketcan":
             if check_timing:
                 _check_socketcan(cfg)
@@ -482,5 +359,5 @@ def open_bus(kind: str | None = None, channel: str | None = None, config: BusCon
 
 
 __all__ = ["BusKind", "BUS_KINDS", "BusError", "BusConfig", "check_remote_url", "free_port", "RemoteServer", "fd_frame",
-           "send_fd_frame", "is_fast_virtual",
+           "send_fd_frame",
            "socketcan_setup_command", "LinkTiming", "parse_ip_link_json", "timing_mismatches", "open_bus"]
