@@ -1,6 +1,6 @@
-"""Bench rows of the CAN codec: one tick's encode of the 7 valve commands and decode of the 7 cylinders'
-sensors (``can_codec_us_*``: the compiled codec with CRC, counter and range checks), and the same with
-cantools' own ``encode``/``decode`` as the baseline (``can_cantools_us_median``)."""
+"""Bench rows of the CAN codec: one tick's encode of the 7 valve commands and check and decode of the 7
+cylinders' sensors (``can_codec_us_*``: the codec with CRC, counter and range checks, the typed messages
+built), and the same with cantools' own ``encode``/``decode`` as the baseline (``can_cantools_us_median``)."""
 
 from __future__ import annotations
 

@@ -444,8 +444,6 @@ class Codec:
         self._sn_num_scale = np.array([sn.signals[i].scale for i in self._sn_num_at])
         self._sn_flag_at = np.concatenate((s.p1_clipped_at, s.p2_clipped_at, s.saturated_at, s.safe_at,
                                            s.isolated_at))
-        self._sn_int_ranges = [(n, sn.spec(n).raw_min, sn.spec(n).raw_max)
-                               for n in ("SN_CmdEcho", "SN_NodeState", "SN_SupplyLow", "SN_NodeTick")]
         self._nh_drop = [self.nh.index(n) for n in DROP_SIGNALS]
         self._nh_fixed = (self.nh.index("NH_State"), self.nh.index("NH_SupplyLow"), self.nh.index("NH_NodeTick"))
 
@@ -500,16 +498,15 @@ class Codec:
         state = _NODE_STATE_INT.get(node_state)
         if state is None:
             state = int(NodeState(node_state))
-        ints = (int(cmd_echo), state, 1 if supply_low else 0, int(node_tick))
-        for (name, lo, hi), v in zip(self._sn_int_ranges, ints):
-            if not lo <= v <= hi:
-                raise OutOfRange(f"Sensors.{name}: raw value {v} outside [{lo}, {hi}]")
+        cmd_echo, node_tick = int(cmd_echo), int(node_tick)
+        if not (0 <= cmd_echo < 2**62 and 0 <= node_tick < 2**62):  # (the packer checks the signals' ranges)
+            raise OutOfRange(f"Sensors: cmd_echo {cmd_echo} or node_tick {node_tick} outside its signal's range")
         asarray, f8, b1 = np.asarray, np.float64, np.bool_
         out = bytearray(self.sn.length)
         bad = encode_sensors_frame(asarray(stroke_m, f8), asarray(p1_pa, f8), asarray(p2_pa, f8), float(p_supply_pa),
                                    asarray(p1_clipped, b1), asarray(p2_clipped, b1), asarray(saturated, b1),
-                                   asarray(safe, b1), asarray(isolated, b1), counter, *ints, clip, out,
-                                   *self.sn_signals)
+                                   asarray(safe, b1), asarray(isolated, b1), counter, cmd_echo, state,
+                                   1 if supply_low else 0, node_tick, clip, out, *self.sn_signals)
         if bad == WRONG_LENGTH:
             raise ValueError(f"Sensors: every vector must have {N_VALVES} entries")
         if bad >= 0:
