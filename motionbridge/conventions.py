@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 # ---------------------------------------------------------------- units (exact or standard values)
 FT_TO_M = 0.3048
@@ -77,19 +78,29 @@ def rot_z(psi: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def R_from_euler(beta) -> np.ndarray:
-    """R_B_C = Rz(psi) Ry(theta) Rx(phi) for beta = (phi, theta, psi) (paper eq 4's matrix)."""
-    phi, theta, psi = float(beta[0]), float(beta[1]), float(beta[2])
+@njit(cache=True, error_model="numpy")
+def rotation_B_C_into(phi: float, theta: float, psi: float, R: np.ndarray) -> None:
+    """R_B_C = Rz(psi) Ry(theta) Rx(phi) (paper eq 4's matrix) into the (3, 3) array ``R``: the one
+    statement of the matrix, for compiled code (no allocation) and, through :func:`R_from_euler`, Python."""
     cf, sf = math.cos(phi), math.sin(phi)
     ct, st = math.cos(theta), math.sin(theta)
     cp, sp = math.cos(psi), math.sin(psi)
-    return np.array(
-        [
-            [ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp],
-            [ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp],
-            [-st, sf * ct, cf * ct],
-        ]
-    )
+    R[0, 0] = ct * cp
+    R[0, 1] = sf * st * cp - cf * sp
+    R[0, 2] = cf * st * cp + sf * sp
+    R[1, 0] = ct * sp
+    R[1, 1] = sf * st * sp + cf * cp
+    R[1, 2] = cf * st * sp - sf * cp
+    R[2, 0] = -st
+    R[2, 1] = sf * ct
+    R[2, 2] = cf * ct
+
+
+def R_from_euler(beta) -> np.ndarray:
+    """R_B_C = Rz(psi) Ry(theta) Rx(phi) for beta = (phi, theta, psi) (paper eq 4's matrix)."""
+    R = np.empty((3, 3))
+    rotation_B_C_into(float(beta[0]), float(beta[1]), float(beta[2]), R)
+    return R
 
 
 def euler_from_R(R_B_C: np.ndarray) -> np.ndarray:
@@ -148,58 +159,70 @@ def T_euler_d1(beta, beta_d1) -> np.ndarray:
     )
 
 
-def W_base(beta) -> np.ndarray:
-    """omega_B = W(beta) @ beta_d1: base-frame angular velocity from ZYX Euler rates (W = R E)."""
-    theta, psi = float(beta[1]), float(beta[2])
+@njit(cache=True, error_model="numpy")
+def euler_rate_maps(theta: float, psi: float, dtheta: float, dpsi: float, ddtheta: float, ddpsi: float):
+    """(W, W_d1, W_d2) as (3, 3) arrays: omega_B = W(beta) beta_d1 (W = R E) and the first two time
+    derivatives of W, from pitch and yaw and their first two derivatives (roll does not enter W)."""
     ct, st = math.cos(theta), math.sin(theta)
     cp, sp = math.cos(psi), math.sin(psi)
-    return np.array([[cp * ct, -sp, 0.0], [sp * ct, cp, 0.0], [-st, 0.0, 1.0]])
+    dt, dp, ddt, ddp = dtheta, dpsi, ddtheta, ddpsi
+    W = np.zeros((3, 3))
+    W[0, 0], W[0, 1] = cp * ct, -sp
+    W[1, 0], W[1, 1] = sp * ct, cp
+    W[2, 0], W[2, 2] = -st, 1.0
+    W1 = np.zeros((3, 3))
+    W1[0, 0], W1[0, 1] = -sp * ct * dp - cp * st * dt, -cp * dp
+    W1[1, 0], W1[1, 1] = cp * ct * dp - sp * st * dt, -sp * dp
+    W1[2, 0] = -ct * dt
+    W2 = np.zeros((3, 3))
+    # d/dt(-sp ct dp - cp st dt) and d/dt(cp ct dp - sp st dt)
+    W2[0, 0] = (-cp * ct * dp * dp + sp * st * dt * dp - sp * ct * ddp
+                + sp * st * dp * dt - cp * ct * dt * dt - cp * st * ddt)
+    W2[1, 0] = (-sp * ct * dp * dp - cp * st * dt * dp + cp * ct * ddp
+                - cp * st * dp * dt - sp * ct * dt * dt - sp * st * ddt)
+    W2[2, 0] = st * dt * dt - ct * ddt
+    W2[0, 1] = sp * dp * dp - cp * ddp
+    W2[1, 1] = -cp * dp * dp - sp * ddp
+    return W, W1, W2
+
+
+@njit(cache=True, error_model="numpy")
+def omega_base_rates(beta, beta_d1, beta_d2, beta_d3):
+    """omega_B and its first two time derivatives (three (3,) arrays) from the Euler angles and their
+    first three derivatives: omega_B = W b1, omega_B_d1 = W_d1 b1 + W b2,
+    omega_B_d2 = W_d2 b1 + 2 W_d1 b2 + W b3 (b1..b3 the derivatives of beta)."""
+    W, W1, W2 = euler_rate_maps(beta[1], beta[2], beta_d1[1], beta_d1[2], beta_d2[1], beta_d2[2])
+    w = np.zeros(3)
+    w1 = np.zeros(3)
+    w2 = np.zeros(3)
+    for i in range(3):
+        for j in range(3):
+            w[i] += W[i, j] * beta_d1[j]
+            w1[i] += W1[i, j] * beta_d1[j] + W[i, j] * beta_d2[j]
+            w2[i] += W2[i, j] * beta_d1[j] + 2.0 * W1[i, j] * beta_d2[j] + W[i, j] * beta_d3[j]
+    return w, w1, w2
+
+
+def W_base(beta) -> np.ndarray:
+    """omega_B = W(beta) @ beta_d1: base-frame angular velocity from ZYX Euler rates (W = R E)."""
+    return euler_rate_maps(float(beta[1]), float(beta[2]), 0.0, 0.0, 0.0, 0.0)[0]
 
 
 def W_base_d1(beta, beta_d1) -> np.ndarray:
     """Time derivative of :func:`W_base`."""
-    theta, psi = float(beta[1]), float(beta[2])
-    dtheta, dpsi = float(beta_d1[1]), float(beta_d1[2])
-    ct, st = math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
-    return np.array(
-        [
-            [-sp * ct * dpsi - cp * st * dtheta, -cp * dpsi, 0.0],
-            [cp * ct * dpsi - sp * st * dtheta, -sp * dpsi, 0.0],
-            [-ct * dtheta, 0.0, 0.0],
-        ]
-    )
+    return euler_rate_maps(float(beta[1]), float(beta[2]), float(beta_d1[1]), float(beta_d1[2]), 0.0, 0.0)[1]
 
 
 def W_base_d2(beta, beta_d1, beta_d2) -> np.ndarray:
     """Second time derivative of :func:`W_base`."""
-    theta, psi = float(beta[1]), float(beta[2])
-    dt, dp = float(beta_d1[1]), float(beta_d1[2])
-    ddt, ddp = float(beta_d2[1]), float(beta_d2[2])
-    ct, st = math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
-    # d/dt(-sp ct dp - cp st dt)
-    a00 = (-cp * ct * dp * dp + sp * st * dt * dp - sp * ct * ddp
-           + sp * st * dp * dt - cp * ct * dt * dt - cp * st * ddt)
-    # d/dt(cp ct dp - sp st dt)
-    a10 = (-sp * ct * dp * dp - cp * st * dt * dp + cp * ct * ddp
-           - cp * st * dp * dt - sp * ct * dt * dt - sp * st * ddt)
-    return np.array(
-        [
-            [a00, sp * dp * dp - cp * ddp, 0.0],
-            [a10, -cp * dp * dp - sp * ddp, 0.0],
-            [st * dt * dt - ct * ddt, 0.0, 0.0],
-        ]
-    )
+    return euler_rate_maps(float(beta[1]), float(beta[2]), float(beta_d1[1]), float(beta_d1[2]),
+                           float(beta_d2[1]), float(beta_d2[2]))[2]
 
 
 def omega_base_derivatives(beta, beta_d1, beta_d2, beta_d3):
-    """omega_B and its first two time derivatives from Euler angles and their first three.
+    """omega_B and its first two time derivatives from Euler angles and their first three
+    (:func:`omega_base_rates` for any sequences of three numbers)."""
+    def f(v):
+        return np.array(v, dtype=np.float64)[:3].copy()
 
-    omega_B = W b', omega_B' = W' b' + W b'', omega_B'' = W'' b' + 2 W' b'' + W b'''.
-    """
-    W = W_base(beta)
-    W1 = W_base_d1(beta, beta_d1)
-    W2 = W_base_d2(beta, beta_d1, beta_d2)
-    b1, b2, b3 = (np.asarray(v, dtype=float) for v in (beta_d1, beta_d2, beta_d3))
-    return W @ b1, W1 @ b1 + W @ b2, W2 @ b1 + 2.0 * (W1 @ b2) + W @ b3
+    return omega_base_rates(f(beta), f(beta_d1), f(beta_d2), f(beta_d3))

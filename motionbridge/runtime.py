@@ -33,7 +33,7 @@ from motionbridge.config import check_range, from_table, section
 from motionbridge.conventions import G0_MPS2
 from motionbridge.cueing._kernels import blend
 from motionbridge.cueing.mca import build_cueing
-from motionbridge.experiments._closed_loop import control_settings
+from motionbridge.platform.control import control_settings
 from motionbridge.flightmodel.errors import FlightModelError
 from motionbridge.flightmodel.model import FlightModel
 from motionbridge.flightmodel.params import flightmodel_params

@@ -12,7 +12,7 @@ from motionbridge.experiments.force_tracking import force_metrics
 from motionbridge.experiments.roll_tracking import roll_metrics, roll_move
 from motionbridge.platform.control import (
     ControlGains, Controller, CylinderModel, build_controller, command_for_force_rate, force_rate_model,
-    initial_state, mass_flow_per_opening,
+    initial_state, mass_flow_per_opening, valve_cylinder,
 )
 from motionbridge.platform.forces import ForceReference, ForceDistribution
 from motionbridge.platform.geometry import servoflight
@@ -62,22 +62,37 @@ def test_force_rate_model_matches_the_chamber_equations(u, v):
     np.testing.assert_allclose(frm.f3_n_s + g * u, F_d1, rtol=1e-10)
 
 
+def _command(frm, f_req, g_min=1e3):
+    return command_for_force_rate(float(frm.f3_n_s[0]), float(frm.g_pos[0]), float(frm.g_neg[0]), f_req, g_min)
+
+
 def test_command_sign_and_saturation():
     m = _model()
     frm = force_rate_model(m, np.array([0.4]), np.array([0.0]), np.array([3.5e5]), np.array([5.2e5]))
-    u, sat = command_for_force_rate(frm, np.array([2000.0]), 1e3)
-    assert 0 < u[0] < 1 and not sat[0]
+    u, sat = _command(frm, 2000.0)
+    assert 0 < u < 1 and not sat
     np.testing.assert_allclose(frm.f3_n_s + frm.g_pos * u, 2000.0)
-    u, _ = command_for_force_rate(frm, np.array([-2000.0]), 1e3)
-    assert -1 < u[0] < 0
-    u, sat = command_for_force_rate(frm, np.array([1e9]), 1e3)
-    assert u[0] == 1.0 and sat[0]
+    u, _ = _command(frm, -2000.0)
+    assert -1 < u < 0
+    u, sat = _command(frm, 1e9)
+    assert u == 1.0 and sat
     # chamber 2 at supply and chamber 1 at ambient: both paths of u > 0 carry no flow, g+ = 0;
     # the guard divides by g_min instead: a finite command
     frm = force_rate_model(m, np.array([0.4]), np.array([0.0]), np.array([101325.0]), np.array([9.0e5]))
     assert frm.g_pos[0] == 0.0
-    u, sat = command_for_force_rate(frm, np.array([500.0]), 1e3)
-    assert u[0] == pytest.approx(500.0 / 1e3) and not sat[0]
+    u, sat = _command(frm, 500.0)
+    assert u == pytest.approx(500.0 / 1e3) and not sat
+
+
+def test_the_compiled_law_holds_the_models_cylinders():
+    """The tick's record of the seven cylinders (valve_cylinder) is each model's iso6358 record."""
+    ctrl = build_controller(GEOM, PlantParams.from_config(CFG))
+    law = ctrl.law()
+    cyls = ctrl.outer.valve_cylinders() + ctrl.middle.valve_cylinders()
+    for i in range(7):
+        assert tuple(valve_cylinder(law, i)) == pytest.approx(tuple(cyls[i]), rel=1e-15)
+    assert law.p_supply_pa == ctrl.outer.p_supply_pa
+    np.testing.assert_array_equal(law.inertia_kg, ctrl.inertia_kg)
 
 
 def _refs(s_d, s_d1, s_d2, s_d3):
@@ -218,28 +233,3 @@ def test_force_tracking_meets_the_papers_figure(roll_runs):
 def test_the_non_ideal_effects_cost_tracking_accuracy(roll_runs):
     move, full, ideal = roll_runs
     assert roll_metrics(move, ideal)["max_roll_error_deg"] < roll_metrics(move, full)["max_roll_error_deg"]
-
-
-def test_compiled_control_tick_matches_the_reference():
-    params = PlantParams.from_config(CFG)
-    ctrl = build_controller(GEOM, params)
-    rng = np.random.default_rng(7)
-    state_a = state_b = initial_state()
-    for k in range(200):
-        s = 0.4 + 0.05 * rng.standard_normal(7)
-        ref = CylinderReferences(s + 1.0 + 0.01 * rng.standard_normal(7), 0.1 * rng.standard_normal(7),
-                                 rng.standard_normal(7), 10 * rng.standard_normal(7), s + 0.01 * rng.standard_normal(7),
-                                 np.ones(7, dtype=bool))
-        f = np.append(200 * rng.standard_normal(6), 5600 + 50 * rng.standard_normal())
-        forces = ForceReference(f, 1000 * rng.standard_normal(7), ForceDistribution(f, 1.0, True, "measured"))
-        p1 = 3e5 + 1e5 * rng.random(7)
-        p2 = 4e5 + 2e5 * rng.random(7)
-        a = ctrl.step(state_a, s, p1, p2, ref, forces)
-        b = ctrl.step_reference(state_b, s, p1, p2, ref, forces)
-        for name in ("u", "force_n", "force_target_n", "friction_estimate_n", "position_error_m"):
-            np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-9, atol=1e-9, err_msg=name)
-        np.testing.assert_array_equal(a.saturated, b.saturated)
-        for name in ("theta_n", "s_hat_m", "v_hat_mps"):
-            np.testing.assert_allclose(getattr(a.state, name), getattr(b.state, name), rtol=1e-12, atol=1e-12)
-        assert a.state.force_integral_n_s == pytest.approx(b.state.force_integral_n_s, rel=1e-12, abs=1e-12)
-        state_a, state_b = a.state, b.state

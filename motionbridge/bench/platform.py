@@ -1,4 +1,5 @@
-"""Bench rows of the platform model: per-tick references + force distribution, forward kinematics."""
+"""Bench rows of the platform model's Python-facing functions (off the tick's path, which is one compiled
+call, ``servo_step_us_*``): references + force distribution with rates, forward kinematics."""
 
 from __future__ import annotations
 
@@ -6,9 +7,9 @@ import numpy as np
 
 from motionbridge.bench import time_calls_us
 from motionbridge.config import load_config
+from motionbridge.platform.forces import force_reference
 from motionbridge.platform.geometry import geometry_from_config
-from motionbridge.platform.kinematics import inverse_lengths
-from motionbridge.platform.tick import PlatformTick
+from motionbridge.platform.kinematics import cylinder_references, forward_kinematics, inverse_lengths
 
 
 def _trajectory(geom, n: int):
@@ -24,19 +25,18 @@ def _trajectory(geom, n: int):
 
 def run(args) -> dict:
     geom = geometry_from_config(load_config(getattr(args, "config", None)))
-    tick = PlatformTick(geom)
     n = 2000 if args.quick else 20000
     x, v1, v2, v3 = _trajectory(geom, n + 50)
     rng = np.random.default_rng(0)
     xm = x + rng.normal(0.0, 1e-4, x.shape)
 
     def one_tick(i: int) -> None:
-        tick.references(x[i], v1[i], v2[i], v3[i])
-        tick.forces(xm[i], x[i], v1[i], v2[i], v3[i])
+        cylinder_references(geom, x[i], v1[i], v2[i], v3[i])
+        force_reference(geom, xm[i], x[i], v1[i], v2[i], v3[i])
 
     ref_us = time_calls_us(one_tick, n)
     lengths = np.array([inverse_lengths(geom, xi) for xi in x[: n // 10 + 50]])
-    fk_us = time_calls_us(lambda i: tick.forward_kinematics(lengths[i + 1], x[i]), n // 10)
+    fk_us = time_calls_us(lambda i: forward_kinematics(geom, lengths[i + 1], x[i]), n // 10)
     return {
         "references_us_median": float(np.median(ref_us)),
         "references_us_p99": float(np.percentile(ref_us, 99)),

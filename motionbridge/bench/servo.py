@@ -1,6 +1,5 @@
-"""Speed of one platform servo tick (``servo_step_us_p50/p99``): :meth:`PlatformServo.step`, the fused
-kernel (forward kinematics + references + force distribution with rates + control), and for
-comparison ``servo_step_reference_us_p50`` (the same tick as separate compiled calls).
+"""Speed of one platform servo tick (``servo_step_us_p50/p99``): :meth:`PlatformServo.step`, one compiled
+call (forward kinematics + references + force distribution with rates + control).
 
 Inputs follow a smooth 0.5 Hz motion of all six axes at 1 kHz: strokes of a pose 0.1 mm off the
 reference, quantised to the encoders' 0.01 mm, chamber pressures wandering over the working range.
@@ -34,8 +33,8 @@ def _inputs(geom, n: int):
 
 def run(args) -> dict:
     from motionbridge.config import load_config
-    from motionbridge.experiments._closed_loop import TICK_S, control_settings
-    from motionbridge.platform.control import build_controller
+    from motionbridge.experiments._closed_loop import TICK_S
+    from motionbridge.platform.control import build_controller, control_settings
     from motionbridge.platform.geometry import geometry_from_config
     from motionbridge.platform.plant import PlantParams
     from motionbridge.platform.servo import PlatformServo
@@ -49,11 +48,7 @@ def run(args) -> dict:
     servo = PlatformServo(geom, controller)
     servo.reset(inputs[0][3])
     us = time_calls_us(lambda i: servo.step(*inputs[i]), n)
-    servo.reset(inputs[0][3])
-    m = max(n // 4, 200)
-    us_ref = time_calls_us(lambda i: servo.step_reference(*inputs[i]), m)
     return {
         "servo_step_us_p50": float(np.median(us)),
         "servo_step_us_p99": float(np.percentile(us, 99)),
-        "servo_step_reference_us_p50": float(np.median(us_ref)),
     }

@@ -297,7 +297,7 @@ def platform_factory(cfg, params, geom, seed: int = 1) -> SystemFactory:
 
     from motionbridge.cueing.limiter import StrokeGuard
     from motionbridge.cueing.mca import MotionCueing
-    from motionbridge.experiments._closed_loop import control_settings
+    from motionbridge.platform.control import control_settings
     from motionbridge.platform.control import build_controller
     from motionbridge.platform.plant import Plant, PlantParams
     from motionbridge.platform.servo import PlatformServo

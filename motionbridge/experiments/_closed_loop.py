@@ -13,8 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from motionbridge.config import from_table, section
-from motionbridge.platform.control import ControlGains, ModelMismatch, build_controller
+from motionbridge.platform.control import ControlGains, build_controller, control_settings
 from motionbridge.platform.geometry import geometry_from_config
 from motionbridge.platform.plant import Plant, PlantParams
 from motionbridge.platform.servo import PlatformServo
@@ -38,14 +37,6 @@ class ClosedLoopRecord:
     u: np.ndarray  # (n, 7)
     saturated: np.ndarray  # (n, 7) bool
     fk_failures: int
-
-
-def control_settings(cfg):
-    """Gains and mismatch from the ``[control]`` table."""
-    table = section(cfg, "control")
-    gains = from_table(ControlGains, table.get("gains", {}), "control.gains")
-    mismatch = from_table(ModelMismatch, table.get("model", {}), "control.model")
-    return gains, mismatch
 
 
 def run_closed_loop(cfg, reference: Callable[[float], tuple], duration_s: float, *,
@@ -112,4 +103,4 @@ def lag_ms(t, ref, meas, max_lag_s: float = 0.3) -> float:
     return best_k * dt * 1e3
 
 
-__all__ = ["ClosedLoopRecord", "run_closed_loop", "onset_delay_ms", "lag_ms", "control_settings"]
+__all__ = ["ClosedLoopRecord", "run_closed_loop", "onset_delay_ms", "lag_ms"]

@@ -46,13 +46,16 @@ valve is saturated in the direction that would wind it up.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
-from motionbridge.config import check_range
+from motionbridge.config import check_range, from_table, section
+from motionbridge.platform.iso6358 import RHO0_KG_M3, ValveCylinder, flow_per_opening, force_rate_terms  # noqa: F401 (RHO0 for the monitors)
 
-RHO0_KG_M3 = 1.185  # ISO 6358 reference density (100 kPa, 293.15 K)
+
 
 
 # ====================================================================== parameters
@@ -123,52 +126,158 @@ class CylinderModel:
         """Eq 43: F = A2 p2 - A1 p1 - p0 (A2 - A1) (positive extends)."""
         return self.area2_m2 * p2_pa - self.area1_m2 * p1_pa - self.p_ambient_pa * (self.area2_m2 - self.area1_m2)
 
-
-def psi(ratio, b: float):
-    """ISO 6358 flow function of the pressure ratio p_down / p_up (eq 22, second branch corrected:
-    it holds for b < ratio < 1; at ratio >= 1 there is no forward flow)."""
-    r = np.clip(ratio, 0.0, 1.0)
-    sub = np.sqrt(np.maximum(0.0, 1.0 - ((r - b) / (1.0 - b)) ** 2))
-    return np.where(r <= b, 1.0, sub)
-
-
-def mass_flow_per_opening(model: CylinderModel, p_up_pa, p_down_pa) -> np.ndarray:
-    """ISO 6358 (eq 20 with rho0 the reference density): w = C rho0 p_up psi(p_down/p_up), >= 0."""
-    return model.c_valve_m3_per_spa * RHO0_KG_M3 * p_up_pa * psi(p_down_pa / p_up_pa, model.b_critical)
+    def valve_cylinders(self) -> tuple[ValveCylinder, ...]:
+        """The iso6358 force-rate model's record of each cylinder (the supply pressure is an argument there)."""
+        return tuple(ValveCylinder(float(self.area1_m2[i]), float(self.area2_m2[i]), float(self.dead_length1_m[i]),
+                                   float(self.dead_length2_m[i]), float(self.stroke_m[i]),
+                                   float(self.c_valve_m3_per_spa[i]), float(self.b_critical), float(self.kappa),
+                                   float(self.r_j_per_kgk * self.t_k), float(self.p_ambient_pa))
+                     for i in range(self.n))
 
 
 @dataclass(frozen=True, eq=False)
 class ForceRateModel:
-    """F' = f3 + g(sign u) u at the measured state (see the module docstring)."""
+    """F' = f3 + g(sign u) u at a measured state (arrays over cylinders; see the module docstring)."""
 
     f3_n_s: np.ndarray
     g_pos: np.ndarray
     g_neg: np.ndarray
 
 
-def force_rate_model(model: CylinderModel, s_m, v_mps, p1_pa, p2_pa) -> ForceRateModel:
-    s = np.clip(s_m, 0.0, model.stroke_m)
-    len2 = model.dead_length2_m + s
-    len1 = model.dead_length1_m + model.stroke_m - s
-    k = model.kappa
-    f3 = -k * v_mps * (model.area2_m2 * p2_pa / len2 + model.area1_m2 * p1_pa / len1)
-    krt = k * model.r_j_per_kgk * model.t_k
-    ps, p0 = model.p_supply_pa, model.p_ambient_pa
-    w_fill2 = mass_flow_per_opening(model, ps, p2_pa)
-    w_fill1 = mass_flow_per_opening(model, ps, p1_pa)
-    w_ex2 = mass_flow_per_opening(model, p2_pa, p0)
-    w_ex1 = mass_flow_per_opening(model, p1_pa, p0)
-    return ForceRateModel(f3, krt * (w_fill2 / len2 + w_ex1 / len1), krt * (w_ex2 / len2 + w_fill1 / len1))
+def force_rate_model(model: CylinderModel, s_m, v_mps, p1_pa, p2_pa, p_supply_pa: float | None = None) -> ForceRateModel:
+    """:func:`~motionbridge.platform.iso6358.force_rate_terms` for each of the model's cylinders, with the
+    supply at ``p_supply_pa`` (the model's nominal supply if None)."""
+    ps = model.p_supply_pa if p_supply_pa is None else float(p_supply_pa)
+    s, v, p1, p2 = (np.broadcast_to(np.asarray(a, dtype=float), (model.n,)) for a in (s_m, v_mps, p1_pa, p2_pa))
+    terms = np.array([force_rate_terms(c, float(s[i]), float(v[i]), float(p1[i]), float(p2[i]), ps)
+                      for i, c in enumerate(model.valve_cylinders())])
+    return ForceRateModel(terms[:, 0], terms[:, 1], terms[:, 2])
 
 
-def command_for_force_rate(frm: ForceRateModel, f_d1_req, g_min: float):
-    """The valve command giving F' = f_d1_req (eq 39/46's division, branch chosen by the sign),
-    saturated to [-1, 1]. Returns (u, saturated)."""
-    r = f_d1_req - frm.f3_n_s
-    g = np.where(r >= 0.0, frm.g_pos, frm.g_neg)
-    u = r / np.maximum(g, g_min)
-    sat = np.abs(u) > 1.0
-    return np.clip(u, -1.0, 1.0), sat
+def mass_flow_per_opening(model: CylinderModel, p_up_pa, p_down_pa) -> np.ndarray:
+    """ISO 6358 flow per unit opening (:func:`~motionbridge.platform.iso6358.flow_per_opening`) of each of
+    the model's valves, >= 0."""
+    up, down = (np.broadcast_to(np.asarray(a, dtype=float), (model.n,)) for a in (p_up_pa, p_down_pa))
+    return np.array([flow_per_opening(c, float(up[i]), float(down[i])) for i, c in enumerate(model.valve_cylinders())])
+
+
+# ====================================================================== the compiled law
+class ControlLaw(NamedTuple):
+    """Everything the control tick uses, as numba takes it: the gains, the seven cylinders' models
+    (index 0-5 the outer ones, 6 the middle one; per-cylinder arrays) and the joint-space inertia."""
+
+    mu1_per_s2: float
+    mu2_per_s: float
+    lambda_per_s: float
+    sigma_per_s: float
+    friction_estimate_max_n: float
+    force_kp_per_s: float
+    force_ki_per_s2: float
+    observer_omega_rad_s: float  # 2 pi observer bandwidth
+    observer_damping: float
+    gain_min_n_per_s: float
+    dt_s: float
+    p_supply_pa: float  # the nominal supply the force-rate model assumes
+    area1_m2: np.ndarray  # (7,)
+    area2_m2: np.ndarray
+    dead_length1_m: np.ndarray
+    dead_length2_m: np.ndarray
+    stroke_m: np.ndarray
+    c_valve_m3_per_spa: np.ndarray
+    b_critical: np.ndarray
+    kappa: np.ndarray
+    rt_j_per_kg: np.ndarray
+    p_ambient_pa: np.ndarray
+    inertia_kg: np.ndarray  # (6, 6)
+
+
+@njit(cache=True, error_model="numpy")
+def valve_cylinder(law: ControlLaw, i: int) -> ValveCylinder:
+    """Cylinder i of the law as the iso6358 force-rate model takes it."""
+    return ValveCylinder(law.area1_m2[i], law.area2_m2[i], law.dead_length1_m[i], law.dead_length2_m[i],
+                         law.stroke_m[i], law.c_valve_m3_per_spa[i], law.b_critical[i], law.kappa[i],
+                         law.rt_j_per_kg[i], law.p_ambient_pa[i])
+
+
+@njit(cache=True, error_model="numpy")
+def command_for_force_rate(f3: float, g_pos: float, g_neg: float, f_d1_req: float, g_min: float):
+    """The valve command giving F' = f_d1_req (eq 39/46's division, the branch chosen by the sign of
+    f_d1_req - f3, the gain guarded by g_min), saturated to [-1, 1]. Returns (u, saturated)."""
+    r = f_d1_req - f3
+    g = g_pos if r >= 0.0 else g_neg
+    u = r / max(g, g_min)
+    return min(max(u, -1.0), 1.0), abs(u) > 1.0
+
+
+@njit(cache=True, error_model="numpy")
+def cylinder_forces(law: ControlLaw, p1, p2):
+    """Eq 43: F = A2 p2 - A1 p1 - p0 (A2 - A1) of the seven cylinders (positive extends)."""
+    return law.area2_m2 * p2 - law.area1_m2 * p1 - law.p_ambient_pa * (law.area2_m2 - law.area1_m2)
+
+
+@njit(cache=True, error_model="numpy")
+def control_tick(law: ControlLaw, s_meas, p1, p2, s_d, s_d1, s_d2, s_d3, f_ref, f_ref_d1, theta, integral,
+                 s_hat, v_hat, initialised):
+    """One tick of the dual controller (module docstring). Inputs: the seven measured strokes and chamber
+    pressures; the stroke references and their first three derivatives; the seven-force distribution and
+    its rate; the state (theta (6,), the force loop's integral, the observer's s_hat, v_hat (7,), whether
+    it has run). Returns (u, saturated, force, target, friction_estimate, theta, integral, s_hat, v_hat):
+    valve commands (7,), measured forces (7,), F* of the outer manifolds and F_ref of the middle cylinder
+    (7,), F_R (6,) and the next state; the arguments are not written."""
+    dt = law.dt_s
+    # ---- velocity observer (the reference's acceleration as its input: its lag applies to deviations only)
+    if initialised:
+        s_hat = s_hat.copy()
+        v_hat = v_hat.copy()
+    else:
+        s_hat = s_meas.copy()
+        v_hat = s_d1.copy()
+    w = law.observer_omega_rad_s
+    innov = s_meas - s_hat
+    v_hat += dt * (s_d2 + w * w * innov)
+    s_hat += dt * (v_hat + 2.0 * law.observer_damping * w * innov)
+    force = cylinder_forces(law, p1, p2)
+    u = np.empty(7)
+    saturated = np.zeros(7, dtype=np.bool_)
+    target = np.empty(7)
+    # ---- outer cylinders: I&I (eqs 33-41 corrected), M the joint-space inertia matrix
+    M = law.inertia_kg
+    mu1, mu2, lam, sig = law.mu1_per_s2, law.mu2_per_s, law.lambda_per_s, law.sigma_per_s
+    s, v, F = s_meas[:6], v_hat[:6], force[:6]
+    K = M @ s_d2[:6] - f_ref[:6]  # the load: M s_d'' - tau (eq 70's outer forces)
+    K_d1 = M @ s_d3[:6] - f_ref_d1[:6]
+    Mv = M @ v
+    friction = theta - sig * Mv  # F_R (eq 41 corrected)
+    nu = s_d2[:6] + mu2 * s_d1[:6] + mu1 * s_d[:6]
+    nu_d1 = s_d3[:6] + mu2 * s_d2[:6] + mu1 * s_d1[:6]  # eq 40 with its dots
+    F_star = M @ (nu - mu1 * s - mu2 * v) - K + friction
+    zeta = F - F_star  # the manifold (eq 34)
+    # zeta' = -lambda zeta with M s''_model = F + K - F_R
+    f_d1_req = M @ (nu_d1 - mu1 * v) - mu2 * (F + K - friction) - K_d1 - lam * zeta
+    for i in range(6):
+        f3, g_pos, g_neg = force_rate_terms(valve_cylinder(law, i), s[i], v[i], p1[i], p2[i], law.p_supply_pa)
+        u[i], saturated[i] = command_for_force_rate(f3, g_pos, g_neg, f_d1_req[i], law.gain_min_n_per_s)
+        target[i] = F_star[i]
+    theta_next = theta + dt * sig * (F + K - theta + sig * Mv)
+    theta_next = np.minimum(np.maximum(theta_next, -law.friction_estimate_max_n), law.friction_estimate_max_n)
+    # ---- middle cylinder: input-output linearisation with PI (eqs 42-47)
+    err = f_ref[6] - force[6]
+    nu_f = f_ref_d1[6] + law.force_kp_per_s * err + law.force_ki_per_s2 * integral
+    f3, g_pos, g_neg = force_rate_terms(valve_cylinder(law, 6), s_meas[6], v_hat[6], p1[6], p2[6], law.p_supply_pa)
+    u[6], saturated[6] = command_for_force_rate(f3, g_pos, g_neg, nu_f, law.gain_min_n_per_s)
+    target[6] = f_ref[6]
+    # the integrator stops while the valve is saturated in the direction that winds it up
+    winding = saturated[6] and ((err > 0.0 and u[6] > 0.0) or (err < 0.0 and u[6] < 0.0))
+    integral_next = integral if winding else integral + dt * err
+    return u, saturated, force, target, friction, theta_next, integral_next, s_hat, v_hat
+
+
+@njit(cache=True, error_model="numpy")
+def _control_tick_entry(law, s_meas, p1, p2, s_d, s_d1, s_d2, s_d3, f_ref, f_ref_d1, theta, integral, s_hat,
+                        v_hat, initialised):
+    # numba types a NamedTuple argument in Python (~100 us a call, measured), a plain tuple in C
+    return control_tick(ControlLaw(*law), s_meas, p1, p2, s_d, s_d1, s_d2, s_d3, f_ref, f_ref_d1, theta, integral,
+                        s_hat, v_hat, initialised)
 
 
 # ====================================================================== state and step
@@ -217,115 +326,49 @@ class Controller:
         if M.shape != (6, 6) or not np.allclose(M, M.T) or np.min(np.linalg.eigvalsh(M)) <= 0:
             raise ValueError(f"inertia_kg must be a symmetric positive definite 6x6 matrix, got {M.tolist()}")
         M.setflags(write=False)
-        object.__setattr__(self, "inertia_kg", M)
+        object.__setattr__(self, "inertia_kg", M)  # (the normalised field itself, as __post_init__ may)
         check_range("dt_s", self.dt_s, 0.0, 0.02, lo_open=True)
+        if self.outer.p_supply_pa != self.middle.p_supply_pa:
+            raise ValueError("outer and middle cylinder models must assume the same supply pressure")
 
-    def _packed(self):
-        if not hasattr(self, "_pk"):
-            from motionbridge.platform import _control_kernel as CK
+    def law(self) -> ControlLaw:
+        """The :class:`ControlLaw` record of this controller (fresh read-only arrays)."""
+        g, o, m = self.gains, self.outer, self.middle
 
-            P = np.zeros((7, CK.N_P))
-            for rows, m in ((slice(0, 6), self.outer), (slice(6, 7), self.middle)):
-                P[rows, CK.P_A1], P[rows, CK.P_A2] = m.area1_m2, m.area2_m2
-                P[rows, CK.P_L1], P[rows, CK.P_L2] = m.dead_length1_m, m.dead_length2_m
-                P[rows, CK.P_S], P[rows, CK.P_C], P[rows, CK.P_B] = m.stroke_m, m.c_valve_m3_per_spa, m.b_critical
-            g, m = self.gains, self.outer
-            if (m.p_supply_pa, m.p_ambient_pa, m.kappa, m.r_j_per_kgk * m.t_k) != (
-                    self.middle.p_supply_pa, self.middle.p_ambient_pa, self.middle.kappa,
-                    self.middle.r_j_per_kgk * self.middle.t_k):
-                raise ValueError("outer and middle cylinder models must share supply, ambient and gas constants")
-            G = np.zeros(CK.N_G)
-            G[CK.G_MU1], G[CK.G_MU2], G[CK.G_LAM], G[CK.G_SIG] = g.mu1_per_s2, g.mu2_per_s, g.lambda_per_s, g.sigma_per_s
-            G[CK.G_THMAX], G[CK.G_KP], G[CK.G_KI] = g.friction_estimate_max_n, g.force_kp_per_s, g.force_ki_per_s2
-            G[CK.G_OBSW], G[CK.G_OBSZ] = 2.0 * math.pi * g.observer_bandwidth_hz, g.observer_damping
-            G[CK.G_GMIN], G[CK.G_DT], G[CK.G_PS], G[CK.G_P0] = g.gain_min_n_per_s, self.dt_s, m.p_supply_pa, m.p_ambient_pa
-            G[CK.G_KAPPA], G[CK.G_RT] = m.kappa, m.r_j_per_kgk * m.t_k
-            object.__setattr__(self, "_pk", (CK, P, np.ascontiguousarray(self.inertia_kg), G))
-        return self._pk
+        def per_cylinder(name):
+            a = np.ascontiguousarray(np.concatenate([np.broadcast_to(getattr(o, name), (6,)),
+                                                     np.broadcast_to(getattr(m, name), (1,))]), dtype=np.float64)
+            a.setflags(write=False)
+            return a
+
+        rt = np.array([o.r_j_per_kgk * o.t_k] * 6 + [m.r_j_per_kgk * m.t_k])
+        rt.setflags(write=False)
+        return ControlLaw(
+            g.mu1_per_s2, g.mu2_per_s, g.lambda_per_s, g.sigma_per_s, g.friction_estimate_max_n, g.force_kp_per_s,
+            g.force_ki_per_s2, 2.0 * math.pi * g.observer_bandwidth_hz, g.observer_damping, g.gain_min_n_per_s,
+            float(self.dt_s), float(o.p_supply_pa), per_cylinder("area1_m2"), per_cylinder("area2_m2"),
+            per_cylinder("dead_length1_m"), per_cylinder("dead_length2_m"), per_cylinder("stroke_m"),
+            per_cylinder("c_valve_m3_per_spa"), per_cylinder("b_critical"), per_cylinder("kappa"), rt,
+            per_cylinder("p_ambient_pa"), self.inertia_kg)
 
     def step(self, state: ControllerState, stroke_m, p1_pa, p2_pa, ref, forces) -> ControlOutput:
-        """One control tick on the compiled kernel (same result as :meth:`step_reference`)."""
-        CK, P, M, G = self._packed()
-        f64 = np.float64
-        s_meas = np.ascontiguousarray(stroke_m, dtype=f64)
-        p1 = np.ascontiguousarray(p1_pa, dtype=f64)
-        p2 = np.ascontiguousarray(p2_pa, dtype=f64)
-        theta, s_hat, v_hat = state.theta_n.copy(), state.s_hat_m.copy(), state.v_hat_mps.copy()
-        integ = np.array([state.force_integral_n_s])
-        u, sat = np.empty(7), np.empty(7, dtype=np.bool_)
-        F, target, FR = np.empty(7), np.empty(7), np.empty(6)
-        s_d = np.ascontiguousarray(ref.stroke_m, dtype=f64)
-        CK.control_tick(s_meas, p1, p2, s_d, np.ascontiguousarray(ref.length_d1, dtype=f64),
-                        np.ascontiguousarray(ref.length_d2, dtype=f64), np.ascontiguousarray(ref.length_d3, dtype=f64),
-                        np.ascontiguousarray(forces.force_n, dtype=f64),
-                        np.ascontiguousarray(forces.force_d1_n_s, dtype=f64),
-                        theta, s_hat, v_hat, integ, state.initialised, P, M, G, u, sat, F, target, FR)
-        new_state = ControllerState(theta, float(integ[0]), s_hat, v_hat, True)
-        return ControlOutput(u, new_state, F, target, FR, s_meas - s_d, sat)
-
-    def step_reference(self, state: ControllerState, stroke_m, p1_pa, p2_pa, ref, forces) -> ControlOutput:
-        """One control tick (readable numpy version of the compiled :meth:`step`).
+        """One control tick (:func:`control_tick`).
 
         ``stroke_m``, ``p1_pa``, ``p2_pa``: the seven measured strokes and chamber pressures.
         ``ref``: :class:`~motionbridge.platform.kinematics.CylinderReferences` (length and three
         derivatives; the stroke reference is length minus retracted length).
         ``forces``: :class:`~motionbridge.platform.forces.ForceReference` (seven forces and rates).
         """
-        g = self.gains
-        dt = self.dt_s
-        s_meas = np.asarray(stroke_m, dtype=float)
-        p1 = np.asarray(p1_pa, dtype=float)
-        p2 = np.asarray(p2_pa, dtype=float)
-        s_d = ref.stroke_m
-        s_d1, s_d2, s_d3 = ref.length_d1, ref.length_d2, ref.length_d3
-        # ---- velocity observer (reference acceleration as its input; lag only on deviations)
-        if not state.initialised:
-            s_hat, v_hat = s_meas.copy(), s_d1.copy()
-        else:
-            s_hat, v_hat = state.s_hat_m, state.v_hat_mps
-        w = 2.0 * math.pi * g.observer_bandwidth_hz
-        innov = s_meas - s_hat
-        v_hat = v_hat + dt * (s_d2 + w * w * innov)
-        s_hat = s_hat + dt * (v_hat + 2.0 * g.observer_damping * w * innov)
-        # ---- outer cylinders: I&I (eq 33-41, corrected), M the joint-space inertia matrix
-        m = self.outer
-        o = slice(0, 6)
-        F = np.empty(7)
-        F[o] = m.force_n(p1[o], p2[o])
-        F[6] = self.middle.force_n(p1[6:], p2[6:])[0]
-        M = self.inertia_kg
-        s, v = s_meas[o], v_hat[o]
-        mu1, mu2, lam, sig = g.mu1_per_s2, g.mu2_per_s, g.lambda_per_s, g.sigma_per_s
-        K = M @ s_d2[o] - forces.force_n[o]
-        K_d1 = M @ s_d3[o] - forces.force_d1_n_s[o]
-        Mv = M @ v
-        F_R = state.theta_n - sig * Mv
-        nu = s_d2[o] + mu2 * s_d1[o] + mu1 * s_d[o]
-        nu_d1 = s_d3[o] + mu2 * s_d2[o] + mu1 * s_d1[o]
-        F_star = M @ (nu - mu1 * s - mu2 * v) - K + F_R
-        zeta = F[o] - F_star
-        # M s''_model = F + K - F_R
-        f_d1_req = M @ (nu_d1 - mu1 * v) - mu2 * (F[o] + K - F_R) - K_d1 - lam * zeta
-        u = np.empty(7)
-        sat = np.empty(7, dtype=bool)
-        u[o], sat[o] = command_for_force_rate(force_rate_model(m, s, v, p1[o], p2[o]), f_d1_req, g.gain_min_n_per_s)
-        theta = state.theta_n + dt * sig * (F[o] + K - state.theta_n + sig * Mv)
-        theta = np.clip(theta, -g.friction_estimate_max_n, g.friction_estimate_max_n)
-        # ---- middle cylinder: input-output linearisation with PI (eq 42-47)
-        F_ref, F_ref_d1 = forces.force_n[6], forces.force_d1_n_s[6]
-        err = F_ref - F[6]
-        nu_f = F_ref_d1 + g.force_kp_per_s * err + g.force_ki_per_s2 * state.force_integral_n_s
-        frm = force_rate_model(self.middle, s_meas[6:], v_hat[6:], p1[6:], p2[6:])
-        u6, sat6 = command_for_force_rate(frm, np.array([nu_f]), g.gain_min_n_per_s)
-        u[6], sat[6] = u6[0], sat6[0]
-        integral = state.force_integral_n_s
-        winding = sat[6] and (np.sign(err) == np.sign(u[6]))
-        if not winding:
-            integral = integral + dt * err
-        target = np.append(F_star, F_ref)
-        new_state = replace(state, theta_n=theta, force_integral_n_s=float(integral), s_hat_m=s_hat,
-                            v_hat_mps=v_hat, initialised=True)
-        return ControlOutput(u, new_state, F, target, F_R, s_meas - s_d, sat)
+        def f(a):
+            return np.ascontiguousarray(a, dtype=np.float64)
+
+        s = f(stroke_m)
+        u, sat, force, target, friction, theta, integral, s_hat, v_hat = _control_tick_entry(
+            tuple(self.law()), s, f(p1_pa), f(p2_pa), f(ref.stroke_m), f(ref.length_d1), f(ref.length_d2),
+            f(ref.length_d3), f(forces.force_n), f(forces.force_d1_n_s), f(state.theta_n),
+            float(state.force_integral_n_s), f(state.s_hat_m), f(state.v_hat_mps), bool(state.initialised))
+        return ControlOutput(u, ControllerState(theta, float(integral), s_hat, v_hat, True), force, target, friction,
+                             s - f(ref.stroke_m), sat)
 
 
 # ====================================================================== the controller's model
@@ -400,3 +443,11 @@ def build_controller(geom, plant_params, gains: ControlGains | None = None,
     outer = model(outer_idx, plant_params.outer, np.diag(inertia) / k_mass)
     middle = model(np.array([6]), plant_params.middle, np.array([plant_params.middle.piston_mass_kg]))
     return Controller(outer, middle, gains or ControlGains(), inertia, dt_s)
+
+
+def control_settings(cfg) -> tuple[ControlGains, ModelMismatch]:
+    """Gains and mismatch from the ``[control]`` table."""
+    table = section(cfg, "control")
+    gains = from_table(ControlGains, table.get("gains", {}), "control.gains")
+    mismatch = from_table(ModelMismatch, table.get("model", {}), "control.model")
+    return gains, mismatch

@@ -20,12 +20,16 @@ at the CG-free limit, i.e. the legs must push up (negative z) to hold the weight
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
-from motionbridge.conventions import G0_MPS2, R_from_euler, W_base, W_base_d1, skew
+from motionbridge.conventions import G0_MPS2, R_from_euler, W_base, W_base_d1, omega_base_rates, rotation_B_C_into, skew
 from motionbridge.platform.geometry import PlatformGeometry
+from motionbridge.platform.linalg import cross3, mat3_vec
 
 
 @dataclass(frozen=True, eq=False)
@@ -91,8 +95,56 @@ def generalized_dynamics(geom: PlatformGeometry, pose, x_d1) -> GeneralizedDynam
     return GeneralizedDynamics(S.T @ td.M @ S, S.T @ (td.M @ extra + td.bias), -S.T @ td.gravity)
 
 
+class RigidBody(NamedTuple):
+    """The moving platform's mass properties as the compiled tick takes them (C axes)."""
+
+    mass_kg: float
+    cg_C_m: np.ndarray  # (3,) centre of gravity
+    inertia_origin_C_kgm2: np.ndarray  # (3, 3) inertia about C's origin
+
+
+@functools.lru_cache(maxsize=16)
+def rigid_body(geom: PlatformGeometry) -> RigidBody:
+    """The :class:`RigidBody` of a geometry (built once per geometry)."""
+    def c(a):
+        a = np.array(a, dtype=np.float64, order="C")
+        a.setflags(write=False)
+        return a
+
+    return RigidBody(float(geom.mass_kg), c(geom.cg_C_m), c(geom.inertia_origin_C_kgm2))
+
+
+@njit(cache=True, error_model="numpy")
+def wrench_for_motion(body: RigidBody, pose, x_d1, x_d2):
+    """The wrench (force; moment about C's origin, in B; (6,)) the actuators must apply for x'' at x'
+    (the module docstring's Newton-Euler equations solved for F and tau_O):
+
+        F     = m (p'' + w' x r + w x (w x r)) - m g
+        tau_O = I_O w' + w x I_O w + m r x p'' - r x m g
+
+    with r = R c_cg, I_O = R I_O^C R^T, (w, w') from the Euler rates (conventions.omega_base_rates)."""
+    R = np.empty((3, 3))
+    rotation_B_C_into(pose[3], pose[4], pose[5], R)
+    w, wd, _ = omega_base_rates(pose[3:], x_d1[3:], x_d2[3:], np.zeros(3))
+    m = body.mass_kg
+    r = mat3_vec(R, body.cg_C_m)
+    I_O = R @ body.inertia_origin_C_kgm2 @ R.T
+    p_dd = x_d2[:3].copy()
+    g = np.zeros(3)
+    g[2] = G0_MPS2
+    out = np.empty(6)
+    out[:3] = m * (p_dd + cross3(wd, r) + cross3(w, cross3(w, r))) - m * g
+    out[3:] = mat3_vec(I_O, wd) + cross3(w, mat3_vec(I_O, w)) + m * cross3(r, p_dd) - cross3(r, m * g)
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _wrench_entry(body, pose, x_d1, x_d2):
+    return wrench_for_motion(RigidBody(*body), pose, x_d1, x_d2)
+
+
 def required_wrench(geom: PlatformGeometry, pose, x_d1, x_d2) -> np.ndarray:
-    """The wrench (force; moment about C's origin, in B) the actuators must apply for x'' at x'."""
-    w, a = twist_acceleration(pose, x_d1, x_d2)
-    td = twist_dynamics(geom, pose, w)
-    return td.M @ a + td.bias - td.gravity
+    """The wrench (force; moment about C's origin, in B) the actuators must apply for x'' at x'
+    (:func:`wrench_for_motion`)."""
+    f = lambda v: np.array(v, dtype=np.float64).ravel()  # noqa: E731
+    return _wrench_entry(tuple(rigid_body(geom)), f(pose), f(x_d1), f(x_d2))

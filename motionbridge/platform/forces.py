@@ -17,6 +17,11 @@ if its condition number exceeds ``cond_max`` the reference pose's Q is tried, an
 least-squares solution is returned flagged ``ok = False`` (the supervisor treats it as a fault).
 
 Forces are axial, positive when the cylinder pushes its joints apart (extends).
+
+Compiled with numba: :func:`q_matrix_at`, :func:`distribute` and :func:`distribute_with_rate` are the
+servo tick's and the one implementation (:func:`q_matrix`, :func:`force_distribution` and
+:func:`force_reference` check their arguments and call them). A Q is accepted iff its 2-norm condition
+number is at most ``cond_max`` (:func:`motionbridge.platform.linalg.factor_guarded`).
 """
 
 from __future__ import annotations
@@ -24,10 +29,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
-from motionbridge.platform.dynamics import required_wrench
+from motionbridge.conventions import rotation_B_C_into
+from motionbridge.platform.dynamics import RigidBody, rigid_body, wrench_for_motion
 from motionbridge.platform.geometry import PlatformGeometry
-from motionbridge.platform.kinematics import jacobian_omega, legs
+from motionbridge.platform.kinematics import LegJoints, check_reference, leg_joints
+from motionbridge.platform.linalg import cross3, dot3, factor_guarded, lu_solve, mat3_vec
+
+# where a distribution's forces came from (ForceDistribution.source)
+SOURCE_MEASURED, SOURCE_REFERENCE, SOURCE_LEAST_SQUARES = range(3)
+SOURCES = ("measured", "reference", "least-squares")
 
 
 @dataclass(frozen=True, eq=False)
@@ -48,44 +60,101 @@ class ForceDistribution:
         return float(self.force_n[6])
 
 
-def q_matrix(geom: PlatformGeometry, pose) -> np.ndarray:
-    """Q(x) of eq 69 (twist form): [[J_w^T, j_m], [n_m^T L, 0]]."""
-    x = np.asarray(pose, dtype=float)
-    s = legs(geom, x)
-    Jw = jacobian_omega(geom, x, s)
-    R = s.R_B_C
-    r_m = R @ geom.mid_top_C_m
-    l_m = x[:3] + r_m - geom.mid_base_B_m
-    n_m = l_m / np.linalg.norm(l_m)
+@njit(cache=True, error_model="numpy")
+def q_matrix_at(legs: LegJoints, pose):
+    """Q(x) of eq 69 (twist form), (7, 7): [[J_w^T, j_m], [n_m^T L, 0]] with the columns
+    [n_i; r_i x n_i] of the outer legs, j_m = [n_m; r_m x n_m], and the last row n_i . n_m (eq 67)."""
+    R = np.empty((3, 3))
+    rotation_B_C_into(pose[3], pose[4], pose[5], R)
     Q = np.zeros((7, 7))
-    Q[:6, :6] = Jw.T
-    Q[:3, 6] = n_m
-    Q[3:6, 6] = np.cross(r_m, n_m)
-    Q[6, :6] = s.n_B @ n_m
+    n = np.empty((7, 3))
+    for i in range(7):
+        r = mat3_vec(R, legs.top_C_m[i])
+        leg = pose[:3] + r - legs.base_B_m[i]
+        n[i] = leg / np.sqrt(dot3(leg, leg))
+        Q[:3, i] = n[i]
+        Q[3:6, i] = cross3(r, n[i])
+    for i in range(6):
+        Q[6, i] = dot3(n[i], n[6])
     return Q
 
 
-def _solve(Q: np.ndarray, rhs: np.ndarray, cond_max: float):
-    cond = float(np.linalg.cond(Q))
-    if np.isfinite(cond) and cond <= cond_max:
-        return np.linalg.solve(Q, rhs), cond
-    return None, cond
+@njit(cache=True, error_model="numpy")
+def distribute(legs: LegJoints, body: RigidBody, pose_meas, x_ref, x_d1, x_d2, cond_max):
+    """Eq 70, guarded: the seven forces for the reference's x', x'' at the measured pose. Returns
+    (forces (7,), cond, source): Q at the measured pose if its condition is at most ``cond_max``, else Q
+    at the reference pose (SOURCE_REFERENCE), else the least-squares solution at the measured pose
+    (SOURCE_LEAST_SQUARES, singular values below s_max / cond_max ignored; the supervisor treats it as a
+    fault). ``cond`` is the condition of the Q used (of the measured one for least squares)."""
+    rhs = np.zeros(7)
+    rhs[:6] = wrench_for_motion(body, pose_meas, x_d1, x_d2)
+    Q = q_matrix_at(legs, pose_meas)
+    LU, piv, cond = factor_guarded(Q, cond_max)
+    if cond <= cond_max:
+        return lu_solve(LU, piv, rhs), cond, SOURCE_MEASURED
+    LU, piv, cond_ref = factor_guarded(q_matrix_at(legs, x_ref), cond_max)
+    if cond_ref <= cond_max:
+        return lu_solve(LU, piv, rhs), cond_ref, SOURCE_REFERENCE
+    return np.linalg.lstsq(Q, rhs, 1.0 / cond_max)[0], cond, SOURCE_LEAST_SQUARES
+
+
+@njit(cache=True, error_model="numpy")
+def distribute_with_rate(legs: LegJoints, body: RigidBody, pose_meas, x, x_d1, x_d2, x_d3, h_s, cond_max):
+    """The forces of :func:`distribute` and their rates: (forces, rates, cond, source) of the
+    distribution now. The rate is a central difference over +-h_s of the distribution on the
+    reference's Taylor expansion (x and its first two derivatives advanced with the next two), the
+    measured pose advanced with the reference's rate; its error is O(h^2) of the fourth derivative
+    (checked against a fine difference)."""
+    now, cond, source = distribute(legs, body, pose_meas, x, x_d1, x_d2, cond_max)
+    rate = np.zeros(7)
+    for sign in (1.0, -1.0):
+        h = sign * h_s
+        f, _, _ = distribute(legs, body, pose_meas + h * x_d1, x + h * x_d1 + 0.5 * h * h * x_d2,
+                             x_d1 + h * x_d2 + 0.5 * h * h * x_d3, x_d2 + h * x_d3, cond_max)
+        rate += sign * f
+    return now, rate / (2.0 * h_s), cond, source
+
+
+# entry points from Python (plain tuples: see kinematics)
+@njit(cache=True, error_model="numpy")
+def _q_matrix_entry(legs, pose):
+    return q_matrix_at(LegJoints(*legs), pose)
+
+
+@njit(cache=True, error_model="numpy")
+def _distribute_entry(legs, body, pose_meas, x_ref, x_d1, x_d2, cond_max):
+    return distribute(LegJoints(*legs), RigidBody(*body), pose_meas, x_ref, x_d1, x_d2, cond_max)
+
+
+@njit(cache=True, error_model="numpy")
+def _distribute_with_rate_entry(legs, body, pose_meas, x, x_d1, x_d2, x_d3, h_s, cond_max):
+    return distribute_with_rate(LegJoints(*legs), RigidBody(*body), pose_meas, x, x_d1, x_d2, x_d3, h_s, cond_max)
+
+
+def _pose_meas(v) -> np.ndarray:
+    a = np.array(v, dtype=np.float64)
+    if a.shape != (6,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"pose_meas must be 6 finite numbers, got {np.asarray(v).tolist()}")
+    return a
+
+
+def q_matrix(geom: PlatformGeometry, pose) -> np.ndarray:
+    """Q(x) of eq 69 (twist form): [[J_w^T, j_m], [n_m^T L, 0]] (:func:`q_matrix_at`)."""
+    return _q_matrix_entry(tuple(leg_joints(geom)), np.array(pose, dtype=np.float64))
+
+
+def distribution_from(force, cond, source) -> ForceDistribution:
+    """The :class:`ForceDistribution` of :func:`distribute`'s outcome."""
+    return ForceDistribution(force, float(cond), source != SOURCE_LEAST_SQUARES, SOURCES[source])
 
 
 def force_distribution(geom: PlatformGeometry, pose_meas, x_ref, x_ref_d1, x_ref_d2,
                        cond_max: float = 1e4) -> ForceDistribution:
-    """The seven forces for the reference's motion at the measured pose (eq 70, guarded)."""
-    xm = np.asarray(pose_meas, dtype=float)
-    wrench = required_wrench(geom, xm, x_ref_d1, x_ref_d2)
-    rhs = np.append(wrench, 0.0)
-    tau, cond = _solve(q_matrix(geom, xm), rhs, cond_max)
-    if tau is not None:
-        return ForceDistribution(tau, cond, True, "measured")
-    tau, cond_ref = _solve(q_matrix(geom, x_ref), rhs, cond_max)
-    if tau is not None:
-        return ForceDistribution(tau, cond_ref, True, "reference")
-    tau = np.linalg.lstsq(q_matrix(geom, xm), rhs, rcond=1.0 / cond_max)[0]
-    return ForceDistribution(tau, cond, False, "least-squares")
+    """The seven forces for the reference's motion at the measured pose (eq 70, guarded: :func:`distribute`)."""
+    x, v1, v2, _ = check_reference(x_ref, x_ref_d1, x_ref_d2, np.zeros(6))
+    f, cond, source = _distribute_entry(tuple(leg_joints(geom)), tuple(rigid_body(geom)), _pose_meas(pose_meas),
+                                        x, v1, v2, float(cond_max))
+    return distribution_from(f, cond, source)
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,25 +175,14 @@ class ForceReference:
         return float(self.force_d1_n_s[6])
 
 
-def _taylor(xm, x, v1, v2, v3, h):
-    """The measured pose and the reference h seconds ahead along the reference's Taylor expansion."""
-    return xm + h * v1, x + h * v1 + 0.5 * h * h * v2, v1 + h * v2 + 0.5 * h * h * v3, v2 + h * v3
-
-
 def force_reference(geom: PlatformGeometry, pose_meas, x_ref, x_ref_d1, x_ref_d2, x_ref_d3,
                     h_s: float = 1e-3, cond_max: float = 1e4) -> ForceReference:
-    """The seven forces (eq 70) and their rates along the reference.
-
-    The rates are a central difference over +-h_s of the distribution evaluated on the reference's
-    Taylor expansion (x, x', x'' advanced with x', x'', x'''), the measured pose advanced with the
-    reference's rate. The error is O(h^2 x''''): checked against a fine difference in the tests.
-    """
-    x, v1, v2, v3 = (np.asarray(a, dtype=float) for a in (x_ref, x_ref_d1, x_ref_d2, x_ref_d3))
-    xm = np.asarray(pose_meas, dtype=float)
-    now = force_distribution(geom, xm, x, v1, v2, cond_max)
-    fwd = force_distribution(geom, *_taylor(xm, x, v1, v2, v3, h_s), cond_max)
-    bwd = force_distribution(geom, *_taylor(xm, x, v1, v2, v3, -h_s), cond_max)
-    return ForceReference(now.force_n, (fwd.force_n - bwd.force_n) / (2.0 * h_s), now)
+    """The seven forces (eq 70) and their rates along the reference (:func:`distribute_with_rate`)."""
+    x, v1, v2, v3 = check_reference(x_ref, x_ref_d1, x_ref_d2, x_ref_d3)
+    f, f_d1, cond, source = _distribute_with_rate_entry(tuple(leg_joints(geom)), tuple(rigid_body(geom)),
+                                                        _pose_meas(pose_meas), x, v1, v2, v3, float(h_s),
+                                                        float(cond_max))
+    return ForceReference(f, f_d1, distribution_from(f, cond, source))
 
 
 __all__ = ["ForceDistribution", "ForceReference", "force_distribution", "force_reference", "q_matrix"]

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from motionbridge.config import check_range, from_table
+from motionbridge.platform.kinematics import inverse_lengths, middle_length
 
 Vec3 = tuple[float, float, float]
 
@@ -87,8 +88,6 @@ class PlatformGeometry:
         s(self, "neutral_pose", _arr(self.neutral_pose, (6,), "neutral_pose"))
         check_range("stroke_margin_m", self.stroke_margin_m, 0.0, float(np.min(self.stroke_m)) / 4)
         # The neutral pose must itself be inside the strokes, else nothing else makes sense.
-        from motionbridge.platform.kinematics import inverse_lengths, middle_length
-
         lengths = np.append(inverse_lengths(self, self.neutral_pose), middle_length(self, self.neutral_pose))
         lo = self.min_length_m + self.stroke_margin_m
         hi = self.max_length_m - self.stroke_margin_m

@@ -2,40 +2,118 @@
 
 One call of :meth:`PlatformServo.step` is the platform part of the 1 kHz tick (DESIGN section 1):
 measured strokes -> lengths -> forward kinematics (eq 5, from the previous pose) -> measured pose;
-reference pose and its derivatives -> cylinder references (eq 55-57) and the seven-force
-distribution at the measured pose (eq 70) -> the dual controller (eq 39, 46) -> valve commands.
+reference pose and its derivatives -> cylinder references (eqs 55-57) and the seven-force
+distribution at the measured pose (eq 70) -> the dual controller (eqs 39, 46) -> valve commands.
 It holds the controller's state and the previous pose estimate; it knows nothing of buses or clocks.
 
-The tick runs as ONE compiled call (:func:`motionbridge.platform._kernels.servo_tick`), which gives
-the results of the readable sequence (:meth:`PlatformServo.step_reference`: ``PlatformTick`` methods
-and ``Controller.step``; ``tests/test_kernels.py`` checks the two against each other along a closed
-loop). Any input the kernel does not handle (a wrong size, a non-finite number, a reference pitch
-beyond +-80 deg, an ill-conditioned Q) sends the tick down the readable path, which raises or
-decides as before. The reference is validated before any state changes: a call that raises
-leaves the servo as it was.
+The tick is ONE compiled call, :func:`servo_tick`, made of the stages' own compiled functions
+(:mod:`~motionbridge.platform.kinematics`, :mod:`~motionbridge.platform.forces`,
+:mod:`~motionbridge.platform.control`); under ``NUMBA_DISABLE_JIT=1`` the same code runs as Python.
+A reference that is not four times 6 finite numbers, or whose pitch is beyond +-80 deg, raises
+ValueError before anything changes: the servo is left as it was. A forward kinematics that fails keeps
+the previous pose (and counts the failure); an ill-conditioned Q takes the distribution's fallbacks
+(the reference pose's Q, then least squares, flagged not ok).
 
-Every tick's results live in three freshly allocated arrays, of which the output's arrays
-are views: an output keeps its values after later ticks (the runtime hands them to the dashboard and
-the recorder), at the cost of three small allocations a tick.
+Every tick's results are fresh arrays: an output keeps its values after later ticks (the runtime hands
+them to the dashboard and the recorder).
 """
 
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
-from motionbridge.platform import _kernels as K
-from motionbridge.platform.control import Controller, ControlOutput, ControllerState, initial_state
-from motionbridge.platform.forces import ForceDistribution, ForceReference
+from motionbridge.platform.control import ControlLaw, Controller, ControlOutput, ControllerState, control_tick
+from motionbridge.platform.control import initial_state
+from motionbridge.platform.dynamics import RigidBody, rigid_body
+from motionbridge.platform.forces import ForceReference, distribute_with_rate, distribution_from
 from motionbridge.platform.geometry import PlatformGeometry
-from motionbridge.platform.kinematics import CylinderReferences
-from motionbridge.platform.tick import PlatformTick, _vec
+from motionbridge.platform.kinematics import (FK_OK, CylinderReferences, LegJoints, check_reference, leg_joints,
+                                              leg_references, pose_ok, rates_ok, references_from_lengths,
+                                              solve_forward_kinematics)
 
 
-@dataclass(frozen=True, eq=False)
-class ServoOutput:
+class ServoSettings(NamedTuple):
+    """The tick's numerical settings."""
+
+    cond_max: float = 1e4  # the force distribution's guard of Q (eq 69)
+    force_rate_h_s: float = 1e-3  # step of the forces' rate (a central difference)
+    fk_tol_m: float = 1e-9  # forward kinematics: residual of the lengths
+    fk_max_iter: int = 12
+    fk_cond_max: float = 1e4  # forward kinematics: guard of J_x
+
+
+class ServoParams(NamedTuple):
+    """Everything :func:`servo_tick` needs besides the inputs and the state."""
+
+    legs: LegJoints
+    body: RigidBody
+    law: ControlLaw
+    settings: ServoSettings
+
+
+class TickResult(NamedTuple):
+    """What :func:`servo_tick` returns."""
+
+    references_ok: bool  # False: the reference was refused (nothing else is meaningful)
+    fk_status: int  # kinematics.FK_*
+    fk_iterations: int
+    pose: np.ndarray  # (6,) the pose estimate after the tick (forward kinematics, or the previous one)
+    lengths: np.ndarray  # (4, 7) cylinder lengths and three derivatives (eqs 55-57)
+    force: np.ndarray  # (7,) eq 70
+    force_d1: np.ndarray  # (7,)
+    force_cond: float
+    force_source: int  # forces.SOURCE_*
+    u: np.ndarray  # (7,)
+    saturated: np.ndarray  # (7,) bool
+    force_meas: np.ndarray  # (7,) eq 43
+    force_target: np.ndarray  # (7,)
+    friction: np.ndarray  # (6,)
+    theta: np.ndarray  # (6,) the controller's next state
+    integral: float
+    s_hat: np.ndarray  # (7,)
+    v_hat: np.ndarray  # (7,)
+
+
+@njit(cache=True, error_model="numpy")
+def servo_tick(p: ServoParams, stroke, p1, p2, x, x_d1, x_d2, x_d3, pose_prev, theta, integral, s_hat, v_hat,
+               initialised) -> TickResult:
+    """One platform tick: measured strokes -> forward kinematics of the outer lengths from ``pose_prev``
+    -> pose estimate (the previous one if it fails); the reference -> cylinder references and the force
+    distribution with rates at the estimate; the controller's tick. The arguments are not written."""
+    lengths = np.zeros((4, 7))
+    force = np.zeros(7)
+    if not (pose_ok(x) and rates_ok(x_d1) and rates_ok(x_d2) and rates_ok(x_d3)):
+        return TickResult(False, 0, 0, pose_prev.copy(), lengths, force, force, 0.0, 0, force, np.zeros(7, np.bool_),
+                          force, force, theta.copy(), theta.copy(), integral, s_hat.copy(), v_hat.copy())
+    st = p.settings
+    status, iterations, _, _, pose = solve_forward_kinematics(p.legs, stroke[:6] + p.legs.retracted_length_m[:6],
+                                                              pose_prev, st.fk_tol_m, st.fk_max_iter, st.fk_cond_max)
+    if status != FK_OK:
+        pose = pose_prev.copy()
+    lengths = leg_references(p.legs, x, x_d1, x_d2, x_d3)
+    stroke_ref = lengths[0] - p.legs.retracted_length_m
+    force, force_d1, cond, source = distribute_with_rate(p.legs, p.body, pose, x, x_d1, x_d2, x_d3,
+                                                         st.force_rate_h_s, st.cond_max)
+    u, sat, force_meas, target, friction, theta_next, integral_next, s_hat_next, v_hat_next = control_tick(
+        p.law, stroke, p1, p2, stroke_ref, lengths[1], lengths[2], lengths[3], force, force_d1, theta, integral,
+        s_hat, v_hat, initialised)
+    return TickResult(True, status, iterations, pose, lengths, force, force_d1, cond, source, u, sat, force_meas,
+                      target, friction, theta_next, integral_next, s_hat_next, v_hat_next)
+
+
+@njit(cache=True, error_model="numpy")
+def _servo_tick_entry(legs, body, law, settings, stroke, p1, p2, x, x_d1, x_d2, x_d3, pose_prev, theta, integral,
+                      s_hat, v_hat, initialised):
+    """:func:`servo_tick` from Python. numba types a NamedTuple argument in Python (~100 us a call,
+    measured) but a plain tuple in C: the servo hands over its records as plain tuples, named again here."""
+    p = ServoParams(LegJoints(*legs), RigidBody(*body), ControlLaw(*law), ServoSettings(*settings))
+    return servo_tick(p, stroke, p1, p2, x, x_d1, x_d2, x_d3, pose_prev, theta, integral, s_hat, v_hat, initialised)
+
+
+class ServoOutput(NamedTuple):
     """One servo tick: commands, what they were computed from, and the estimates."""
 
     u: np.ndarray  # (7,)
@@ -47,59 +125,34 @@ class ServoOutput:
     control: ControlOutput
 
 
-def _fast_constructor(cls):
-    """A constructor for one of the tick's frozen output dataclasses, all fields positional, that
-    fills the instance's ``__dict__`` directly: a frozen dataclass's ``__init__`` sets each field
-    through ``object.__setattr__`` (0.8 us for six fields; a tick builds six objects), this takes
-    0.3 us. Generated from the dataclass's own field list (as ``dataclasses`` generates ``__init__``),
-    so it follows the class; only for plain dataclasses (no ``__post_init__``, no slots): checked."""
-    if not dataclasses.is_dataclass(cls) or hasattr(cls, "__post_init__") or "__slots__" in vars(cls):
-        raise TypeError(f"{cls.__name__} is not a plain dataclass: construct it normally")
-    names = [f.name for f in dataclasses.fields(cls)]
-    if not all(n.isidentifier() for n in names):
-        raise TypeError(f"{cls.__name__} has unexpected field names {names}")
-    body = "".join(f"    d[{n!r}] = {n}\n" for n in names)
-    src = (f"def make_{cls.__name__}({', '.join(names)}):\n    obj = new(cls)\n    d = obj.__dict__\n"
-           f"{body}    return obj\n")
-    scope = {"new": object.__new__, "cls": cls}
-    exec(compile(src, f"<fast constructor of {cls.__qualname__}>", "exec"), scope)  # noqa: S102 (code built above)
-    return scope[f"make_{cls.__name__}"]
+_NOT_A_VECTOR = np.full(1, np.nan)  # what the tick sees of an argument that is not 1-d: refused
+_NOT_A_VECTOR.setflags(write=False)
 
 
-# PlatformServo.step unpacks the kernel's output rows and scalars in this order
-if ((K.R7_U, K.R7_LEN, K.R7_LEN_D1, K.R7_LEN_D2, K.R7_LEN_D3, K.R7_STROKE, K.R7_F, K.R7_FD1, K.R7_FMEAS, K.R7_TARGET,
-     K.R7_PERR, K.R7_SHAT, K.R7_VHAT, K.N_R7) != tuple(range(14))
-        or (K.R6_POSE, K.R6_POSE_OUT, K.R6_FR, K.R6_THETA, K.R6_SCALARS, K.N_R6) != tuple(range(6))
-        or (K.C_INTEG, K.C_FK_STATUS, K.C_FK_IT, K.C_FK_RES, K.C_FK_COND, K.C_F_COND) != tuple(range(6))):
-    raise ImportError("servo.py unpacks servo_tick's outputs in the order of the R7_*, R6_*, C_* constants")
+def _vector(v) -> np.ndarray:
+    a = np.ascontiguousarray(v, dtype=np.float64)
+    return a if a.ndim == 1 else _NOT_A_VECTOR
 
-_refs = _fast_constructor(CylinderReferences)
-_distribution = _fast_constructor(ForceDistribution)
-_forces = _fast_constructor(ForceReference)
-_state = _fast_constructor(ControllerState)
-_control = _fast_constructor(ControlOutput)
-_servo_output = _fast_constructor(ServoOutput)
+
+def _array(v, name: str, n: int) -> np.ndarray:
+    a = np.ascontiguousarray(v, dtype=np.float64)
+    if a.shape != (n,):
+        raise ValueError(f"{name} must be {n} numbers, got {np.asarray(v).tolist()}")
+    return a
 
 
 class PlatformServo:
     """References, force distribution, estimation and control for one platform."""
 
-    def __init__(self, geom: PlatformGeometry, controller: Controller) -> None:
+    def __init__(self, geom: PlatformGeometry, controller: Controller,
+                 settings: ServoSettings = ServoSettings()) -> None:
         self.geom = geom
         self.controller = controller
-        self.tick = PlatformTick(geom)
+        self.params = ServoParams(leg_joints(geom), rigid_body(geom), controller.law(), settings)
+        self._args = tuple(tuple(record) for record in self.params)
         self.state: ControllerState = initial_state()
         self.pose_meas = geom.neutral_pose.copy()
         self.fk_failures = 0
-        # ticks that ``step`` handed to the readable path (an input the kernel declines): the tests that
-        # compare the two paths assert which one ran
-        self.reference_ticks = 0
-        _, P, M, G = controller._packed()
-        self._P, self._M, self._G = P, M, G
-        self._wk = np.zeros(K.N_WK_TICK)  # the fused tick's scratch (never handed out)
-        self._piv = np.zeros(K.N_IWK, dtype=np.int64)
-        self._par_tick = None  # the PlatformTick whose parameters self._par packs
-        self._par = None
 
     def reset(self, pose=None) -> None:
         self.state = initial_state()
@@ -107,59 +160,24 @@ class PlatformServo:
         self.fk_failures = 0
 
     def step(self, stroke_m, p1_pa, p2_pa, x, x_d1, x_d2, x_d3) -> ServoOutput:
-        """One tick on the fused kernel (same result as :meth:`step_reference`)."""
-        o7 = np.empty((K.N_R7, 7))
-        o6 = np.empty((K.N_R6, 6))
-        fl = np.empty((2, 7), dtype=np.bool_)
+        """One tick (:func:`servo_tick`); a ValueError for a bad reference leaves the servo unchanged."""
         st = self.state
-        par = self._par if self.tick is self._par_tick else self._pack()
-        try:
-            code = K.servo_tick(stroke_m, p1_pa, p2_pa, x, x_d1, x_d2, x_d3, self.pose_meas, st.theta_n, st.s_hat_m,
-                                st.v_hat_mps, st.force_integral_n_s, st.initialised, par, o7, o6, fl, self._wk,
-                                self._piv)
-        except TypeError:  # lists, integer arrays, odd scalars: the readable path converts (or raises)
-            code = K.SERVO_SLOW
-        if code != K.SERVO_OK:
-            self.reference_ticks += 1
-            return self.step_reference(stroke_m, p1_pa, p2_pa, x, x_d1, x_d2, x_d3)
-        u, q, q1, q2, q3, s_d, f, f_d1, f_meas, target, perr, s_hat, v_hat = o7
-        pose, pose_out, f_r, theta, scal = o6
-        within, sat = fl
-        integral, fk_status, fk_it, _, _, f_cond = scal.tolist()  # the C_* columns
-        fk_ok = fk_status == 0.0
+        stroke = _array(stroke_m, "stroke_m", 7)
+        r = _servo_tick_entry(*self._args, stroke, _array(p1_pa, "p1_pa", 7), _array(p2_pa, "p2_pa", 7), _vector(x),
+                              _vector(x_d1), _vector(x_d2), _vector(x_d3), self.pose_meas, st.theta_n,
+                              float(st.force_integral_n_s), st.s_hat_m, st.v_hat_mps, bool(st.initialised))
+        if not r.references_ok:
+            check_reference(x, x_d1, x_d2, x_d3)  # raises, naming what is wrong
+            raise ValueError(f"reference refused: x={np.asarray(x).tolist()}")
+        fk_ok = r.fk_status == FK_OK
         if fk_ok:
-            self.pose_meas = pose
+            self.pose_meas = r.pose
         else:
             self.fk_failures += 1
-        state = _state(theta, integral, s_hat, v_hat, True)
+        state = ControllerState(r.theta, r.integral, r.s_hat, r.v_hat, True)
         self.state = state
-        return _servo_output(u, pose_out, fk_ok, int(fk_it), _refs(q, q1, q2, q3, s_d, within),
-                             _forces(f, f_d1, _distribution(f, f_cond, True, "measured")),
-                             _control(u, state, f_meas, target, f_r, perr, sat))
-
-    def _pack(self) -> np.ndarray:
-        """servo_tick's packed parameters for the current ``tick`` (its arrays are read-only; a new
-        ``tick`` is packed on its first step)."""
-        tk = self.tick
-        self._par = K.pack_params(tk._base7, tk._top7, tk._cg, tk._I_O, tk._lim, tk._sc, self._P, self._M, self._G)
-        self._par_tick = tk
-        return self._par
-
-    def step_reference(self, stroke_m, p1_pa, p2_pa, x, x_d1, x_d2, x_d3) -> ServoOutput:
-        """One tick as a readable sequence of the per-stage calls (the fused kernel's reference and
-        its fallback): the reference is checked first, so a ValueError leaves the servo unchanged."""
-        for v, n in ((x, "x"), (x_d1, "x_d1"), (x_d2, "x_d2"), (x_d3, "x_d3")):
-            _vec(v, n)
-        refs = self.tick.references(x, x_d1, x_d2, x_d3)
-        stroke = np.asarray(stroke_m, dtype=float)
-        lengths = stroke[:6] + self.geom.retracted_length_m[:6]
-        fk = self.tick.forward_kinematics(lengths, self.pose_meas)
-        pose = fk.pose if fk.ok else self.pose_meas
-        forces = self.tick.forces(pose, x, x_d1, x_d2, x_d3)
-        out = self.controller.step(self.state, stroke, p1_pa, p2_pa, refs, forces)
-        if fk.ok:
-            self.pose_meas = fk.pose
-        else:
-            self.fk_failures += 1
-        self.state = out.state
-        return ServoOutput(out.u, pose.copy(), fk.ok, fk.iterations, refs, forces, out)
+        refs = references_from_lengths(self.params.legs, r.lengths)
+        forces = ForceReference(r.force, r.force_d1, distribution_from(r.force, r.force_cond, r.force_source))
+        control = ControlOutput(r.u, state, r.force_meas, r.force_target, r.friction, stroke - refs.stroke_m,
+                                r.saturated)
+        return ServoOutput(r.u, r.pose.copy(), fk_ok, int(r.fk_iterations), refs, forces, control)
