@@ -53,6 +53,7 @@ import numpy as np
 from numba import njit
 
 from motionbridge.config import check_range, from_table, section
+from motionbridge.platform.linalg import matvec
 from motionbridge.platform.iso6358 import RHO0_KG_M3, ValveCylinder, flow_per_opening, force_rate_terms  # noqa: F401 (RHO0 for the monitors)
 
 
@@ -244,16 +245,16 @@ def control_tick(law: ControlLaw, s_meas, p1, p2, s_d, s_d1, s_d2, s_d3, f_ref, 
     M = law.inertia_kg
     mu1, mu2, lam, sig = law.mu1_per_s2, law.mu2_per_s, law.lambda_per_s, law.sigma_per_s
     s, v, F = s_meas[:6], v_hat[:6], force[:6]
-    K = M @ s_d2[:6] - f_ref[:6]  # the load: M s_d'' - tau (eq 70's outer forces)
-    K_d1 = M @ s_d3[:6] - f_ref_d1[:6]
-    Mv = M @ v
+    K = matvec(M, s_d2[:6]) - f_ref[:6]  # the load: M s_d'' - tau (eq 70's outer forces)
+    K_d1 = matvec(M, s_d3[:6]) - f_ref_d1[:6]
+    Mv = matvec(M, v)
     friction = theta - sig * Mv  # F_R (eq 41 corrected)
     nu = s_d2[:6] + mu2 * s_d1[:6] + mu1 * s_d[:6]
     nu_d1 = s_d3[:6] + mu2 * s_d2[:6] + mu1 * s_d1[:6]  # eq 40 with its dots
-    F_star = M @ (nu - mu1 * s - mu2 * v) - K + friction
+    F_star = matvec(M, nu - mu1 * s - mu2 * v) - K + friction
     zeta = F - F_star  # the manifold (eq 34)
     # zeta' = -lambda zeta with M s''_model = F + K - F_R
-    f_d1_req = M @ (nu_d1 - mu1 * v) - mu2 * (F + K - friction) - K_d1 - lam * zeta
+    f_d1_req = matvec(M, nu_d1 - mu1 * v) - mu2 * (F + K - friction) - K_d1 - lam * zeta
     for i in range(6):
         f3, g_pos, g_neg = force_rate_terms(valve_cylinder(law, i), s[i], v[i], p1[i], p2[i], law.p_supply_pa)
         u[i], saturated[i] = command_for_force_rate(f3, g_pos, g_neg, f_d1_req[i], law.gain_min_n_per_s)

@@ -29,7 +29,7 @@ from numba import njit
 
 from motionbridge.conventions import G0_MPS2, R_from_euler, W_base, W_base_d1, omega_base_rates, rotation_B_C_into, skew
 from motionbridge.platform.geometry import PlatformGeometry
-from motionbridge.platform.linalg import cross3, mat3_vec
+from motionbridge.platform.linalg import cross3, mat3_vec, rotate_tensor
 
 
 @dataclass(frozen=True, eq=False)
@@ -128,7 +128,7 @@ def wrench_for_motion(body: RigidBody, pose, x_d1, x_d2):
     w, wd, _ = omega_base_rates(pose[3:], x_d1[3:], x_d2[3:], np.zeros(3))
     m = body.mass_kg
     r = mat3_vec(R, body.cg_C_m)
-    I_O = R @ body.inertia_origin_C_kgm2 @ R.T
+    I_O = rotate_tensor(R, body.inertia_origin_C_kgm2)
     p_dd = x_d2[:3].copy()
     g = np.zeros(3)
     g[2] = G0_MPS2

@@ -163,3 +163,25 @@ def mat3_vec(M, v):
     for i in range(3):
         c[i] = M[i, 0] * v[0] + M[i, 1] * v[1] + M[i, 2] * v[2]
     return c
+
+
+@njit(cache=True, error_model="numpy")
+def matvec(M, v):
+    """M v by loops (for the tick's 3x3 and 6x6 products a BLAS call costs more than the product)."""
+    out = np.zeros(M.shape[0])
+    for i in range(M.shape[0]):
+        for j in range(M.shape[1]):
+            out[i] += M[i, j] * v[j]
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def rotate_tensor(R, T):
+    """R T R^T for (3, 3) R and T, by loops."""
+    out = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            for k in range(3):
+                for m in range(3):
+                    out[i, j] += R[i, k] * T[k, m] * R[j, m]
+    return out
