@@ -33,7 +33,7 @@ Monitors here (name: what, threshold, the descent it asks for):
   ticks in a row once the supply was up; closed-loop descent while air is left.
 * ``valve_residual``: a valve not following its command. Model-based: the controller's force-rate
   model (eq 42-47: F' = f3 + g(sign u) u at the measured state and the MEASURED supply pressure,
-  :func:`_force_rate_at_supply`), integrated over ``valve_window_s`` with the commands actually sent
+  :func:`cylinder_force_rates`), integrated over ``valve_window_s`` with the commands actually sent
   (delayed by ``valve_delay_ticks`` for the tube and the spool), predicts the change of the measured
   force; the residual is the difference divided by the full-opening force rate over the window
   (``g_max W``, a dimensionless "equivalent opening"). A fault when it exceeds ``valve_residual_max``
@@ -51,7 +51,7 @@ Monitors here (name: what, threshold, the descent it asks for):
   20 ticks: 37 ms). The valves found go to :attr:`Monitors.faulty_valves`: the runtime has their
   supply isolated (docs/safety.md). The residual counts FRAMES and integrates each over the time it
   covers on the node's clock (a lost or bunched frame is not a frozen force), each NODE tick of it with
-  the command the node had in force ``valve_delay_ticks`` node ticks before (:func:`MK.echo_at`: the
+  the command the node had in force ``valve_delay_ticks`` node ticks before (:func:`echo_at`: the
   (``node_tick``, ``cmd_echo``) pairs of the frames seen; over a process bus the node gets 0, 1 or 2
   commands a tick, and the bridge sees only the newest of bunched frames); where that is not known
   (the echo advanced by neither 0 nor the ticks between two frames seen) the tick predicts with the
@@ -84,55 +84,287 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping, NamedTuple, Sequence
 
 import numpy as np
+from numba import njit
 
-from motionbridge import _monitor_kernels as MK
 from motionbridge.config import check_range, from_table, section
-from motionbridge.platform.control import ForceRateModel, mass_flow_per_opening
+from motionbridge.platform.iso6358 import ValveCylinder, force_rate_terms
 from motionbridge.platform.kinematics import landed_strokes_m, pose_from_lengths
 
 
 #: a clipped reading above this (absolute) is at the top of the sensor's span: implausible; a clip at the
 #: bottom (ambient, 0 bar gauge) is what a chamber vented to atmosphere reads, and is not a fault
 CLIP_TOP_MIN_PA = 101325.0 + 2.0e5
+N_CYL = 7
+NO_TICK = -1  # ValveWindow.last_node_tick before the first frame of a stream
+NO_ECHO = -1  # echo_at: the command in force at that node tick is not known
+ECHO_PAIRS = 64  # the (node_tick, cmd_echo) pairs kept (EchoHistory)
+COUNTERS = 256  # the ValveCommand counter's range (CommandLog)
 
 
-_NODE_STATE = None
-_NODE_ACTIVE = None  # NodeState.ACTIVE once imported: Monitors.check's common case
-_NO_STATE = object()  # no bus state seen yet
+# ------------------------------------------------------------------------------------------- state records
+# Each window's state is one numpy record (a one-element record array): its fields are named attributes in
+# Python and in compiled code alike (numba passes the record by reference, and it costs one argument),
+# and the monitors' public views (``last_residual``, ...) are views of its fields.
+
+def new_record(dtype: np.dtype) -> np.recarray:
+    """One zeroed record of ``dtype`` (index ``[0]`` for the record itself)."""
+    return np.zeros(1, dtype).view(np.recarray)
 
 
-def _node_state_enum():
-    """``io.messages.NodeState``, imported once on first use (monitors stay importable without python-can)."""
-    global _NODE_STATE, _NODE_ACTIVE
-    if _NODE_STATE is None:
-        from motionbridge.io.messages import NodeState
+STUCK_WINDOW = np.dtype([
+    ("last_m", np.float64, N_CYL),  # each encoder's previous reading
+    ("equal_run", np.int64, N_CYL),  # readings in a row equal to it (0: no previous reading)
+    ("moving_run", np.int64, N_CYL),  # frames in a row whose stroke reference moved faster than the minimum
+    ("stuck", np.uint8, N_CYL),  # this frame's candidates (0/1: numba has no bool record fields)
+    ("frames", np.int64),  # frames seen
+    ("consistent_at", np.int64, N_CYL),  # the frame at which a candidate was last found consistent
+])
 
-        _NODE_STATE = NodeState
-        _NODE_ACTIVE = NodeState.ACTIVE
-    return _NODE_STATE
+ECHO_HISTORY = np.dtype([
+    ("node_tick", np.int64, ECHO_PAIRS),  # a ring: pair n at n % ECHO_PAIRS
+    ("cmd_echo", np.int64, ECHO_PAIRS),
+    ("count", np.int64),  # pairs written so far
+])
+
+COMMAND_LOG = np.dtype([
+    ("u", np.float64, (COUNTERS, N_CYL)),  # the openings sent, by ValveCommand counter
+    ("known", np.uint8, COUNTERS),  # 0/1: those openings are known (sent less than half a counter cycle ago)
+])
+
+VALVE_SETTINGS = np.dtype([
+    ("residual_max", np.float64),
+    ("rel_error", np.float64),
+    ("fast_ratio", np.float64),
+    ("slow_frames", np.int64),  # valve_residual_ticks
+    ("fast_frames", np.int64),  # valve_residual_fast_ticks
+    ("delay_ticks", np.int64),
+    ("dt_s", np.float64),  # the bridge's tick: a frame's time before the node clock is known
+    ("node_tick_s", np.float64),
+])
 
 
-def _force_rate_at_supply(model, s_m, v_mps, p1_pa, p2_pa, p_supply_pa: float) -> ForceRateModel:
-    """The controller's force-rate model (eq 42-47, :func:`~motionbridge.platform.control.force_rate_model`)
-    with the MEASURED supply pressure instead of the nominal one: under a full opening of every valve the
-    supply line sags by about a bar (the latency test's pull: 8.2 bar absolute against the model's 9.0),
-    and the filling flow with it."""
-    s = np.clip(s_m, 0.0, model.stroke_m)
-    len2 = model.dead_length2_m + s
-    len1 = model.dead_length1_m + model.stroke_m - s
-    k = model.kappa
-    f3 = -k * v_mps * (model.area2_m2 * p2_pa / len2 + model.area1_m2 * p1_pa / len1)
-    krt = k * model.r_j_per_kgk * model.t_k
-    p0 = model.p_ambient_pa
-    ps = max(float(p_supply_pa), p0 + 1.0)
-    w_fill2 = mass_flow_per_opening(model, ps, np.minimum(p2_pa, ps))
-    w_fill1 = mass_flow_per_opening(model, ps, np.minimum(p1_pa, ps))
-    w_ex2 = mass_flow_per_opening(model, np.maximum(p2_pa, p0), p0)
-    w_ex1 = mass_flow_per_opening(model, np.maximum(p1_pa, p0), p0)
-    return ForceRateModel(f3, krt * (w_fill2 / len2 + w_ex1 / len1), krt * (w_ex2 / len2 + w_fill1 / len1))
+def valve_window_dtype(frames: int) -> np.dtype:
+    """The valve-residual window of ``frames`` Sensors frames (rings indexed by the frame count)."""
+    return np.dtype([
+        ("rate_dt", np.float64, (frames, N_CYL)),  # per frame: the model's force change, (f3 + g u) dt
+        ("full_dt", np.float64, (frames, N_CYL)),  # a full opening's, max(g+, g-) dt
+        ("terms_dt", np.float64, (frames, N_CYL)),  # the size of the model's terms, (|f3| + |g u|) dt
+        ("force_n", np.float64, (frames + 1, N_CYL)),  # the measured forces of the last frames + 1
+        ("residual", np.float64, N_CYL),  # the last residual (while full and the valves enabled)
+        ("allowed", np.float64, N_CYL),  # its allowance
+        ("over", np.int64, N_CYL),  # frames in a row beyond the allowance
+        ("over_fast", np.int64, N_CYL),  # ... beyond fast_ratio times it
+        ("frames", np.int64),  # frames since the window was last cleared
+        ("last_node_tick", np.int64),  # the previous frame's node tick (NO_TICK: none)
+    ])
+
+
+CYLINDER_RECORD = np.dtype([(name, np.float64) for name in ValveCylinder._fields])
+
+
+def cylinder_table(cylinders: Sequence[ValveCylinder]) -> np.recarray:
+    """The seven cylinders' :class:`ValveCylinder` records as one record array (``table[i]`` has the same
+    named fields, which is all :func:`force_rate_terms` reads)."""
+    table = np.zeros(len(cylinders), CYLINDER_RECORD).view(np.recarray)
+    for i, c in enumerate(cylinders):
+        table[i] = tuple(float(v) for v in c)
+    return table
+
+
+def valve_cylinders(*models) -> list[ValveCylinder]:
+    """The :class:`ValveCylinder` of each cylinder of the controller's models (``CylinderModel``: arrays
+    per cylinder, gas constants shared), in order: the six outer, then the middle one."""
+    out = []
+    for m in models:
+        for i in range(len(m.area1_m2)):
+            out.append(ValveCylinder(float(m.area1_m2[i]), float(m.area2_m2[i]), float(m.dead_length1_m[i]),
+                                     float(m.dead_length2_m[i]), float(m.stroke_m[i]),
+                                     float(m.c_valve_m3_per_spa[i]), float(m.b_critical), float(m.kappa),
+                                     float(m.r_j_per_kgk * m.t_k), float(m.p_ambient_pa)))
+    return out
+
+
+# ------------------------------------------------------------------------------------------------- windows
+@njit(cache=True, error_model="numpy")
+def stuck_encoder_step(state, stroke_m, ref_rate_mps, n, min_rate_mps, stroke_max_m, end_margin_m) -> bool:
+    """One Sensors frame of the ``encoder_stuck`` window (``state``: a STUCK_WINDOW record array). A
+    cylinder is a candidate when its reading was exactly the same (the encoder's 0.01 mm counts) for
+    ``n`` frames in a row while its stroke reference moved faster than ``min_rate_mps`` in each of them,
+    and the reading is not within ``end_margin_m`` of a stroke end. Returns whether any is."""
+    w = state[0]
+    w.frames += 1
+    any_stuck = False
+    for i in range(N_CYL):
+        s = stroke_m[i]
+        if w.equal_run[i] > 0 and s == w.last_m[i]:
+            w.equal_run[i] += 1
+        else:
+            w.equal_run[i] = 1
+        w.last_m[i] = s
+        if abs(ref_rate_mps[i]) > min_rate_mps:
+            w.moving_run[i] += 1
+        else:
+            w.moving_run[i] = 0
+        at_end = s <= end_margin_m or s >= stroke_max_m[i] - end_margin_m
+        stuck = w.equal_run[i] >= n and w.moving_run[i] >= n and not at_end
+        w.stuck[i] = stuck
+        any_stuck = any_stuck or stuck
+    return any_stuck
+
+
+@njit(cache=True, error_model="numpy")
+def bad_pressures(p1_pa, p2_pa, clip1, clip2, p_high_pa, clip_top_pa, p_min_pa, bad) -> bool:
+    """This frame's implausible chamber readings into ``bad`` ((7, 2) bool, chambers 1 and 2): clipped
+    above ``clip_top_pa``, below ``p_min_pa`` or above ``p_high_pa``. Returns whether any is."""
+    any_bad = False
+    for i in range(N_CYL):
+        b1 = (clip1[i] and p1_pa[i] > clip_top_pa) or p1_pa[i] < p_min_pa or p1_pa[i] > p_high_pa
+        b2 = (clip2[i] and p2_pa[i] > clip_top_pa) or p2_pa[i] < p_min_pa or p2_pa[i] > p_high_pa
+        bad[i, 0] = b1
+        bad[i, 1] = b2
+        any_bad = any_bad or b1 or b2
+    return any_bad
+
+
+@njit(cache=True, error_model="numpy")
+def cylinder_force_rates(cylinders, stroke_m, v_mps, p1_pa, p2_pa, p_supply_pa, f3, g_pos, g_neg) -> None:
+    """The force-rate model (eq 42-47, :func:`~motionbridge.platform.iso6358.force_rate_terms`) of each
+    cylinder at the measured state and the MEASURED supply: under a full opening of every valve the supply
+    line sags by about a bar (the latency test's pull: 8.2 bar absolute against the nominal 9.0), and the
+    filling flow with it. The supply is taken at least 1 Pa above ambient; a chamber above the supply
+    (it keeps its air when the supply falls) or below ambient gets no filling or exhausting gain, as
+    with its pressure clipped to the supply or ambient (the flow per opening is >= 0)."""
+    for i in range(N_CYL):
+        c = cylinders[i]
+        ps = max(p_supply_pa, c.p_ambient_pa + 1.0)
+        f3[i], g_pos[i], g_neg[i] = force_rate_terms(c, stroke_m[i], v_mps[i], p1_pa[i], p2_pa[i], ps)
+
+
+@njit(cache=True, error_model="numpy")
+def _tick_diff(a, b):
+    """a - b of two node ticks (uint32 on the wire), as a signed number (the clock wraps)."""
+    return ((a - b + 0x80000000) & 0xFFFFFFFF) - 0x80000000
+
+
+@njit(cache=True, error_model="numpy")
+def echo_at(history, t, t_now, e_now):
+    """The counter of the ValveCommand the node had applied at ITS tick ``t`` (what ``SN_CmdEcho`` said,
+    or would have said, in the Sensors frame of that tick), from the pairs of the frames seen
+    (``history``: an ECHO_HISTORY record array) and this frame's (``t_now``, ``e_now``), or NO_ECHO. A
+    node tick whose frame was not seen (lost, or bunched with a later one at the bridge) lies between
+    two seen ones (t1, e1) and (t2, e2): known when the echo did not change (no command between: e1) or
+    advanced by exactly the ticks between (one command a tick: e1 + t - t1), unknown otherwise, and
+    before the oldest pair kept."""
+    if t == t_now:
+        return e_now
+    h = history[0]
+    t2 = t_now
+    e2 = e_now
+    n = h.count
+    for q in range(min(n, ECHO_PAIRS)):
+        j = (n - 1 - q) % ECHO_PAIRS
+        th = h.node_tick[j]
+        d = _tick_diff(th, t)
+        if d == 0:
+            return h.cmd_echo[j]
+        if d < 0:  # the newest pair before t: (th, eh) .. (t2, e2) bracket it
+            eh = h.cmd_echo[j]
+            gap = _tick_diff(t2, th)
+            de = (e2 - eh) & 0xFF
+            if de == 0 and gap < 128:
+                return eh
+            if de == gap and gap < 128:
+                return (eh + _tick_diff(t, th)) & 0xFF
+            return NO_ECHO
+        t2 = th
+        e2 = h.cmd_echo[j]
+    return NO_ECHO
+
+
+@njit(cache=True, error_model="numpy")
+def push_echo(history, node_tick, cmd_echo) -> None:
+    """Keep this Sensors frame's (node_tick, cmd_echo) for :func:`echo_at`."""
+    h = history[0]
+    j = h.count % ECHO_PAIRS
+    h.node_tick[j] = node_tick
+    h.cmd_echo[j] = cmd_echo
+    h.count += 1
+
+
+@njit(cache=True, error_model="numpy")
+def valve_residual_step(state, settings, cylinders, commands, history, stroke_m, v_mps, force_n, p1_pa, p2_pa,
+                        p_supply_pa, cmd_echo, node_tick, enabled) -> bool:
+    """One Sensors frame of the ``valve_residual`` window (``state``: a valve_window_dtype record array,
+    ``settings`` VALVE_SETTINGS, ``commands`` COMMAND_LOG, ``history`` ECHO_HISTORY; see the module
+    docstring). The frame covers the node ticks since the previous frame (``node_tick``, at most the
+    window); each of them predicts with the command the node had in force ``delay_ticks`` node ticks
+    before it (:func:`echo_at`; not known: one command a node tick before the echoed ``cmd_echo``). While
+    the window is full (frames + 1 forces) and the valves are ``enabled``: the residual (dF - int F'dt) /
+    int g_max dt and its allowance residual_max + rel_error int (|f3| + |g u|) dt / int g_max dt, and the
+    frames in a row beyond it (and beyond fast_ratio times it); else those counts cleared. Returns
+    whether a valve's count reached its persistence (slow_frames, fast_frames)."""
+    w = state[0]
+    par = settings[0]
+    log = commands[0]
+    W = w.rate_dt.shape[0]
+    f3 = np.empty(N_CYL)
+    g_pos = np.empty(N_CYL)
+    g_neg = np.empty(N_CYL)
+    cylinder_force_rates(cylinders, stroke_m, v_mps, p1_pa, p2_pa, p_supply_pa, f3, g_pos, g_neg)
+    nt = 1  # node ticks this frame covers
+    each_s = par.dt_s  # the time each of them covers (the first frame of a stream: the bridge's tick)
+    if w.last_node_tick != NO_TICK:
+        nt = min(max((node_tick - w.last_node_tick) & 0xFFFFFFFF, 1), W)
+        each_s = par.node_tick_s
+    dt = nt * each_s
+    w.last_node_tick = node_tick
+    k = w.frames
+    j = k % W
+    for i in range(N_CYL):
+        w.rate_dt[j, i] = 0.0
+        w.terms_dt[j, i] = 0.0
+    for q in range(nt):
+        e = echo_at(history, (node_tick - nt + 1 + q - par.delay_ticks) & 0xFFFFFFFF, node_tick, cmd_echo)
+        if e == NO_ECHO:
+            e = (cmd_echo - (nt - 1 - q) - par.delay_ticks) & 0xFF
+        for i in range(N_CYL):
+            u = log.u[e, i] if log.known[e] else 0.0
+            gu = (g_pos[i] if u >= 0.0 else g_neg[i]) * u
+            w.rate_dt[j, i] += (f3[i] + gu) * each_s
+            w.terms_dt[j, i] += (abs(f3[i]) + abs(gu)) * each_s
+    for i in range(N_CYL):
+        w.full_dt[j, i] = max(g_pos[i], g_neg[i]) * dt
+        w.force_n[k % (W + 1), i] = force_n[i]
+    push_echo(history, node_tick, cmd_echo)
+    w.frames = k + 1
+    hit = False
+    if k < W or not enabled:  # the force window needs W + 1 samples: full from k = W on
+        for i in range(N_CYL):
+            w.over[i] = 0
+            w.over_fast[i] = 0
+        return hit
+    newest = k % (W + 1)
+    oldest = (k + 1) % (W + 1)
+    for i in range(N_CYL):
+        predicted = 0.0
+        full = 0.0
+        terms = 0.0
+        for m in range(W):
+            predicted += w.rate_dt[m, i]
+            full += w.full_dt[m, i]
+            terms += w.terms_dt[m, i]
+        full = max(full, 1e-9)
+        r = (w.force_n[newest, i] - w.force_n[oldest, i] - predicted) / full
+        allowed = par.residual_max + par.rel_error * terms / full
+        w.residual[i] = r
+        w.allowed[i] = allowed
+        w.over[i] = w.over[i] + 1 if abs(r) > allowed else 0
+        w.over_fast[i] = w.over_fast[i] + 1 if abs(r) > par.fast_ratio * allowed else 0
+        hit = hit or w.over[i] >= par.slow_frames or w.over_fast[i] >= par.fast_frames
+    return hit
 
 
 @dataclass(frozen=True)
@@ -203,74 +435,87 @@ class MonitorEvent:
     open_loop: bool = False
 
 
+_NO_STATE = object()  # no bus state seen yet
+_NODE_LOST = ("TIMEOUT", "ESTOP")  # the node states (io.messages.NodeState names) of a lost command stream
+
+
+class MonitorInputs(NamedTuple):
+    """What the bridge hands the monitors each tick (besides the port's SensorSet)."""
+
+    servo_out: Any  # the servo's output this tick (ServoOutput), None before the first
+    supervisor_out: Any  # the supervisor's output this tick (SupervisorOutput), None before the first
+    pose_meas: np.ndarray  # the servo's measured pose (forward kinematics)
+    bus_state: Any  # python-can's ``bus.state`` of the bridge's bus (None without one)
+    joystick_connected: bool | None  # the pilot input's ``connected`` (None: it has none)
+    tick: int  # the bridge's tick count
+
+
 class Monitors:
-    """All of this module's monitors for one bridge (pure logic over the bridge's readings).
+    """All of this module's monitors for one bridge: pure logic over the readings the bridge hands them
+    (:class:`MonitorInputs`, the port's SensorSet); they report to the ``supervisor`` (warnings, the
+    landing, the rehome, the open-loop time bound) and return their faults.
 
-    The per-frame windows and counters live in two preallocated arrays (``_F`` float64, ``_I`` int64,
-    layouts in :mod:`motionbridge._monitor_kernels`) that the compiled kernels update in place; the
-    attributes below (``_enc_eq_run``, ``_valve_bad``, ``last_residual``, ...) are numpy views of them.
-    The parameters are read once, here (:class:`MonitorParams` is frozen)."""
+    ``cylinders``: the controller's model of each cylinder and its valve (:class:`ValveCylinder`, six
+    outer then the middle one; :func:`valve_cylinders`); ``node_params``: the valve node's (``tick_s``,
+    ``command_timeout_s``, ``timeout_hold_s``, ``descent_clearance_m``); ``descent_path_s(target_m,
+    strokes_m)``: how long the node's own descent path takes from those strokes (None: the open-loop
+    bound is ``open_loop_max_s``). The parameters are read once, here (:class:`MonitorParams` is frozen)."""
 
-    def __init__(self, params: MonitorParams | None = None, dt_s: float = 1e-3, node_params=None) -> None:
-        self.params = params or MonitorParams()
+    def __init__(self, supervisor, geometry, cylinders: Sequence[ValveCylinder], node_params,
+                 params: MonitorParams | None = None, dt_s: float = 1e-3,
+                 descent_path_s: Callable[[np.ndarray, np.ndarray], float] | None = None) -> None:
+        self.params = p = params or MonitorParams()
         self.dt_s = float(dt_s)
-        p = self.params
+        self.supervisor = supervisor
+        self.geometry = geometry
+        self.node_params = node_params
+        self._descent_path_s = descent_path_s
         self._stuck_n = max(2, int(round(p.stuck_window_s / dt_s)))
-        self._valve_n = max(2, int(round(p.valve_window_s / dt_s)))
         self._landed_n = max(2, int(round(p.landed_window_s / dt_s)))
-        from motionbridge.io.plant_node import NodeParams
-
-        self.node_params = node_params or NodeParams()
-        W = self._valve_n
-        F, I = MK.state_arrays(W)
-        self._F, self._I = F, I
-        F[MK.F_PAR, MK.P_RES_MAX] = p.valve_residual_max
-        F[MK.F_PAR, MK.P_REL_ERR] = p.valve_model_rel_error
-        F[MK.F_PAR, MK.P_FAST_RATIO] = p.valve_residual_fast_ratio
-        F[MK.F_PAR, MK.P_MIN_RATE] = p.stuck_min_rate_mps
-        F[MK.F_PAR, MK.P_END_MARGIN] = p.landed_stroke_m
-        F[MK.F_PAR, MK.P_DT] = self.dt_s
-        F[MK.F_PAR, MK.P_NODE_TICK] = self.node_params.tick_s
-        F[MK.F_PRESS, MK.Q_CLIP_TOP] = CLIP_TOP_MIN_PA
-        F[MK.F_PRESS, MK.Q_P_MIN] = p.pressure_min_pa
-        F[MK.F_PRESS, MK.Q_OVER_SUPPLY] = p.pressure_over_supply_pa
-        F[MK.F_PRESS, MK.Q_SUPPLY_MAX] = 0.0  # the highest supply reading seen (_supply_max_seen)
-        I[MK.I_STUCK_N] = self._stuck_n
-        I[MK.I_DELAY] = p.valve_delay_ticks
-        I[MK.I_RES_TICKS] = p.valve_residual_ticks
-        I[MK.I_FAST_TICKS] = p.valve_residual_fast_ticks
-        self._packed = 0  # MK.ENC: the strokes' end stops, MK.VALVES: the controller's models (first bridge seen)
+        W = max(2, int(round(p.valve_window_s / dt_s)))
+        self._retracted_m = np.asarray(geometry.retracted_length_m, dtype=float)
+        self._stroke_max_m = np.asarray(geometry.stroke_m, dtype=float).copy()
+        self._cylinders = cylinder_table(cylinders)
+        self._p_ambient_pa = float(self._cylinders.p_ambient_pa[0])
+        self._area1_m2 = self._cylinders.area1_m2.copy()
+        self._area2_m2 = self._cylinders.area2_m2.copy()
         self._lost_frames = 0
         self._lost_warn_until = -1.0
         self._sensor_lost_s = p.sensor_lost_s
         self._supply_low_gauge_pa = p.supply_low_gauge_pa
-        # stuck-encoder window as run lengths (MK.frame_step, as MK.stuck_encoder_step); the frames seen
-        # (I[I_ENC_FRAME]) and the frame at which a candidate was last found consistent
-        self._enc_last = F[MK.F_ENC_LAST]
-        self._enc_eq_run = I[MK.I_EQ:MK.I_EQ + 7]
-        self._enc_mov_run = I[MK.I_MOV:MK.I_MOV + 7]
-        self._enc_stuck = I[MK.I_STUCK:MK.I_STUCK + 7]  # 0/1
-        self._enc_ok_frame = I[MK.I_OK_FRAME:MK.I_OK_FRAME + 7]
-        self._enc_ok_frame[:] = -10**9
-        self._stroke_max_m = F[MK.F_STROKE_MAX]
+        # encoder_stuck: the window (stuck_encoder_step) and the frame a candidate was last found consistent
+        self._stuck = new_record(STUCK_WINDOW)
+        self._stuck.consistent_at[0] = -10**9
+        self._enc_stuck = self._stuck.stuck[0]
+        # pressure_sensor / supply_low
+        self._bad_p = np.zeros((N_CYL, 2), dtype=bool)  # this frame's implausible readings (bad_pressures)
+        self._bad_p_for = None  # the Sensors object _bad_p was computed for
+        self._bad_p_any = False
+        self._supply_max_seen = 0.0  # the highest supply reading seen
         self._pressure_bad = 0
         self._supply_seen_ok = False
         self._supply_bad = 0
-        # the valve-residual window (MK.frame_step, as MK.valve_residual_step): ring buffers and their fill
-        # count (I[I_VALVE_K]); the node tick of the previous frame (I[I_LAST_TICK], NO_TICK: none)
-        self._valve_ring = F[MK.F_RING:MK.F_RING + 3 * W].reshape(W, 3, 7)
-        self._force_ring = F[MK.F_RING + 3 * W:MK.F_RING + 4 * W + 1]
-        self._terms = F[MK.F_TERMS:MK.F_TERMS + 3]
-        self._valve_bad = I[MK.I_VBAD:MK.I_VBAD + 7]
-        self._valve_bad_fast = I[MK.I_VFAST:MK.I_VFAST + 7]
+        # valve_residual: the window, its settings, the commands sent and the node's echoes of them
+        self._valve = new_record(valve_window_dtype(W))
+        self._valve.last_node_tick[0] = NO_TICK
+        self._valve_settings = new_record(VALVE_SETTINGS)
+        self._valve_settings[0] = (p.valve_residual_max, p.valve_model_rel_error, p.valve_residual_fast_ratio,
+                                   p.valve_residual_ticks, p.valve_residual_fast_ticks, p.valve_delay_ticks,
+                                   self.dt_s, float(node_params.tick_s))
+        self._commands = new_record(COMMAND_LOG)
+        self._echoes = new_record(ECHO_HISTORY)
+        self._u_sent = self._commands.u[0]  # views: command_sent writes them
+        self._u_known = self._commands.known[0]
+        self._valve_over = self._valve.over[0]
+        self._valve_over_fast = self._valve.over_fast[0]
+        #: the valve monitor's last residual and allowance (while its window is full and the valves are
+        #: enabled), per cylinder; views updated in place
+        self.last_residual = self._valve.residual[0]
+        self.last_residual_allowed = self._valve.allowed[0]
+        self.last_residual_allowed[:] = p.valve_residual_max
         self._was_silent = False
-        self._step_flags = 0  # of the last MK.frame_step
-        self._valve_for = None  # the frame whose valve step _encoders already ran (with its own, one call)
         #: valves the ``valve_residual`` monitor found not following their command (filled when it fires)
         self.faulty_valves: set[int] = set()
-        self._bad_p = F[MK.F_BADP:MK.F_BADP + 2].reshape(7, 2)  # 0/1
-        self._bad_p_for = None  # the Sensors object _bad_p was computed for
-        self._bad_p_any = False
         self._node_bad = 0
         self._enabled_ticks = 0
         self._joystick_was = None
@@ -284,48 +529,34 @@ class Monitors:
         self._last_strokes = None
         self._landed_hist: deque = deque(maxlen=self._landed_n)
         self._landed_m = None  # the node descent's landed strokes (prepare())
-        #: the valve monitor's last residual and allowance (while its window is full and the valves are
-        #: enabled), per cylinder; views updated in place
-        self.last_residual = F[MK.F_RES]
-        self.last_residual_allowed = F[MK.F_ALLOWED]
-        self.last_residual_allowed[:] = self.params.valve_residual_max
-        self._zeros7 = np.zeros(7)
+        self._zeros7 = np.zeros(N_CYL)
         self.last_stuck_mismatch_m = None  # of the last stuck-encoder candidate checked
-        # the commands sent, by their rolling counter: the residual predicts with the one the node
-        # reports it applied (SN_CmdEcho), whatever the bus delay (a process bus adds milliseconds)
-        self._u_by_counter = F[MK.F_U:MK.F_U + 256]
-        self._u_known = F[MK.F_U_KNOWN:MK.F_U_KNOWN + 37].reshape(-1)[:256]  # 0/1
 
     @classmethod
-    def from_config(cls, cfg: Mapping[str, Any], dt_s: float) -> "Monitors":
-        from motionbridge.io.plant_node import NodeParams
-
-        node = NodeParams.from_config(cfg) if "can" in cfg else None
-        return cls(MonitorParams.from_config(cfg), dt_s, node)
-
-    @property
-    def _supply_max_seen(self) -> float:
-        return float(self._F[MK.F_PRESS, MK.Q_SUPPLY_MAX])
+    def from_config(cls, cfg: Mapping[str, Any], dt_s: float, supervisor, geometry, cylinders, node_params,
+                    descent_path_s=None) -> "Monitors":
+        return cls(supervisor, geometry, cylinders, node_params, MonitorParams.from_config(cfg), dt_s,
+                   descent_path_s)
 
     # ------------------------------------------------------------------ the tick
-    def check(self, bridge, t_s: float, ss) -> list[MonitorEvent]:
+    def check(self, inputs: MonitorInputs, t_s: float, ss) -> list[MonitorEvent]:
         """Run every monitor on this tick's readings (``ss``: the port's SensorSet); returns the faults.
 
         Each monitor's common case (nothing lost, the bus active, the node active, plausible readings,
         no window full of anomalies) is decided inline from scalars; its method runs only when the case
         may give a warning or an event (the same decisions, in the same order)."""
         ev: list[MonitorEvent] = []
-        sup = bridge.supervisor
+        sup = self.supervisor
         if ss.lost_sensor_frames > self._lost_frames or self._lost_warn_until >= 0.0 \
                 or ss.age_s > self._sensor_lost_s:
-            self._sensor_stream(bridge, t_s, ss, ev)
-        state = getattr(bridge.port.bus, "state", None)
-        if state is not self._bus_quiet:
-            self._bus_state(state, ev)
-        connected = getattr(bridge.pilot, "connected", None)
-        if connected is not None:
-            self._joystick(bridge, connected)
+            self._sensor_stream(inputs.tick, t_s, ss, ev)
+        if inputs.bus_state is not self._bus_quiet:
+            self._bus_state(inputs.bus_state, ev)
+        if inputs.joystick_connected is not None:
+            self._joystick(inputs.joystick_connected)
         s = ss.sensors
+        out = inputs.servo_out
+        ls = inputs.supervisor_out
         fresh = s is not None and not ss.stale
         if not fresh:
             self._frames_interrupted()
@@ -333,10 +564,10 @@ class Monitors:
         # bunched by a process bus) is not a second reading of the same frame
         elif ss.new:
             self._last_strokes = s.stroke_m  # as float when used (node_descent_bound_s)
-            if s.node_state is _NODE_ACTIVE:  # neither TIMEOUT nor ESTOP
+            if getattr(s.node_state, "name", None) == "ACTIVE":  # neither TIMEOUT nor ESTOP
                 self._node_bad = 0
             else:
-                self._node_state(bridge, s, ev)
+                self._node_state(s, ev)
             if s is not self._bad_p_for:
                 self._bad_pressures_now(s)
             if self._bad_p_any:
@@ -347,18 +578,15 @@ class Monitors:
                 self._supply_seen_ok = True
                 self._supply_bad = 0
             elif self._supply_seen_ok:
-                self._supply(sup, s, ev)
-            out = bridge._last_out
+                self._supply(s, ev)
             if out is not None:
-                self._encoders(bridge, s, out, ev, MK.ENC | MK.VALVES)  # one compiled call: both windows
-                self._valves(bridge, s, out, ev)
+                self._encoders(s, out, inputs.pose_meas, ev)
+                self._valves(s, out, ls is not None and ls.valves_enabled, ev)
         if sup.open_loop:
             if not fresh or ss.new:
-                self._landing(bridge, t_s, s if fresh else None)
-        elif sup.rehome_pending and fresh and bridge._last_out is not None and bridge._last_out.fk_ok \
-                and not self.untrusted_encoders:
-            sup.rehome(bridge.servo.pose_meas)
-        ls = bridge._last_sup
+                self._landing(t_s, s if fresh else None)
+        elif sup.rehome_pending and fresh and out is not None and out.fk_ok and not self.untrusted_encoders:
+            sup.rehome(inputs.pose_meas)
         if ls is not None and ls.valves_enabled and not self.silent:
             self._enabled_ticks += 1
         else:
@@ -367,92 +595,92 @@ class Monitors:
 
     def _frames_interrupted(self) -> None:
         """No fresh frame this tick: the frame windows start afresh with the next one."""
-        I = self._I
-        I[MK.I_VALVE_K] = 0
-        self._enc_eq_run[:] = 0
-        self._enc_mov_run[:] = 0
-        I[MK.I_LAST_TICK] = MK.NO_TICK
+        self._valve.frames[0] = 0
+        self._valve.last_node_tick[0] = NO_TICK
+        self._stuck.equal_run[0] = 0
+        self._stuck.moving_run[0] = 0
 
-    def valve_override(self, bridge, ss, u: np.ndarray, enable: bool) -> tuple[np.ndarray, bool]:
+    def valve_override(self, t_s: float, ss, u: np.ndarray, enable: bool) -> tuple[np.ndarray, bool]:
         """The commands to send: the servo's while its feedback is fresh. Without feedback (the descent
         is open loop, the pose is unknown after one (``rehome_pending``), or this tick's sensor frames
         are stale once the valves are enabled) the bridge sends NOTHING (:attr:`silent`): its command
         stream stops on purpose, so the valve node's watchdog hands the valves to the node's own
         descent on its own encoders (:class:`~motionbridge.io.plant_node.LocalDescent`); the bridge
         never drives on stale feedback and never sends blind openings."""
-        sup = bridge.supervisor
+        sup = self.supervisor
         open_loop = sup.open_loop
         if open_loop:
             if not self._bound_set:
                 self._bound_set = True
-                sup.bound_open_loop(bridge.t_s + self.node_descent_bound_s(bridge))
+                sup.bound_open_loop(t_s + self.node_descent_bound_s())
         elif self._bound_set:
             self._bound_set = False
         silent = self.silent = bool(open_loop or (enable and (sup.rehome_pending or ss.stale)))
         if silent:
             self._was_silent = True
-            return np.zeros(7), False
+            return np.zeros(N_CYL), False
         if self._was_silent:
             # the bridge commands again: the residual's window starts afresh (it held the silent ticks)
             self._was_silent = False
-            self._I[MK.I_VALVE_K] = 0
-            self._valve_bad[:] = 0
-            self._valve_bad_fast[:] = 0
+            self._valve.frames[0] = 0
+            self._valve_over[:] = 0
+            self._valve_over_fast[:] = 0
         return u, enable
 
     def command_sent(self, counter: int, u, enable: bool) -> None:
-        """The runtime's report of the ValveCommand just sent (its counter, the openings, mode)."""
-        MK.record_command(self._F, counter, u, enable)
+        """The runtime's report of the ValveCommand just sent (its counter, the openings, mode): the
+        residual predicts with the one the node reports it applied (SN_CmdEcho), whatever the bus delay
+        (a process bus adds milliseconds). A counter half a cycle old is no longer identifiable."""
+        c = counter & 0xFF
+        self._u_sent[c] = u if enable else 0.0
+        self._u_known[c] = True
+        self._u_known[(c + 128) & 0xFF] = False
 
     def _applied_command(self, s) -> np.ndarray:
         """The openings the valves now follow: the command the node had applied ``valve_delay_ticks`` of
-        ITS ticks before this Sensors frame's (the tube and the spool; :func:`MK.echo_at` from the
-        (``node_tick``, ``cmd_echo``) pairs of the frames seen, as :func:`MK.frame_step` does for the
-        residual); where that is not known, the command ``valve_delay_ticks`` counters before the echoed
-        one (one command a tick); zeros if that command is not known."""
+        ITS ticks before this Sensors frame's (the tube and the spool; :func:`echo_at` from the
+        (``node_tick``, ``cmd_echo``) pairs of the frames seen, as :func:`valve_residual_step` does); where
+        that is not known, the command ``valve_delay_ticks`` counters before the echoed one (one command a
+        tick); zeros if that command is not known."""
         d = self.params.valve_delay_ticks
         e = int(s.cmd_echo)
-        j = MK.echo_at(self._I, (int(s.node_tick) - d) & 0xFFFFFFFF, int(s.node_tick), e)
-        if j == MK.NO_ECHO:
+        j = echo_at(self._echoes, (int(s.node_tick) - d) & 0xFFFFFFFF, int(s.node_tick), e)
+        if j == NO_ECHO:
             j = (e - d) & 0xFF
-        return self._u_by_counter[j] if self._u_known[j] else self._zeros7
+        return self._u_sent[j] if self._u_known[j] else self._zeros7
 
-    def prepare(self, bridge) -> None:
+    def prepare(self) -> None:
         """Work done once, before the loop runs, that a fault must not pay for inside a tick: the landed
         strokes of the node's descent (a root search over the inverse kinematics, ~16 ms)."""
+        self._landed_m = landed_strokes_m(self.geometry, self.node_params.descent_clearance_m)
 
-        self._landed_m = landed_strokes_m(bridge.geom, self.node_params.descent_clearance_m)
-
-    def node_descent_bound_s(self, bridge) -> float:
+    def node_descent_bound_s(self) -> float:
         """How long the valve node's own descent can take from the last strokes the bridge saw (the
-        node's path planned as the node plans it, :class:`~motionbridge.io.plant_node.LocalDescent`,
-        from rest, plus the command timeout, the hold and one second for the stop); at most
-        ``open_loop_max_s``. The supervisor ends an open-loop descent it cannot watch after this."""
-        from motionbridge.io.plant_node import LocalDescent
-
+        node's path as the node plans it, ``descent_path_s``, from rest, plus the command timeout, the
+        hold and one second for the stop); at most ``open_loop_max_s``. The supervisor ends an open-loop
+        descent it cannot watch after this."""
         np_ = self.node_params
         p = self.params
-        if self._last_strokes is None:
+        if self._last_strokes is None or self._descent_path_s is None:
             return p.open_loop_max_s
         if self._landed_m is None:
-            self.prepare(bridge)
-        d = LocalDescent(self._landed_m, np_, np.ones(7), np.ones(7))
-        d.start(0.0, np.asarray(self._last_strokes, dtype=float), np.zeros(7), np.full(7, 1e5), np.full(7, 1e5))
-        t = np_.command_timeout_s + np_.timeout_hold_s + d._plan.duration_s + 1.0 + p.landed_window_s
+            self.prepare()
+        path_s = self._descent_path_s(self._landed_m, np.asarray(self._last_strokes, dtype=float))
+        t = np_.command_timeout_s + np_.timeout_hold_s + path_s + 1.0 + p.landed_window_s
         return float(min(t, p.open_loop_max_s))
 
-    def trusted_readings(self, bridge, s):
+    def trusted_readings(self, s, servo_out, pose_meas):
         """(stroke_m, p1_pa, p2_pa) for the servo: the Sensors frame's, with the readings of a sensor
-        found bad replaced by an estimate. A stuck encoder: its stroke from the pose of the six other
-        lengths (:func:`pose_from_lengths`: five outer cylinders and the middle one), so the servo keeps
+        found bad replaced by an estimate (``servo_out``, ``pose_meas``: the servo's last output and
+        measured pose). A stuck encoder: its stroke from the pose of the six other lengths
+        (:func:`pose_from_lengths`: five outer cylinders and the middle one), so the servo keeps
         closed-loop control on the trusted encoders. An implausible pressure reading (from its first
         implausible frame on, latched once the ``pressure_sensor`` fault fired): the chamber pressure
         that gives the cylinder its reference force (the force distribution's F, eq 70) with the other
         chamber's reading, low-passed with ``pressure_estimate_tau_s`` from the last good reading (the
         replacement must not jump)."""
-        if s is not self._bad_p_for:  # = self._bad_pressures_now(s), inline: the first to see a new frame
-            self._bad_p_any = MK.pressure_step(s.p1_pa, s.p2_pa, s.p1_clipped, s.p2_clipped, s.p_supply_pa, self._F)
-            self._bad_p_for = s
+        if s is not self._bad_p_for:  # the first to see a new frame
+            self._bad_pressures_now(s)
         if not (self._bad_p_any or self.untrusted_pressures or self.untrusted_encoders):
             self._p_good = s  # the frame's own arrays: a new frame brings new arrays
             if self._p_est:
@@ -463,39 +691,41 @@ class Monitors:
         if self._bad_p_any:
             chambers = chambers | {(int(i), int(c) + 1) for i, c in zip(*np.nonzero(self._bad_p))}
         if chambers:
-            p1, p2 = self._estimate_pressures(bridge, np.asarray(p1, dtype=float), np.asarray(p2, dtype=float),
+            p1, p2 = self._estimate_pressures(servo_out, np.asarray(p1, dtype=float), np.asarray(p2, dtype=float),
                                               s, chambers)
         else:
             self._p_good = s
             if self._p_est:
                 self._p_est.clear()
         if self.untrusted_encoders:
-            stroke = self._estimate_strokes(bridge, np.asarray(stroke, dtype=float))
+            stroke = self._estimate_strokes(np.asarray(stroke, dtype=float), pose_meas)
         return stroke, p1, p2
 
     def _bad_pressures_now(self, s) -> np.ndarray:
-        """(7, 2) 0/1: this frame's implausible chamber readings (the ``pressure_sensor`` criteria): a
+        """(7, 2): this frame's implausible chamber readings (the ``pressure_sensor`` criteria): a
         reading clipped at the TOP of the span (``CLIP_TOP_MIN_PA``; at its bottom, 0 bar gauge, a vented
         chamber reads the same), below ``pressure_min_pa``, or above the highest supply seen (a chamber
-        keeps its air when the supply falls, the supply-falls scenario) plus ``pressure_over_supply_pa``.
-        Compiled (:func:`MK.pressure_step`, which keeps the highest supply), once per Sensors frame."""
-        self._bad_p_any = MK.pressure_step(s.p1_pa, s.p2_pa, s.p1_clipped, s.p2_clipped, s.p_supply_pa, self._F)
+        keeps its air when the supply falls, the supply-falls scenario) plus ``pressure_over_supply_pa``
+        (:func:`bad_pressures`), once per Sensors frame. A NaN supply reading leaves the highest seen."""
+        p = self.params
+        self._supply_max_seen = max(self._supply_max_seen, s.p_supply_pa)
+        self._bad_p_any = bad_pressures(s.p1_pa, s.p2_pa, s.p1_clipped, s.p2_clipped,
+                                        self._supply_max_seen + p.pressure_over_supply_pa, CLIP_TOP_MIN_PA,
+                                        p.pressure_min_pa, self._bad_p)
         self._bad_p_for = s
         return self._bad_p
 
-    def _estimate_pressures(self, bridge, p1: np.ndarray, p2: np.ndarray, s, chambers):
+    def _estimate_pressures(self, out, p1: np.ndarray, p2: np.ndarray, s, chambers):
         """Replace the bad chamber readings: the cylinder's force is estimated by integrating the
-        controller's force-rate model (eq 42-47 at the measured supply, the command the valve now
-        follows) from the last good reading, pulled towards the force distribution's reference with the
-        time constant ``pressure_estimate_tau_s`` (the model's error would drift), and the bad chamber's
-        pressure follows from that force and the good chamber's reading (eq 43)."""
-        ctl = bridge.servo.controller
-        out = bridge._last_out
+        controller's force-rate model (eq 42-47 at the measured supply, :func:`cylinder_force_rates`, the
+        command the valve now follows) from the last good reading, pulled towards the force
+        distribution's reference with the time constant ``pressure_estimate_tau_s`` (the model's error
+        would drift), and the bad chamber's pressure follows from that force and the good chamber's
+        reading (eq 43)."""
         if out is None:
             return p1, p2
-        a1 = np.concatenate([ctl.outer.area1_m2, ctl.middle.area1_m2])
-        a2 = np.concatenate([ctl.outer.area2_m2, ctl.middle.area2_m2])
-        p0 = ctl.outer.p_ambient_pa
+        a1, a2 = self._area1_m2, self._area2_m2
+        p0 = self._p_ambient_pa
         f_ref = np.asarray(out.forces.force_n, dtype=float)
         p1, p2 = p1.copy(), p2.copy()
         cyl = sorted({i for i, _ in chambers if (i, 1) not in chambers or (i, 2) not in chambers})
@@ -511,11 +741,8 @@ class Monitors:
                 (p1 if ch == 1 else p2)[i] = (good.p1_pa if ch == 1 else good.p2_pa)[i]
         stroke = np.asarray(s.stroke_m, dtype=float)
         v = np.asarray(out.control.state.v_hat_mps, dtype=float)
-        frs = [_force_rate_at_supply(m, stroke[sl], v[sl], p1[sl], p2[sl], float(s.p_supply_pa)) for m, sl in
-               ((ctl.outer, slice(0, 6)), (ctl.middle, slice(6, 7)))]
-        f3 = np.concatenate([f.f3_n_s for f in frs])
-        gp = np.concatenate([f.g_pos for f in frs])
-        gn = np.concatenate([f.g_neg for f in frs])
+        f3, gp, gn = np.empty(N_CYL), np.empty(N_CYL), np.empty(N_CYL)
+        cylinder_force_rates(self._cylinders, stroke, v, p1, p2, float(s.p_supply_pa), f3, gp, gn)
         u = self._applied_command(s)
         rate = f3 + np.where(u >= 0.0, gp, gn) * u
         force_now = a2 * p2 - a1 * p1 - p0 * (a2 - a1)
@@ -533,32 +760,32 @@ class Monitors:
             (p1 if ch == 1 else p2)[i] = est
         return p1, p2
 
-    def _estimate_strokes(self, bridge, stroke: np.ndarray) -> np.ndarray:
-        geom = bridge.geom
+    def _estimate_strokes(self, stroke: np.ndarray, pose_meas) -> np.ndarray:
         bad = sorted(self.untrusted_encoders)
         if len(bad) > 1:
             return stroke  # more than one: the open-loop path (the node's descent) handles it
-        lengths = stroke + geom.retracted_length_m
-        fk = pose_from_lengths(geom, lengths, bad[0], bridge.servo.pose_meas)
+        geom = self.geometry
+        fk = pose_from_lengths(geom, stroke + self._retracted_m, bad[0], pose_meas)
         if fk is None:
             return stroke
         out = stroke.copy()
-        out[bad[0]] = fk[1][bad[0]] - geom.retracted_length_m[bad[0]]
+        out[bad[0]] = fk[1][bad[0]] - self._retracted_m[bad[0]]
         return out
 
     # ------------------------------------------------------------------ monitors
     # (check decides each one's common case inline; these run when it may warn or fire)
-    def _sensor_stream(self, bridge, t_s, ss, ev) -> None:
+    def _sensor_stream(self, tick, t_s, ss, ev) -> None:
         p = self.params
+        sup = self.supervisor
         if ss.lost_sensor_frames > self._lost_frames:
             n = ss.lost_sensor_frames - self._lost_frames
             self._lost_frames = ss.lost_sensor_frames
-            bridge.supervisor.warn("sensor_frame_lost", f"{n} sensor frame(s) lost at t = {t_s:.3f} s (held the last)")
+            sup.warn("sensor_frame_lost", f"{n} sensor frame(s) lost at t = {t_s:.3f} s (held the last)")
             self._lost_warn_until = t_s + 2.0
         elif self._lost_warn_until >= 0 and t_s > self._lost_warn_until:
-            bridge.supervisor.warn("sensor_frame_lost", None)
+            sup.warn("sensor_frame_lost", None)
             self._lost_warn_until = -1.0
-        if bridge.k > 5 and ss.age_s > p.sensor_lost_s:
+        if tick > 5 and ss.age_s > p.sensor_lost_s:
             age = "never" if ss.sensors is None else f"{ss.age_s * 1e3:.0f} ms"
             ev.append(MonitorEvent("sensors_lost", f"no valid sensor frame for {age} (> {p.sensor_lost_s * 1e3:.0f} ms)", True))
 
@@ -572,22 +799,22 @@ class Monitors:
         else:
             self._bus_quiet = state  # the same state object next tick: nothing to do
 
-    def _joystick(self, bridge, connected) -> None:
+    def _joystick(self, connected) -> None:
         """``connected``: the pilot input's (not None)."""
         if self._joystick_was and not connected:
-            bridge.supervisor.warn("joystick_lost", "joystick disconnected: controls centred (virtual stick)")
+            self.supervisor.warn("joystick_lost", "joystick disconnected: controls centred (virtual stick)")
         elif connected and not self._joystick_was:
-            bridge.supervisor.warn("joystick_lost", None)
+            self.supervisor.warn("joystick_lost", None)
         self._joystick_was = bool(connected)
 
-    def _node_state(self, bridge, s, ev) -> None:
-        NodeState = _node_state_enum()
-        if self._enabled_ticks > 50 and s.node_state in (NodeState.TIMEOUT, NodeState.ESTOP):
+    def _node_state(self, s, ev) -> None:
+        name = getattr(s.node_state, "name", None)
+        if self._enabled_ticks > 50 and name in _NODE_LOST:
             self._node_bad += 1
             if self._node_bad == self.params.node_timeout_frames:  # once per episode (the node stays in it)
-                ev.append(MonitorEvent("node_timeout", f"valve node reports {s.node_state.name} while enabled "
+                ev.append(MonitorEvent("node_timeout", f"valve node reports {name} while enabled "
                                        f"({self._node_bad} frames): command stream lost", True))
-        elif s.node_state not in (NodeState.TIMEOUT, NodeState.ESTOP):
+        elif name not in _NODE_LOST:
             self._node_bad = 0
 
     def _pressures(self, s, ev) -> None:
@@ -607,7 +834,7 @@ class Monitors:
             ev.append(MonitorEvent("pressure_sensor", f"cylinder {i}: p1 {p1[i] / 1e5:.2f} bar, p2 {p2[i] / 1e5:.2f} bar "
                                    f"(supply {s.p_supply_pa / 1e5:.2f} bar, absolute) out of range or clipped"))
 
-    def _supply(self, sup, s, ev) -> None:
+    def _supply(self, s, ev) -> None:
         p = self.params
         gauge = s.p_supply_pa - 101325.0
         if gauge >= p.supply_low_gauge_pa:
@@ -620,100 +847,72 @@ class Monitors:
         if self._supply_bad >= p.supply_low_ticks:
             ev.append(MonitorEvent("supply_low", f"supply {gauge / 1e5:.2f} bar gauge below {p.supply_low_gauge_pa / 1e5:.2f} bar"))
 
-    def _frame_step(self, bridge, s, out, mode: int) -> int:
-        """One compiled call (:func:`MK.frame_step`) for this frame's windows: ``MK.ENC`` the stuck-encoder
-        window, ``MK.VALVES`` the valve residual's (``MK.ENC | MK.VALVES``: both, what check does). The
-        controller's models and the end stops are packed from the first bridge seen."""
-        if mode & ~self._packed:
-            self._pack(bridge, mode)
-        if mode & MK.VALVES:
-            if s is not self._bad_p_for:  # the frame's pressures, kept by MK.pressure_step
-                self._bad_pressures_now(s)
-            ctl = out.control
-            ls = bridge._last_sup
-            flags = MK.frame_step(self._F, self._I, mode, s.stroke_m, out.references.length_d1, ctl.state.v_hat_mps,
-                                  ctl.force_n, s.cmd_echo, s.node_tick, ls is not None and ls.valves_enabled)
-            self._valve_for = s if mode & MK.ENC else None
-        else:
-            st = s.stroke_m
-            flags = MK.frame_step(self._F, self._I, mode, st, out.references.length_d1, st, st, 0, 0, False)
-        self._step_flags = flags
-        return flags
-
-    def _pack(self, bridge, mode: int) -> None:
-        if mode & MK.ENC and not self._packed & MK.ENC:
-            self._stroke_max_m[:] = np.asarray(bridge.geom.stroke_m, dtype=np.float64)
-            self._packed |= MK.ENC
-        if mode & MK.VALVES and not self._packed & MK.VALVES:
-            ctl = bridge.servo.controller
-            self._F[MK.F_C:MK.F_C + MK.N_CONST] = MK.pack_models(ctl.outer, ctl.middle)
-            self._packed |= MK.VALVES
-
-    def _encoders(self, bridge, s, out, ev, mode: int = MK.ENC) -> None:
-        """The ``encoder_stuck`` window for this frame (``mode``: check runs the valve window in the same
-        compiled call, :meth:`_frame_step`), then the candidates' model-based confirmation."""
-        if not self._frame_step(bridge, s, out, mode) & MK.STUCK:
-            return
+    def _encoders(self, s, out, pose_meas, ev) -> None:
+        """The ``encoder_stuck`` window for this frame (:func:`stuck_encoder_step`), then the candidates'
+        model-based confirmation."""
         p = self.params
+        if not stuck_encoder_step(self._stuck, s.stroke_m, out.references.length_d1, self._stuck_n,
+                                  p.stuck_min_rate_mps, self._stroke_max_m, p.landed_stroke_m):
+            return
         stuck = self._enc_stuck
+        consistent_at = self._stuck.consistent_at[0]
         # model-based confirmation: the pose of the OTHER six lengths predicts this cylinder's length.
         # A cylinder held by stiction or the tube delay really did not move: consistent, no fault
         # (the full-aft pull of the latency test holds one for ~20 ms); a stuck encoder on a moving
         # cylinder reads a length the platform no longer has
         # (one six-length pose a frame at most, ~0.25 ms: candidates wait their turn; one found
         # consistent is checked again only after another window, as the reading stays frozen)
-        lengths = np.asarray(s.stroke_m, dtype=float) + bridge.geom.retracted_length_m
-        enc_frame = int(self._I[MK.I_ENC_FRAME])
+        lengths = np.asarray(s.stroke_m, dtype=float) + self._retracted_m
+        frame = int(self._stuck.frames[0])
         checked = False
         for j in np.flatnonzero(stuck):
-            due = enc_frame - self._enc_ok_frame[j] >= self._stuck_n
+            due = frame - consistent_at[j] >= self._stuck_n
             if checked or not due:
                 stuck[j] = False
                 continue
             checked = True
-            fk = pose_from_lengths(bridge.geom, lengths, int(j), bridge.servo.pose_meas)
+            fk = pose_from_lengths(self.geometry, lengths, int(j), pose_meas)
             self.last_stuck_mismatch_m = None if fk is None else float(abs(fk[1][j] - lengths[j]))
             if fk is not None and self.last_stuck_mismatch_m <= p.stuck_consistency_m:
                 stuck[j] = False
-                self._enc_ok_frame[j] = enc_frame
+                consistent_at[j] = frame
         if not stuck.any():
             return
         i = int(np.flatnonzero(stuck)[0])
         self.untrusted_encoders.update(int(j) for j in np.flatnonzero(stuck))
         # one bad encoder of seven: the other six still give the pose (closed loop); more: open loop
-        ev.append(MonitorEvent("encoder_stuck", f"cylinder {i}: encoder reads {self._enc_last[i] * 1e3:.2f} mm for "
+        last_m = self._stuck.last_m[0]
+        ev.append(MonitorEvent("encoder_stuck", f"cylinder {i}: encoder reads {last_m[i] * 1e3:.2f} mm for "
                                f"{self._stuck_n} ms while its reference moves > {p.stuck_min_rate_mps * 1e3:.0f} mm/s",
                                len(self.untrusted_encoders) > 1))
 
-    def _valves(self, bridge, s, out, ev) -> None:
-        """The force-rate residual (see the module docstring), compiled: :func:`MK.frame_step` evaluates
-        ``_force_rate_at_supply`` for the seven cylinders, keeps the window's sums and the persistence
-        counters (``_valve_bad``: beyond the allowance, ``_valve_bad_fast``: beyond
-        ``valve_residual_fast_ratio`` times it, a valve jammed open: a shorter persistence); the
-        residual and its allowance in :attr:`last_residual` / :attr:`last_residual_allowed`. Run with
-        the stuck-encoder window by check (:meth:`_encoders`), on its own otherwise."""
-        if self._valve_for is s:
-            self._valve_for = None
-            flags = self._step_flags
-        else:
-            flags = self._frame_step(bridge, s, out, MK.VALVES)
-        if not flags & MK.VALVE_HIT:
+    def _valves(self, s, out, enabled: bool, ev) -> None:
+        """The force-rate residual (see the module docstring) for this frame (:func:`valve_residual_step`:
+        the window's sums and the persistence counters, ``over``: beyond the allowance, ``over_fast``:
+        beyond ``valve_residual_fast_ratio`` times it, a valve jammed open: a shorter persistence); the
+        residual and its allowance in :attr:`last_residual` / :attr:`last_residual_allowed`."""
+        ctl = out.control
+        if s is not self._bad_p_for:
+            self._bad_pressures_now(s)
+        if not valve_residual_step(self._valve, self._valve_settings, self._cylinders, self._commands,
+                                   self._echoes, s.stroke_m, ctl.state.v_hat_mps, ctl.force_n, s.p1_pa, s.p2_pa,
+                                   s.p_supply_pa, s.cmd_echo, s.node_tick, enabled):
             return
         p = self.params
         r, allowed = self.last_residual, self.last_residual_allowed
-        hit = (self._valve_bad >= p.valve_residual_ticks) | (self._valve_bad_fast >= p.valve_residual_fast_ticks)
+        over = self._valve_over
+        hit = (over >= p.valve_residual_ticks) | (self._valve_over_fast >= p.valve_residual_fast_ticks)
         i = int(np.flatnonzero(hit)[0])
         self.faulty_valves.update(int(j) for j in np.flatnonzero(hit))
         ev.append(MonitorEvent("valve_residual", f"valve {i} not following its command: force-rate residual "
-                               f"{r[i]:+.2f} of full opening (allowed {allowed[i]:.2f}) for {self._valve_bad[i]} ms"))
+                               f"{r[i]:+.2f} of full opening (allowed {allowed[i]:.2f}) for {over[i]} ms"))
 
-    def _landing(self, bridge, t_s, s) -> None:
+    def _landing(self, t_s, s) -> None:
         p = self.params
-        sup = bridge.supervisor
         if s is None:
             self._landed_hist.clear()
             return
-        trusted = [i for i in range(7) if i not in self.untrusted_encoders]
+        trusted = [i for i in range(N_CYL) if i not in self.untrusted_encoders]
         if not trusted:  # no encoder left to see the landing: the time bound ends the descent
             self._landed_hist.clear()
             return
@@ -725,9 +924,10 @@ class Monitors:
         still = float(np.max(h.max(axis=0) - h.min(axis=0))) <= p.landed_motion_m
         on_stop = float(np.min(st)) <= p.landed_stroke_m
         if still and on_stop:
-            sup.open_loop_landed(t_s, f"landed on the end stops (trusted encoders still for "
-                                      f"{p.landed_window_s:.1f} s, shortest stroke {np.min(st) * 1e3:.1f} mm)")
+            self.supervisor.open_loop_landed(t_s, f"landed on the end stops (trusted encoders still for "
+                                                  f"{p.landed_window_s:.1f} s, shortest stroke {np.min(st) * 1e3:.1f} mm)")
             self._landed_hist.clear()
 
 
-__all__ = ["MonitorParams", "MonitorEvent", "Monitors"]
+__all__ = ["MonitorParams", "MonitorEvent", "MonitorInputs", "Monitors", "valve_cylinders", "stuck_encoder_step",
+           "bad_pressures", "cylinder_force_rates", "echo_at", "push_echo", "valve_residual_step"]

@@ -20,6 +20,7 @@ run the same :meth:`Bridge.tick`.
 
 from __future__ import annotations
 
+import functools
 import gc
 import math
 import time
@@ -41,6 +42,7 @@ from motionbridge.flightmodel.pilot_input import PilotCommand, PilotInput, Virtu
 from motionbridge.io.bridge_port import BridgeCanPort, BridgePortParams
 from motionbridge.io.buses import BusConfig, open_bus
 from motionbridge.io.messages import SupervisorCode, ValveMode
+from motionbridge.monitors import MonitorInputs
 from motionbridge.pacing import wait_until
 from motionbridge.platform.control import build_controller
 from motionbridge.platform.geometry import geometry_from_config
@@ -197,10 +199,15 @@ class Bridge:
         self.latency_probe = LatencyProbe(runs=3)
         self.hooks.append(self.latency_probe)
         self._ref_delay: list = []
-        from motionbridge.monitors import Monitors  # issue 8: fault detection (docs/safety.md)
+        from motionbridge.io.plant_node import NodeParams
+        from motionbridge.monitors import Monitors, valve_cylinders  # fault detection: fault detection (docs/safety.md)
 
-        self.monitors = Monitors.from_config(cfg, self.dt_s)
-        self.monitors.prepare(self)
+        ctl = self.servo.controller
+        node_params = NodeParams.from_config(cfg) if "can" in cfg else NodeParams()
+        self.monitors = Monitors.from_config(cfg, self.dt_s, self.supervisor, self.geom,
+                                             valve_cylinders(ctl.outer, ctl.middle), node_params,
+                                             functools.partial(_node_descent_path_s, node_params))
+        self.monitors.prepare()
         self.supervisor.open_loop_max_s = self.monitors.params.open_loop_max_s
         self.supervisor.start(0.0)
 
@@ -375,7 +382,8 @@ class Bridge:
         enable = False
         monitors = self.monitors
         if s is not None:
-            st, p1, p2 = monitors.trusted_readings(self, s)  # issue 8: failed sensors' readings replaced
+            # issue 8: failed sensors' readings replaced
+            st, p1, p2 = monitors.trusted_readings(s, self._last_out, self.servo.pose_meas)
             out = self.servo.step(st, p1, p2, sup.x, sup.x_d1, sup.x_d2, sup.x_d3)
             if sup.state is State.PRESSURISING and out.fk_ok:
                 supervisor.found_at(out.pose_meas)
@@ -390,14 +398,16 @@ class Bridge:
                 u, enable = out.u, True
         if u is None:  # the idle command: a fresh writable array, as the servo's (one type for the kernels)
             u = np.zeros(7)
-        for ev in monitors.check(self, t, ss):  # issue 8: monitors -> faults; no feedback: silent
+        inputs = MonitorInputs(self._last_out, sup, self.servo.pose_meas, getattr(self.port.bus, "state", None),
+                               getattr(self.pilot, "connected", None), self.k)
+        for ev in monitors.check(inputs, t, ss):  # issue 8: monitors -> faults; no feedback: silent
             supervisor.fault(ev.name, ev.detail, t, open_loop=ev.open_loop)
             if ev.name == "valve_residual" and not monitors.silent:
                 # a valve not following: shut off and vent its supply (sent with this tick's command)
                 supervisor.isolate(valves_to_isolate(monitors), t)
         if ss.new and ss.sensors is not None:
             supervisor.node_isolation(ss.sensors.isolated, t)
-        u, enable = monitors.valve_override(self, ss, u, enable)
+        u, enable = monitors.valve_override(t, ss, u, enable)
         self._last_u = u
         if monitors.silent:  # issue 8: no feedback: silent on purpose, the node's own descent takes over
             sent_ns = clock()
@@ -604,6 +614,16 @@ class Bridge:
             tr = self.node.plant.truth()
             row["pose_true"] = tr.pose
         return row
+
+
+def _node_descent_path_s(node_params, target_m, strokes_m) -> float:
+    """How long the valve node's own descent path takes from rest at ``strokes_m`` to ``target_m`` (as the
+    node plans it, :class:`~motionbridge.io.plant_node.LocalDescent`): the monitors' open-loop bound."""
+    from motionbridge.io.plant_node import LocalDescent
+
+    d = LocalDescent(target_m, node_params, np.ones(7), np.ones(7))
+    d.start(0.0, strokes_m, np.zeros(7), np.full(7, 1e5), np.full(7, 1e5))
+    return d.duration_s
 
 
 def status_line(b: Bridge) -> str:

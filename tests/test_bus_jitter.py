@@ -5,7 +5,7 @@ back a seeded random 0..``max_hold`` bridge ticks (with probability ``p_hold``),
 overtakes an earlier one, so a held frame bunches the ones behind it), none dropped; a bridge tick is
 skipped now and then (the node runs a tick without a new command). Before the valve-residual monitor
 mapped the node's echoed command to the node tick it was applied at (``Monitors._applied_command``,
-``_monitor_kernels.echo_at``), this flight's residual reached 1.07 times its allowance on a healthy plant
+``monitors.echo_at``), this flight's residual reached 1.07 times its allowance on a healthy plant
 (0.67 with the mapping). Measured on pitch_doublet engaged, peak |residual| / allowance, before -> after:
 no jitter 0.38 -> 0.38; both sides 0-3 ms 20 %: 1.10 -> 0.58; 0-6 ms 10 % and 1 % skipped: 1.19 -> 0.70;
 every frame held

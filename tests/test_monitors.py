@@ -9,7 +9,9 @@ import pytest
 from motionbridge.config import ConfigError, from_table, load_config
 from motionbridge.faults import BusFault
 from motionbridge.io.messages import NodeState
-from motionbridge.monitors import MonitorParams, Monitors
+from motionbridge.io.plant_node import NodeParams
+from motionbridge.monitors import MonitorInputs, MonitorParams, Monitors
+from motionbridge.platform.iso6358 import ValveCylinder
 from motionbridge.platform.geometry import servoflight
 from motionbridge.supervisor import State, Supervisor
 
@@ -82,10 +84,16 @@ def test_a_fault_during_a_closed_loop_descent_switches_it_to_open_loop():
     assert "continues open loop" in sup.log[-1].reason
 
 
-def _fake_bridge(bus=None, pilot=None):
-    sup = Supervisor(servoflight())
-    return SimpleNamespace(supervisor=sup, port=SimpleNamespace(bus=bus), pilot=pilot, k=100, _last_out=None,
-                           _last_sup=None, servo=None, t_s=0.0)
+CYLINDERS = [ValveCylinder(1.6e-3, 2.0e-3, 0.03, 0.03, 0.8, 2.0e-8, 0.3, 1.4, 287.058 * 293.15, 101325.0)] * 7
+
+
+def _monitors(params=None):
+    """Monitors reporting to a supervisor of their own (``m.supervisor``), outside a bridge."""
+    return Monitors(Supervisor(servoflight()), servoflight(), CYLINDERS, NodeParams(), params)
+
+
+def _inputs(bus_state=None, connected=None, servo_out=None, supervisor_out=None):
+    return MonitorInputs(servo_out, supervisor_out, servoflight().neutral_pose, bus_state, connected, 100)
 
 
 def _ss(stale=False, age=0.001, lost=0, sensors=None, new=True):
@@ -97,42 +105,38 @@ def test_bus_state_monitor():
 
     bus = BusFault(can.Bus(interface="virtual", channel="mon-bus", protocol=can.CanProtocol.CAN_FD))
     try:
-        m = Monitors()
-        b = _fake_bridge(bus)
-        assert m.check(b, 0.0, _ss()) == []
+        m = _monitors()
+        assert m.check(_inputs(bus.state), 0.0, _ss()) == []
         bus.bus_state = "PASSIVE"
-        ev = m.check(b, 0.001, _ss())
+        ev = m.check(_inputs(bus.state), 0.001, _ss())
         assert [(e.name, e.open_loop) for e in ev] == [("can_error_passive", False)]
         bus.bus_state = "ERROR"
-        ev = m.check(b, 0.002, _ss())
+        ev = m.check(_inputs(bus.state), 0.002, _ss())
         assert [(e.name, e.open_loop) for e in ev] == [("can_bus_off", True)]
     finally:
         bus.shutdown()
 
 
 def test_sensor_stream_single_loss_warns_permanent_loss_is_an_open_loop_fault():
-    m = Monitors()
-    b = _fake_bridge()
-    assert m.check(b, 0.0, _ss(lost=1)) == []
-    assert "sensor_frame_lost" in b.supervisor.warnings and not b.supervisor.faults
-    m.check(b, 3.0, _ss(lost=1))
-    assert "sensor_frame_lost" not in b.supervisor.warnings  # the warning clears after 2 s
-    assert m.check(b, 3.1, _ss(stale=True, age=0.099)) == []
-    ev = m.check(b, 3.2, _ss(stale=True, age=0.101))
+    m = _monitors()
+    sup = m.supervisor
+    assert m.check(_inputs(), 0.0, _ss(lost=1)) == []
+    assert "sensor_frame_lost" in sup.warnings and not sup.faults
+    m.check(_inputs(), 3.0, _ss(lost=1))
+    assert "sensor_frame_lost" not in sup.warnings  # the warning clears after 2 s
+    assert m.check(_inputs(), 3.1, _ss(stale=True, age=0.099)) == []
+    ev = m.check(_inputs(), 3.2, _ss(stale=True, age=0.101))
     assert [(e.name, e.open_loop) for e in ev] == [("sensors_lost", True)]
 
 
 def test_joystick_lost_is_a_warning_only():
-    pilot = SimpleNamespace(connected=True)
-    m = Monitors()
-    b = _fake_bridge(pilot=pilot)
-    m.check(b, 0.0, _ss())
-    pilot.connected = False
-    assert m.check(b, 0.001, _ss()) == []
-    assert "joystick_lost" in b.supervisor.warnings and not b.supervisor.faults
-    pilot.connected = True
-    m.check(b, 0.002, _ss())
-    assert "joystick_lost" not in b.supervisor.warnings
+    m = _monitors()
+    sup = m.supervisor
+    m.check(_inputs(connected=True), 0.0, _ss())
+    assert m.check(_inputs(connected=False), 0.001, _ss()) == []
+    assert "joystick_lost" in sup.warnings and not sup.faults
+    m.check(_inputs(connected=True), 0.002, _ss())
+    assert "joystick_lost" not in sup.warnings
 
 
 def _sensors(**kw):
@@ -144,20 +148,20 @@ def _sensors(**kw):
 
 def test_pressure_and_supply_monitors_thresholds():
     p = MonitorParams()
-    m = Monitors(p)
-    b = _fake_bridge()
+    m = _monitors(p)
+    b = _inputs()
     clipped = np.zeros(7, bool)
     clipped[3] = True
     for k in range(p.pressure_bad_ticks - 1):
         assert m.check(b, k * 1e-3, _ss(sensors=_sensors(p2_clipped=clipped))) == []
     ev = m.check(b, 0.01, _ss(sensors=_sensors(p2_clipped=clipped)))
     assert ev[0].name == "pressure_sensor" and "cylinder 3" in ev[0].detail and not ev[0].open_loop
-    m = Monitors(p)
+    m = _monitors(p)
     over = np.full(7, 5e5)
     over[1] = 9e5 + p.pressure_over_supply_pa + 1e3
     evs = [m.check(b, k * 1e-3, _ss(sensors=_sensors(p1_pa=over))) for k in range(p.pressure_bad_ticks)]
     assert evs[-1] and evs[-1][0].name == "pressure_sensor" and all(not e for e in evs[:-1])
-    m = Monitors(p)
+    m = _monitors(p)
     low = 101325.0 + p.supply_low_gauge_pa - 1e3
     assert m.check(b, 0.0, _ss(sensors=_sensors(p_supply_pa=low))) == []  # never up yet: pressurising
     m.check(b, 0.001, _ss(sensors=_sensors()))
@@ -166,9 +170,8 @@ def test_pressure_and_supply_monitors_thresholds():
 
 
 def test_node_timeout_is_seen_by_the_bridge():
-    m = Monitors()
-    b = _fake_bridge()
-    b._last_sup = SimpleNamespace(valves_enabled=True)
+    m = _monitors()
+    b = _inputs(supervisor_out=SimpleNamespace(valves_enabled=True))
     for k in range(60):
         m.check(b, k * 1e-3, _ss(sensors=_sensors()))
     evs = [m.check(b, 0.1 + k * 1e-3, _ss(sensors=_sensors(node_state=NodeState.TIMEOUT))) for k in range(3)]
@@ -176,22 +179,22 @@ def test_node_timeout_is_seen_by_the_bridge():
 
 
 def test_valve_override_goes_silent_when_blind():
-    m = Monitors()
-    b = _fake_bridge()
+    m = _monitors()
+    b = m
     u = np.full(7, 0.3)
-    out, en = m.valve_override(b, _ss(), u, True)
+    out, en = m.valve_override(0.0, _ss(), u, True)
     np.testing.assert_array_equal(out, u)
     assert en and not m.silent
-    out, en = m.valve_override(b, _ss(stale=True), u, True)  # never drive on stale feedback
+    out, en = m.valve_override(0.0, _ss(stale=True), u, True)  # never drive on stale feedback
     assert m.silent and not en and not out.any()
-    out, en = m.valve_override(b, _ss(stale=True), np.zeros(7), False)  # valves off: the stream goes on
+    out, en = m.valve_override(0.0, _ss(stale=True), np.zeros(7), False)  # valves off: the stream goes on
     assert not m.silent and not en
     b.supervisor.open_loop = True
-    out, en = m.valve_override(b, _ss(), u, True)
+    out, en = m.valve_override(0.0, _ss(), u, True)
     assert m.silent and not en
     b.supervisor.open_loop = False
     b.supervisor.rehome_pending = True  # pose unknown after an open-loop descent
-    m.valve_override(b, _ss(), u, True)
+    m.valve_override(0.0, _ss(), u, True)
     assert m.silent
 
 
@@ -241,10 +244,10 @@ def test_a_stuck_encoder_is_replaced_by_the_pose_of_the_other_six():
         reading = true.copy()
         reading[2] = 0.123  # what the stuck encoder still says
         s = _sensors(stroke_m=reading)
-        st, p1, p2 = m.trusted_readings(b, s)
+        st, p1, p2 = m.trusted_readings(s, None, b.servo.pose_meas)
         np.testing.assert_array_equal(st, reading)  # nothing known bad yet: the readings as they are
         m.untrusted_encoders.add(2)
-        st, p1, p2 = m.trusted_readings(b, s)
+        st, p1, p2 = m.trusted_readings(s, None, b.servo.pose_meas)
         np.testing.assert_allclose(st, true, atol=1e-7)
         assert p1 is s.p1_pa and p2 is s.p2_pa
     finally:
@@ -258,8 +261,8 @@ def test_an_implausible_pressure_is_replaced_at_once_by_a_bounded_estimate():
     seen = []
     orig = Monitors.trusted_readings
 
-    def spy(self, bridge, s):
-        out = orig(self, bridge, s)
+    def spy(self, s, servo_out, pose_meas):
+        out = orig(self, s, servo_out, pose_meas)
         if np.asarray(s.p2_clipped)[1]:
             seen.append((float(s.p2_pa[1]), float(out[2][1]), float(s.p_supply_pa)))
         return out
@@ -281,14 +284,14 @@ def test_the_node_descent_bound_follows_the_last_strokes():
     b = _servo_bridge()
     try:
         m = b.monitors
-        assert m.node_descent_bound_s(b) == m.params.open_loop_max_s  # nothing seen yet
+        assert m.node_descent_bound_s() == m.params.open_loop_max_s  # nothing seen yet
         from motionbridge.platform.kinematics import landed_strokes_m
 
         target = landed_strokes_m(b.geom, m.node_params.descent_clearance_m)
         m._last_strokes = target + 0.3
-        t_high = m.node_descent_bound_s(b)
+        t_high = m.node_descent_bound_s()
         m._last_strokes = target + 0.01
-        t_low = m.node_descent_bound_s(b)
+        t_low = m.node_descent_bound_s()
         # a septic move of 0.3 m at <= 0.12 m/s lasts at least 35/16 * 0.3 / 0.12 s
         assert t_high >= 35 / 16 * 0.3 / m.node_params.descent_v_max_mps and t_low < t_high
         assert t_high <= m.params.open_loop_max_s
@@ -348,15 +351,15 @@ def test_a_frozen_encoder_is_stuck_mid_stroke_but_not_on_an_end_stop():
         for k in range(n):
             st = mid + 0.001 * k
             st[3] = 0.4  # frozen mid-stroke while its reference moves at 50 mm/s
-            m._encoders(b, _sensors(stroke_m=st), out, ev)
+            m._encoders(_sensors(stroke_m=st), out, b.servo.pose_meas, ev)
         assert [e.name for e in ev][-1:] == ["encoder_stuck"] and "cylinder 3" in ev[-1].detail
         assert not ev[-1].open_loop and m.untrusted_encoders == {3}  # one of seven: closed loop goes on
-        m2 = Monitors.from_config(CFG, b.dt_s)
+        m2 = Monitors.from_config(CFG, b.dt_s, b.supervisor, b.geom, CYLINDERS, NodeParams())
         ev = []
         for k in range(2 * n):
             st = mid + 0.001 * k
             st[3] = float(b.geom.stroke_m[3]) + 0.001  # held on its extended end stop
-            m2._encoders(b, _sensors(stroke_m=st), out, ev)
+            m2._encoders(_sensors(stroke_m=st), out, b.servo.pose_meas, ev)
         assert ev == [] and not m2.untrusted_encoders
     finally:
         b.close()
@@ -388,7 +391,7 @@ def test_the_node_descent_path_starts_from_the_measured_motion_and_ends_landed()
     x, v = d.reference(1.0)
     np.testing.assert_allclose(x, s0, atol=1e-12)
     np.testing.assert_allclose(v, v0, atol=1e-12)  # C1 at the hand-over (C3 of the path by construction)
-    T = d._plan.duration_s
+    T = d.duration_s
     ts = 1.0 + np.linspace(0.0, T, 800)
     V = np.array([d.reference(t)[1] for t in ts])
     assert np.abs(V).max() <= max(p.descent_v_max_mps, np.abs(v0).max()) * 1.001
@@ -404,9 +407,8 @@ def test_the_node_descent_path_starts_from_the_measured_motion_and_ends_landed()
 def test_a_held_frame_is_not_a_new_reading():
     """Ticks without a new Sensors frame (one lost and held, or frames bunched by a process bus) do not
     advance the frame-based monitors: a held reading would look frozen to the stuck-encoder window."""
-    m = Monitors(MonitorParams())
-    b = _fake_bridge()
-    b._last_out = SimpleNamespace()
+    m = _monitors(MonitorParams())
+    b = _inputs(servo_out=SimpleNamespace())
     calls = []
     for name in ("_encoders", "_valves"):
         setattr(m, name, lambda *a, _n=name: calls.append(_n))
@@ -440,7 +442,7 @@ def test_a_cylinder_held_still_is_not_a_stuck_encoder():
         out = SimpleNamespace(references=SimpleNamespace(length_d1=np.full(7, 0.05)))
         ev = []
         for _ in range(3 * m._stuck_n):
-            m._encoders(b, _sensors(stroke_m=st.copy()), out, ev)
+            m._encoders(_sensors(stroke_m=st.copy()), out, x, ev)
         assert ev == [] and not m.untrusted_encoders
         assert m.last_stuck_mismatch_m is not None and m.last_stuck_mismatch_m <= m.params.stuck_consistency_m
     finally:

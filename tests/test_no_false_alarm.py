@@ -32,8 +32,8 @@ def _latency(_):
         faults.append(f"{name}: {detail}")
         return fault(self, name, detail, t_s, open_loop=open_loop)
 
-    def spy_valves(self, bridge, s, out, ev):
-        valves(self, bridge, s, out, ev)
+    def spy_valves(self, s, out, enabled, ev):
+        valves(self, s, out, enabled, ev)
         ratio[0] = max(ratio[0], float(np.max(np.abs(self.last_residual) / self.last_residual_allowed)))
 
     Supervisor.fault, Monitors._valves = spy_fault, spy_valves

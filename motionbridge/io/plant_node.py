@@ -222,6 +222,11 @@ class LocalDescent:
     def active(self) -> bool:
         return self._plan is not None
 
+    @property
+    def duration_s(self) -> float:
+        """The planned path's duration from the hand-over (the stop, then the move to the target)."""
+        return self._plan.duration_s
+
     def force_n(self, p1_pa, p2_pa) -> np.ndarray:
         """The seven cylinder forces from the chamber readings (eq 43)."""
         a1, a2 = self.area1_m2, self.area2_m2
