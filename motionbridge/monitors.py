@@ -892,8 +892,6 @@ class Monitors:
         beyond ``valve_residual_fast_ratio`` times it, a valve jammed open: a shorter persistence); the
         residual and its allowance in :attr:`last_residual` / :attr:`last_residual_allowed`."""
         ctl = out.control
-        if s is not self._bad_p_for:
-            self._bad_pressures_now(s)
         if not valve_residual_step(self._valve, self._valve_settings, self._cylinders, self._commands,
                                    self._echoes, s.stroke_m, ctl.state.v_hat_mps, ctl.force_n, s.p1_pa, s.p2_pa,
                                    s.p_supply_pa, s.cmd_echo, s.node_tick, enabled):
