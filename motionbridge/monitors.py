@@ -86,6 +86,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping, NamedTuple, Sequence
 
+import numba
 import numpy as np
 from numba import njit
 
@@ -112,6 +113,13 @@ COUNTERS = 256  # the ValveCommand counter's range (CommandLog)
 def new_record(dtype: np.dtype) -> np.recarray:
     """One zeroed record of ``dtype`` (index ``[0]`` for the record itself)."""
     return np.zeros(1, dtype).view(np.recarray)
+
+
+def kernel_view(rec: np.recarray) -> np.ndarray:
+    """The record array as the compiled windows take it: a plain ndarray of the same memory (numba types a
+    recarray argument from its dtype on every call, ~80 us, a plain structured array in ~2 us); without
+    the JIT (``NUMBA_DISABLE_JIT=1``) the recarray itself, whose records have the fields as attributes."""
+    return rec if numba.config.DISABLE_JIT else rec.view(np.ndarray)
 
 
 STUCK_WINDOW = np.dtype([
@@ -504,6 +512,11 @@ class Monitors:
                                    self.dt_s, float(node_params.tick_s))
         self._commands = new_record(COMMAND_LOG)
         self._echoes = new_record(ECHO_HISTORY)
+        # the records as the compiled windows take them (the same memory)
+        self._k_stuck, self._k_valve, self._k_settings = (kernel_view(r) for r in (self._stuck, self._valve,
+                                                                                   self._valve_settings))
+        self._k_cylinders, self._k_commands, self._k_echoes = (kernel_view(r) for r in (self._cylinders,
+                                                                                        self._commands, self._echoes))
         self._u_sent = self._commands.u[0]  # views: command_sent writes them
         self._u_known = self._commands.known[0]
         self._valve_over = self._valve.over[0]
@@ -644,7 +657,7 @@ class Monitors:
         tick); zeros if that command is not known."""
         d = self.params.valve_delay_ticks
         e = int(s.cmd_echo)
-        j = echo_at(self._echoes, (int(s.node_tick) - d) & 0xFFFFFFFF, int(s.node_tick), e)
+        j = echo_at(self._k_echoes, (int(s.node_tick) - d) & 0xFFFFFFFF, int(s.node_tick), e)
         if j == NO_ECHO:
             j = (e - d) & 0xFF
         return self._u_sent[j] if self._u_known[j] else self._zeros7
@@ -742,7 +755,7 @@ class Monitors:
         stroke = np.asarray(s.stroke_m, dtype=float)
         v = np.asarray(out.control.state.v_hat_mps, dtype=float)
         f3, gp, gn = np.empty(N_CYL), np.empty(N_CYL), np.empty(N_CYL)
-        cylinder_force_rates(self._cylinders, stroke, v, p1, p2, float(s.p_supply_pa), f3, gp, gn)
+        cylinder_force_rates(self._k_cylinders, stroke, v, p1, p2, float(s.p_supply_pa), f3, gp, gn)
         u = self._applied_command(s)
         rate = f3 + np.where(u >= 0.0, gp, gn) * u
         force_now = a2 * p2 - a1 * p1 - p0 * (a2 - a1)
@@ -851,7 +864,7 @@ class Monitors:
         """The ``encoder_stuck`` window for this frame (:func:`stuck_encoder_step`), then the candidates'
         model-based confirmation."""
         p = self.params
-        if not stuck_encoder_step(self._stuck, s.stroke_m, out.references.length_d1, self._stuck_n,
+        if not stuck_encoder_step(self._k_stuck, s.stroke_m, out.references.length_d1, self._stuck_n,
                                   p.stuck_min_rate_mps, self._stroke_max_m, p.landed_stroke_m):
             return
         stuck = self._enc_stuck
@@ -892,8 +905,8 @@ class Monitors:
         beyond ``valve_residual_fast_ratio`` times it, a valve jammed open: a shorter persistence); the
         residual and its allowance in :attr:`last_residual` / :attr:`last_residual_allowed`."""
         ctl = out.control
-        if not valve_residual_step(self._valve, self._valve_settings, self._cylinders, self._commands,
-                                   self._echoes, s.stroke_m, ctl.state.v_hat_mps, ctl.force_n, s.p1_pa, s.p2_pa,
+        if not valve_residual_step(self._k_valve, self._k_settings, self._k_cylinders, self._k_commands,
+                                   self._k_echoes, s.stroke_m, ctl.state.v_hat_mps, ctl.force_n, s.p1_pa, s.p2_pa,
                                    s.p_supply_pa, s.cmd_echo, s.node_tick, enabled):
             return
         p = self.params
