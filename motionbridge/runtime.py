@@ -53,7 +53,6 @@ from motionbridge.supervisor import State, Supervisor, SupervisorParams, valves_
 
 LATENESS_WINDOW_TICKS = 5000  # the live figure "lateness p99" is over the last 5 s
 
-_new = object.__new__
 _ZERO7 = np.zeros(7)  # (the snapshot's arrays before the first sensors: read-only, shared)
 _ZERO7.setflags(write=False)
 _LIMITS_LO, _LIMITS_HI = TABLE1.lo, TABLE1.hi  # (Table 1's bounds as arrays once: read-only, shared)
@@ -417,14 +416,7 @@ class Bridge:
             sent_ns = sent.sent_ns
             monitors.command_sent(sent.counter, u, enable and sent.mode == ValveMode.ENABLE)
         compute_ns = clock() - t0
-        lt = _new(TickTiming)  # = TickTiming(input_ns, sent_ns, ...), every tick
-        d = lt.__dict__
-        d["input_ns"] = self._input_ns
-        d["sent_ns"] = sent_ns
-        d["received_ns"] = ss.received_ns
-        d["compute_ns"] = compute_ns
-        d["flight_model_ns"] = fm_ns
-        self.last_timing = lt
+        self.last_timing = TickTiming(self._input_ns, sent_ns, ss.received_ns, compute_ns, fm_ns)
         if self.node is not None:
             self.node.tick()
         if self.recorder is not None:
@@ -560,19 +552,15 @@ class Bridge:
         return v
 
     def snapshot(self) -> Snapshot:
-        """The dashboard's view now (every ``1 / snapshot_hz``). Built as ``Snapshot(...)`` and
-        ``AircraftView(...)`` with every field given, without the frozen dataclasses' setattr per field
-        (30 of them; tests/test_runtime.py checks that every field is there)."""
+        """The dashboard's view now (every ``1 / snapshot_hz``)."""
         s, out, sup, m = self._sensors, self._last_out, self._last_sup, self.motion
         z7 = _ZERO7
         cmd = self.pilot.read(self.t_s) if self.pilot is not None else PilotCommand()
-        aircraft = _new(AircraftView)
-        aircraft.__dict__.update(
+        aircraft = AircraftView(
             ias_mps=m.ias_mps, altitude_m=m.altitude_m, euler_rad=np.asarray(m.euler_rad), load_factor=m.load_factor,
             stick=np.array([cmd.pitch, cmd.roll, cmd.yaw]), throttle=cmd.throttle,
             f_pilot_B_mps2=np.asarray(m.f_pilot_B_mps2), omega_B_radps=np.asarray(m.omega_B_radps))
-        snap = _new(Snapshot)
-        snap.__dict__.update(
+        snap = Snapshot(
             t_s=self.t_s, wall_ns=time.perf_counter_ns(), state=self.supervisor.state.value,
             faults=self.supervisor.fault_lines(), events=self.supervisor.events(),
             motion_fade=self.cueing.fade_gain, intensity=self.intensity,
