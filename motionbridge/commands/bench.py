@@ -6,7 +6,7 @@ import importlib
 import pkgutil
 
 from motionbridge import bench
-from motionbridge.commands._output import emit
+from motionbridge.output import emit
 
 
 def register(sub) -> None:

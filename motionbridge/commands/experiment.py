@@ -6,7 +6,7 @@ import importlib
 import pkgutil
 
 from motionbridge import experiments
-from motionbridge.commands._output import emit
+from motionbridge.output import emit
 
 
 def _modules():

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from motionbridge.commands._output import emit, table
+from motionbridge.output import emit, table
 from motionbridge.errors import UserError
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from motionbridge.commands._output import emit
+from motionbridge.output import emit
 from motionbridge.config import load_config
 from motionbridge.conventions import FPM_TO_MPS, FT_TO_M, G0_MPS2, KT_TO_MPS, PSF_TO_PA, RAD_TO_DEG
 from motionbridge.errors import UserError

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from motionbridge.commands._output import emit, table
+from motionbridge.output import emit, table
 from motionbridge.config import load_config
 from motionbridge.latency import LIMIT_MS, LatencyProbe, passes
 from motionbridge.snapshot import Command

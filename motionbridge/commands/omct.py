@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from motionbridge.commands._output import emit, table
+from motionbridge.output import emit, table
 from motionbridge.config import load_config
 from motionbridge.errors import UserError
 

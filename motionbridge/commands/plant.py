@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from motionbridge.commands._output import emit
+from motionbridge.output import emit
 from motionbridge.config import load_config
 from motionbridge.errors import UserError
 

@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from motionbridge.commands._output import emit
+from motionbridge.output import emit
 from motionbridge.io.recording import Telemetry, read_telemetry
 from motionbridge.platform.limits import TABLE1
 from motionbridge.snapshot import AircraftView, CommandQueue, Snapshot, SnapshotBox

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from motionbridge.commands._output import emit
+from motionbridge.output import emit
 from motionbridge.io.recording import read_can_log, read_telemetry
 
 

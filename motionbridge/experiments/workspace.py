@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from motionbridge.commands._output import table
+from motionbridge.output import table
 from motionbridge.config import load_config
 from motionbridge.conventions import RAD_TO_DEG
 from motionbridge.experiments import ExperimentResult
