@@ -346,16 +346,21 @@
         </function>
         <output>fcs/throttle-pos-norm[1]</output>
       </fcs_function>
-      <!-- propeller governor: 2300 rpm at full load down to 1300 rpm at idle (FADEC schedule) -->
+      <!-- propeller governor: 2300 rpm at full load down to 1300 rpm at idle (FADEC schedule).
+           The FADEC drives the governor itself, so its output is the governor's input,
+           fcs/advance-pos-norm[i]: JSBSim's FGFCS::Run copies fcs/advance-cmd-norm[i] into
+           advance-pos-norm[i] before it runs the channels, so a channel that wrote the command
+           would be overridden every frame by whatever a host writes to the command (a generic
+           host sets the propeller lever to 1, which would make the governor ask for 2300 rpm). -->
       <pure_gain name="systems/fadec/advance-0">
         <input>fcs/throttle-cmd-norm[0]</input>
         <gain>1.0</gain>
-        <output>fcs/advance-cmd-norm[0]</output>
+        <output>fcs/advance-pos-norm[0]</output>
       </pure_gain>
       <pure_gain name="systems/fadec/advance-1">
         <input>fcs/throttle-cmd-norm[1]</input>
         <gain>1.0</gain>
-        <output>fcs/advance-cmd-norm[1]</output>
+        <output>fcs/advance-pos-norm[1]</output>
       </pure_gain>
     </channel>
   </flight_control>

@@ -54,11 +54,11 @@ class TrimParams:
     """Closed-loop trim: stop when everything is steady for ``settle_time_s``; fail after ``max_time_s``."""
 
     max_time_s: float = 240.0
-    settle_time_s: float = 3.0
-    tol_speed_mps: float = 0.05
-    tol_climb_mps: float = 0.05
+    settle_time_s: float = 5.0
+    tol_speed_mps: float = 0.02
+    tol_climb_mps: float = 0.01
     tol_rate_radps: float = 0.001
-    tol_accel_mps2: float = 0.02
+    tol_accel_mps2: float = 0.005
     tol_angle_rad: float = 0.002
 
     def __post_init__(self):
