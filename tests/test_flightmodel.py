@@ -80,7 +80,11 @@ def test_si_conversion_in_one_place_matches_jsbsim(cruise):
     fdm = fm.fdm
     assert m.tas_mps == pytest.approx(fdm["velocities/vtrue-fps"] * FT_TO_M, rel=1e-9)
     assert m.altitude_m == pytest.approx(fdm["position/h-sl-meters"], rel=1e-9)
-    assert m.f_pilot_B_mps2[2] == pytest.approx(fdm["accelerations/a-pilot-z-ft_sec2"] * FT_TO_M, rel=1e-12)
+    # the specific force at the CG is this frame's total force over the mass (no gravity); in steady
+    # flight JSBSim's own (one frame late) a-pilot agrees with the eye-point value
+    f_cg_z = fdm["forces/fbz-total-lbs"] / fdm["inertia/mass-slugs"] * FT_TO_M
+    assert m.load_factor == pytest.approx(-f_cg_z / G0_MPS2, rel=1e-12)
+    assert m.f_pilot_B_mps2[2] == pytest.approx(fdm["accelerations/a-pilot-z-ft_sec2"] * FT_TO_M, rel=1e-4)
     assert m.euler_rad[1] == pytest.approx(math.radians(fdm["attitude/theta-deg"]), abs=1e-12)
 
 
@@ -88,9 +92,13 @@ def test_motion_rejects_wrong_length_and_reports_nan():
     with pytest.raises(ValueError, match="property values"):
         motion_from_properties([0.0] * 3, PilotCommand())
     values = [0.0] * len(PROPERTIES)
+    values[PROPERTIES.index("inertia/mass-slugs")] = 100.0
+    assert motion_from_properties(values, PilotCommand()).finite() == (True, "")
+    values[PROPERTIES.index("velocities/vc-kts")] = float("nan")
+    assert motion_from_properties(values, PilotCommand()).finite() == (False, "ias_mps")
     values[PROPERTIES.index("accelerations/qdot-rad_sec2")] = float("nan")
-    m = motion_from_properties(values, PilotCommand())
-    assert m.finite() == (False, "omega_d1_B_radps2")
+    # q' enters the eye-point specific force (q' x r), which is reported first
+    assert motion_from_properties(values, PilotCommand()).finite() == (False, "f_pilot_B_mps2")
 
 
 def test_sign_mapping_is_one_function():

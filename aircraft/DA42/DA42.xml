@@ -300,49 +300,103 @@
       </fcs_function>
       <!-- engine 0: a diesel delivers about constant torque below its rated 2300 rpm, so the load is
            also capped at rpm / 2300 (at least 0.4 %, which still spins a stopped propeller up);
-           idle is 3 % load (the FADEC idles the engine). -->
+           idle is 3 % load (the FADEC idles the engine). The load is multiplied by the engine's
+           running flag (propulsion/engine[0]/set-running: JSBSim's shaft-power engine itself ignores
+           it), so set-running = 0 stops the engine. A stopped engine turned by its windmilling
+           propeller absorbs its friction and pumping power instead: a diesel's motoring friction
+           mean effective pressure is about 10 % of the Centurion's brake mean effective pressure at
+           rated speed (Heywood, Internal Combustion Engine Fundamentals, ch. 13: fmep of 1.5-2 bar
+           at these speeds against a bmep near 17 bar), and it grows about linearly with speed, so
+           the friction power is -0.10 (rpm / 2300)^2 of the rated power. -->
       <fcs_function name="systems/fadec/load-0">
         <function>
-          <min>
-            <max>
-              <value>0.004</value>
+          <sum>
+            <product>
+              <property>propulsion/engine[0]/set-running</property>
+              <min>
+                <max>
+                  <value>0.004</value>
+                  <quotient>
+                    <property>propulsion/engine[0]/propeller-rpm</property>
+                    <value>2300.0</value>
+                  </quotient>
+                </max>
+                <product>
+                  <max>
+                    <value>0.03</value>
+                    <property>fcs/throttle-cmd-norm[0]</property>
+                  </max>
+                  <property>systems/fadec/altitude-factor</property>
+                </product>
+              </min>
+            </product>
+            <product>
+              <value>-0.10</value>
+              <difference>
+                <value>1.0</value>
+                <property>propulsion/engine[0]/set-running</property>
+              </difference>
               <quotient>
                 <property>propulsion/engine[0]/propeller-rpm</property>
                 <value>2300.0</value>
               </quotient>
-            </max>
-            <product>
-              <max>
-                <value>0.03</value>
-                <property>fcs/throttle-cmd-norm[0]</property>
-              </max>
-              <property>systems/fadec/altitude-factor</property>
+              <quotient>
+                <property>propulsion/engine[0]/propeller-rpm</property>
+                <value>2300.0</value>
+              </quotient>
             </product>
-          </min>
+          </sum>
         </function>
         <output>fcs/throttle-pos-norm[0]</output>
       </fcs_function>
       <!-- engine 1: a diesel delivers about constant torque below its rated 2300 rpm, so the load is
            also capped at rpm / 2300 (at least 0.4 %, which still spins a stopped propeller up);
-           idle is 3 % load (the FADEC idles the engine). -->
+           idle is 3 % load (the FADEC idles the engine). The load is multiplied by the engine's
+           running flag (propulsion/engine[1]/set-running: JSBSim's shaft-power engine itself ignores
+           it), so set-running = 0 stops the engine. A stopped engine turned by its windmilling
+           propeller absorbs its friction and pumping power instead: a diesel's motoring friction
+           mean effective pressure is about 10 % of the Centurion's brake mean effective pressure at
+           rated speed (Heywood, Internal Combustion Engine Fundamentals, ch. 13: fmep of 1.5-2 bar
+           at these speeds against a bmep near 17 bar), and it grows about linearly with speed, so
+           the friction power is -0.10 (rpm / 2300)^2 of the rated power. -->
       <fcs_function name="systems/fadec/load-1">
         <function>
-          <min>
-            <max>
-              <value>0.004</value>
+          <sum>
+            <product>
+              <property>propulsion/engine[1]/set-running</property>
+              <min>
+                <max>
+                  <value>0.004</value>
+                  <quotient>
+                    <property>propulsion/engine[1]/propeller-rpm</property>
+                    <value>2300.0</value>
+                  </quotient>
+                </max>
+                <product>
+                  <max>
+                    <value>0.03</value>
+                    <property>fcs/throttle-cmd-norm[1]</property>
+                  </max>
+                  <property>systems/fadec/altitude-factor</property>
+                </product>
+              </min>
+            </product>
+            <product>
+              <value>-0.10</value>
+              <difference>
+                <value>1.0</value>
+                <property>propulsion/engine[1]/set-running</property>
+              </difference>
               <quotient>
                 <property>propulsion/engine[1]/propeller-rpm</property>
                 <value>2300.0</value>
               </quotient>
-            </max>
-            <product>
-              <max>
-                <value>0.03</value>
-                <property>fcs/throttle-cmd-norm[1]</property>
-              </max>
-              <property>systems/fadec/altitude-factor</property>
+              <quotient>
+                <property>propulsion/engine[1]/propeller-rpm</property>
+                <value>2300.0</value>
+              </quotient>
             </product>
-          </min>
+          </sum>
         </function>
         <output>fcs/throttle-pos-norm[1]</output>
       </fcs_function>

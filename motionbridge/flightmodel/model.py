@@ -29,10 +29,12 @@ import numpy as np
 
 from motionbridge.conventions import G0_MPS2
 from motionbridge.flightmodel.errors import AircraftNotFoundError, FlightModelError, TrimError
+from motionbridge.flightmodel.events import EventMonitor, FlightEvent
 from motionbridge.flightmodel.motion import (
     PROPERTIES, AircraftMotion, air_start_properties, ground_start_properties, jsbsim_controls,
     loading_properties, mass_kg, motion_from_properties,
 )
+from motionbridge.flightmodel.pilot_input import ENGINE_FAILED, ENGINE_FEATHERED, ENGINE_RUNNING
 from motionbridge.flightmodel.params import AirStart, FlightModelParams, RunwayStart
 from motionbridge.flightmodel.pilot_input import PilotCommand
 
@@ -122,6 +124,11 @@ class FlightModel:
         self.start_name: str | None = None
         self._brake_release: float | None = None
         self._last: AircraftMotion | None = None
+        self._t0_s = 0.0                 # JSBSim time of the trimmed start: AircraftMotion.t_s counts from it
+        self._contacts = self._contact_points(pm)
+        self._engine_state = [ENGINE_RUNNING] * min(2, self.n_engines)   # applied (left, right)
+        self._failures: list[tuple[int, int, float]] = []                # API: (engine, state, at t_s)
+        self.monitor = EventMonitor(self.params.envelope)
         self._apply_loading()
 
     # ------------------------------------------------------------------ helpers
@@ -154,7 +161,43 @@ class FlightModel:
 
     @property
     def t_s(self) -> float:
-        return float(self.fdm["simulation/sim-time-sec"])
+        """Simulated time since the trimmed start (0 at the end of :meth:`start`; during the trim,
+        JSBSim's own time)."""
+        return float(self.fdm["simulation/sim-time-sec"]) - self._t0_s
+
+    def _contact_points(self, pm) -> list[tuple[str, bool, object]]:
+        """(name, is_wheel, WOW node) of every contact point of the aircraft file, in its order.
+
+        JSBSim names a BOGEY's properties ``gear/unit[i]`` and a STRUCTURE's ``contact/unit[i]`` (i the
+        index among all contacts, FGLGear::bind); the names come from the file's ``<contact name>``."""
+        import xml.etree.ElementTree as ET
+
+        names: list[str] = []
+        try:
+            root = ET.parse(self.location.aircraft_dir / self.params.aircraft / f"{self.params.aircraft}.xml").getroot()
+            names = [c.get("name", "") for c in root.iter("contact")]
+        except (OSError, ET.ParseError):
+            pass
+        out = []
+        for i in range(self.fdm.get_ground_reactions().get_num_gear_units()):
+            name = names[i] if i < len(names) and names[i] else f"contact {i}"
+            if pm.hasNode(f"gear/unit[{i}]/WOW"):
+                out.append((name, True, pm.get_node(f"gear/unit[{i}]/WOW", False)))
+            elif pm.hasNode(f"contact/unit[{i}]/WOW"):
+                out.append((name, False, pm.get_node(f"contact/unit[{i}]/WOW", False)))
+        return out
+
+    def _ground(self) -> tuple[bool, tuple[str, ...]]:
+        """(a wheel touches, names of the structure contact points touching)."""
+        wheels = False
+        structure = []
+        for name, is_wheel, node in self._contacts:
+            if node.get_double_value() > 0.5:
+                if is_wheel:
+                    wheels = True
+                else:
+                    structure.append(name)
+        return wheels, tuple(structure)
 
     def _run(self) -> None:
         try:
@@ -165,7 +208,69 @@ class FlightModel:
             raise FlightModelError("JSBSim stopped the simulation (run() returned False)", "jsbsim", self.t_s)
 
     def _read(self, command: PilotCommand) -> AircraftMotion:
-        return motion_from_properties([n.get_double_value() for n in self._nodes], command)
+        m = motion_from_properties([n.get_double_value() for n in self._nodes], command, self._t0_s)
+        wheels, structure = self._ground()
+        m.__dict__.update(on_ground=wheels or bool(structure), on_wheels=wheels and not structure)
+        return m
+
+    # ------------------------------------------------------------------ engine failures
+    def fail_engine(self, side: str, feather: bool = False, at_t_s: float | None = None) -> None:
+        """Fail the ``"left"`` or ``"right"`` engine now (or at ``at_t_s`` since the start): the engine
+        stops, its propeller windmills (``feather=False``: the governor holds the lever's rpm at fine
+        pitch) or feathers. A script or the dashboard does the same with ``fail_left``/``fail_right``."""
+        i = self._engine_index(side)
+        state = ENGINE_FEATHERED if feather else ENGINE_FAILED
+        self._failures.append((i, state, self.t_s if at_t_s is None else float(at_t_s)))
+
+    def restore_engine(self, side: str) -> None:
+        """Cancel the API failures of one engine (it restarts unless a command still fails it)."""
+        i = self._engine_index(side)
+        self._failures = [f for f in self._failures if f[0] != i]
+
+    def _engine_index(self, side: str) -> int:
+        if side not in ("left", "right"):
+            raise ValueError(f"engine side must be 'left' or 'right', got {side!r}")
+        i = 0 if side == "left" else 1
+        if i >= len(self._engine_state):
+            raise ValueError(f"{self.params.aircraft} has {self.n_engines} engine(s): no {side} engine")
+        return i
+
+    @property
+    def engine_states(self) -> tuple[int, ...]:
+        """Applied failure state of (left, right): ENGINE_RUNNING, ENGINE_FAILED, ENGINE_FEATHERED."""
+        return tuple(self._engine_state)
+
+    def _apply_failures(self, command: PilotCommand) -> None:
+        t = self.t_s
+        for i, commanded in enumerate(command.failures[:len(self._engine_state)]):
+            want = commanded
+            for j, state, at in self._failures:
+                if j == i and t >= at - 1e-9:
+                    want = max(want, state)
+            have = self._engine_state[i]
+            if want == have:
+                continue
+            side = "left" if i == 0 else "right"
+            fdm = self.fdm
+            fdm[f"propulsion/engine[{i}]/set-running"] = 0 if want != ENGINE_RUNNING else 1
+            fdm[f"fcs/feather-cmd-norm[{i}]"] = 1.0 if want == ENGINE_FEATHERED else 0.0
+            rpm = float(fdm[f"propulsion/engine[{i}]/propeller-rpm"])
+            if have == ENGINE_RUNNING:
+                self.monitor.instant("engine_failed", t, rpm, 0.0, "rpm", f"{side} engine failed at {rpm:.0f} rpm")
+            if want == ENGINE_FEATHERED:
+                self.monitor.instant("propeller_feathered", t, rpm, 0.0, "rpm", f"{side} propeller feathered")
+            if want == ENGINE_RUNNING:
+                self.monitor.instant("engine_restored", t, rpm, 0.0, "rpm", f"{side} engine restarted")
+            self._engine_state[i] = want
+
+    @property
+    def events(self) -> list[FlightEvent]:
+        """Every flight event since the start (see :mod:`motionbridge.flightmodel.events`)."""
+        return self.monitor.events
+
+    def event_log(self) -> list[dict]:
+        """The flight events with their end times and peaks (``fly --json``)."""
+        return self.monitor.log()
 
     def check(self, m: AircraftMotion) -> AircraftMotion:
         """Raise :class:`FlightModelError` if ``m`` is non-finite or beyond the divergence limits."""
@@ -212,7 +317,9 @@ class FlightModel:
             m = self._start_runway(cond)
         else:
             m = self._start_air(cond)
-        self._last = self.check(m)
+        # from here on every time (AircraftMotion.t_s, errors, events) counts from the trimmed start
+        self._t0_s = float(self.fdm["simulation/sim-time-sec"])
+        self._last = self.check(self._read(m.command))
         return self._last
 
     def _init(self, ic: dict, command: PilotCommand) -> None:
@@ -228,6 +335,10 @@ class FlightModel:
         if not ok:
             raise FlightModelError("JSBSim rejected the initial condition", "jsbsim", 0.0)
         self.fdm["propulsion/set-running"] = -1
+        # -1 starts the engines JSBSim knows how to start; a shaft-power (electric) engine keeps its
+        # running flag false unless it is set on the engine itself (the DA42's FADEC reads it)
+        for i in range(self.n_engines):
+            self.fdm[f"propulsion/engine[{i}]/set-running"] = 1
         self.fdm["gear/gear-pos-norm"] = float(command.gear)
 
     def _start_runway(self, cond: RunwayStart) -> AircraftMotion:
@@ -340,7 +451,8 @@ class FlightModel:
             if node is None:
                 node = nodes[k] = self.fdm.get_property_manager().get_node(k, True)
             node.set_double_value(v)
-        if self._brake_release is not None and command.throttle > self._brake_release:
+        self._apply_failures(command)
+        if self._brake_release is not None and max(command.throttles) > self._brake_release:
             self._brakes(0.0)
             self._brake_release = None
 
@@ -350,8 +462,25 @@ class FlightModel:
             raise FlightModelError("step() before start(): no initial condition", "jsbsim", None)
         self.apply(command)
         self._run()
-        self._last = self.check(self._read(command))
-        return self._last
+        m = self._read(command)
+        wheels, structure = self._ground()
+        mon = self.monitor
+        mon.update(m, float(self.fdm["fcs/flap-pos-norm"]), structure, wheels)
+        why = mon.crash_reason(m, structure)
+        if not why:
+            try:
+                self.check(m)
+            except FlightModelError as exc:
+                if not m.on_ground or exc.reason != "divergence":
+                    raise
+                why = str(exc)    # a divergence on hitting the ground is the crash
+        if why:
+            mon.instant("crash", m.t_s, m.load_factor, self.params.envelope.crash_load_factor, "g", f"crash: {why}")
+            mon.take_new()
+            raise FlightModelError(f"crash at t={m.t_s:.3f} s: {why}", "crash", m.t_s)
+        m.__dict__["events"] = mon.take_new()
+        self._last = m
+        return m
 
     @property
     def last(self) -> AircraftMotion | None:

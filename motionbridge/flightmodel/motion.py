@@ -5,8 +5,9 @@ degrees and SI: :func:`motion_from_properties` (outputs), :func:`jsbsim_controls
 JSBSim's control properties, with JSBSim's signs) and :func:`air_start_properties` /
 :func:`loading_properties` (initial conditions and mass). Frames: body axes (x forward, y right, z down), Euler ZYX (phi, theta, psi), as in
 :mod:`motionbridge.conventions`. ``f_pilot_B_mps2`` is the specific force at the pilot's eye point
-(JSBSim ``accelerations/a-pilot-*``: the non-gravitational acceleration, CG value plus the lever-arm
-terms omega' x r + omega x (omega x r)); in steady level flight it is about (0, 0, -g).
+(the non-gravitational acceleration, CG value plus the lever-arm
+terms omega' x r + omega x (omega x r), computed from this frame's forces: see
+:func:`motion_from_properties`); in steady level flight it is (0, 0, -g_local) rotated by the attitude.
 """
 
 from __future__ import annotations
@@ -18,21 +19,31 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from motionbridge.conventions import DEG_TO_RAD, FT_TO_M, FPM_TO_MPS, KT_TO_MPS
+from motionbridge.conventions import DEG_TO_RAD, FT_TO_M, FPM_TO_MPS, G0_MPS2, KT_TO_MPS
 from motionbridge.flightmodel.pilot_input import PilotCommand
 
 # JSBSim properties read every step, in the order :func:`motion_from_properties` expects them.
 PROPERTIES = (
     "simulation/sim-time-sec",
-    "accelerations/a-pilot-x-ft_sec2", "accelerations/a-pilot-y-ft_sec2", "accelerations/a-pilot-z-ft_sec2",
+    # total force on the body without gravity, friction included (FGAccelerations::GetForces), and
+    # the mass: the specific force at the CG of this frame (see motion_from_properties)
+    "forces/fbx-total-lbs", "forces/fby-total-lbs", "forces/fbz-total-lbs", "inertia/mass-slugs",
     "velocities/p-rad_sec", "velocities/q-rad_sec", "velocities/r-rad_sec",
     "accelerations/pdot-rad_sec2", "accelerations/qdot-rad_sec2", "accelerations/rdot-rad_sec2",
     "attitude/phi-rad", "attitude/theta-rad", "attitude/psi-rad",
     "velocities/vc-kts", "velocities/vtrue-kts", "position/h-sl-ft", "position/h-agl-ft",
-    "velocities/h-dot-fps", "aero/alpha-rad", "aero/beta-rad", "accelerations/Nz",
+    "velocities/h-dot-fps", "aero/alpha-rad", "aero/beta-rad",
     "fcs/elevator-pos-rad", "fcs/left-aileron-pos-rad", "fcs/rudder-pos-rad", "fcs/flap-pos-deg",
     "gear/gear-pos-norm", "fcs/throttle-pos-norm[0]",
+    # eye point and CG (structural frame, inches: x aft, y right, z up)
+    "metrics/eyepoint-x-in", "metrics/eyepoint-y-in", "metrics/eyepoint-z-in",
+    "inertia/cg-x-in", "inertia/cg-y-in", "inertia/cg-z-in",
+    # gravitation magnitude, geocentric radius and latitude: the local (apparent) gravity
+    "accelerations/gravity-ft_sec2", "position/radius-to-vehicle-ft", "position/lat-gc-rad",
 )
+
+# Earth's rotation rate (WGS84, rad/s), as JSBSim's FGInertial uses it
+OMEGA_EARTH_RADPS = 7.292115e-5
 
 
 @dataclass(frozen=True)
@@ -66,6 +77,10 @@ class AircraftMotion:
     load_factor: float               # normal load factor at the CG (1 in level flight, + when pulling)
     controls: ControlPositions
     command: PilotCommand            # the pilot command that was applied for this step
+    g_local_mps2: float = G0_MPS2    # apparent gravity at the aircraft's position (see local_gravity_mps2)
+    on_ground: bool = False          # some contact point (wheel or structure) touches the ground
+    on_wheels: bool = False          # touching the ground, with the wheels only (gear down, no structure)
+    events: tuple = ()               # FlightEvent(s) that began at this frame (flightmodel/events.py)
 
     def finite(self) -> tuple[bool, str]:
         """(True, "") if every number is finite, else (False, name of the first bad field)."""
@@ -100,13 +115,56 @@ class AircraftMotion:
         }
 
 
-def motion_from_properties(values, command: PilotCommand) -> AircraftMotion:
-    """:class:`AircraftMotion` from the values of :data:`PROPERTIES` (JSBSim units), in that order."""
+def local_gravity_mps2(gravitation_fps2: float, radius_ft: float, lat_gc_rad: float) -> float:
+    """The apparent gravity (what a plumb line at rest on the Earth feels) in m/s^2.
+
+    JSBSim integrates the equations of motion in the inertial frame with its own gravitation model
+    (``accelerations/gravity-ft_sec2``, a function of the position) and the Earth's rotation
+    (FGAccelerations::CalculateUVWdot subtracts the centripetal term omega x (omega x r)). In steady
+    level flight the specific force is therefore minus the vector sum of gravitation (radial, magnitude
+    g) and the centrifugal acceleration (omega^2 r cos(lat), away from the Earth's axis):
+    g_app^2 = (g - omega^2 r cos^2 lat)^2 + (omega^2 r cos lat sin lat)^2. Speed over the ground adds
+    Coriolis and v^2/r terms of at most 2 omega v (0.012 m/s^2 at 160 m/s east), below perception.
+    """
+    g = gravitation_fps2 * FT_TO_M
+    a = OMEGA_EARTH_RADPS * OMEGA_EARTH_RADPS * radius_ft * FT_TO_M * math.cos(lat_gc_rad)
+    c, s_ = math.cos(lat_gc_rad), math.sin(lat_gc_rad)
+    return math.hypot(g - a * c, a * s_)
+
+
+def motion_from_properties(values, command: PilotCommand, t0_s: float = 0.0) -> AircraftMotion:
+    """:class:`AircraftMotion` from the values of :data:`PROPERTIES` (JSBSim units), in that order.
+
+    ``t_s`` is JSBSim's time minus ``t0_s`` (the flight model passes the time of its trimmed start).
+
+    The specific force at the eye point is computed here from this frame's quantities:
+    f_cg = F / m (``forces/fb*-total-lbs``: aerodynamic, propulsive, ground and friction forces, no
+    gravity), then f_eye = f_cg + omega' x r + omega x (omega x r), r = eye point - CG in body axes
+    (the rigid-body transfer, Stevens & Lewis 2nd ed. eq 1.4-10 with the CG as origin). JSBSim's own
+    ``accelerations/a-pilot-*`` and ``Nz`` are computed in FGAuxiliary, which runs before
+    FGAccelerations in a frame, so they are one frame (1 / rate) behind the rates, angular
+    accelerations and attitude of the same frame; built from F / m and p', q', r' of this frame every
+    field of one AircraftMotion belongs to the same instant. The load factor is -f_cg,z / g0 (JSBSim's
+    Nz definition, with this frame's force).
+    """
     v = [float(x) for x in values]
     if len(v) != len(PROPERTIES):
         raise ValueError(f"expected {len(PROPERTIES)} property values, got {len(v)}")
-    (t, ax, ay, az, p, q, r, pd, qd, rd, phi, theta, psi, vc_kt, vt_kt, h_ft, agl_ft, hdot_fps,
-     alpha, beta, nz, de, da, dr, flap_deg, gear, thr) = v
+    (t, fx, fy, fz, mass, p, q, r, pd, qd, rd, phi, theta, psi, vc_kt, vt_kt, h_ft, agl_ft, hdot_fps,
+     alpha, beta, de, da, dr, flap_deg, gear, thr, ex, ey, ez, cx, cy, cz, grav, radius, lat) = v
+    # specific force at the CG (ft/s^2); structural (x aft, y right, z up, in) -> body (x fwd, y right, z down, ft)
+    inv_m = 1.0 / mass if mass > 0.0 else float("nan")
+    ax, ay, az = fx * inv_m, fy * inv_m, fz * inv_m
+    rx, ry, rz = -(ex - cx) / 12.0, (ey - cy) / 12.0, -(ez - cz) / 12.0
+    # omega' x r
+    ax += qd * rz - rd * ry
+    ay += rd * rx - pd * rz
+    az += pd * ry - qd * rx
+    # omega x (omega x r)
+    wx, wy, wz = q * rz - r * ry, r * rx - p * rz, p * ry - q * rx
+    ax += q * wz - r * wy
+    ay += r * wx - p * wz
+    az += p * wy - q * wx
     # = AircraftMotion(t_s=t, ..., controls=ControlPositions(...), command=command), filled directly:
     # built every frame, and a frozen dataclass' __init__ sets each field through object.__setattr__
     c = object.__new__(ControlPositions)
@@ -114,7 +172,7 @@ def motion_from_properties(values, command: PilotCommand) -> AircraftMotion:
                       gear_pos=gear, throttle_pos=thr)
     m = object.__new__(AircraftMotion)
     m.__dict__.update(
-        t_s=t,
+        t_s=t - t0_s,
         f_pilot_B_mps2=np.array([ax * FT_TO_M, ay * FT_TO_M, az * FT_TO_M]),
         omega_B_radps=np.array([p, q, r]),
         omega_d1_B_radps2=np.array([pd, qd, rd]),
@@ -126,12 +184,34 @@ def motion_from_properties(values, command: PilotCommand) -> AircraftMotion:
         climb_rate_mps=hdot_fps * FT_TO_M,
         alpha_rad=alpha,
         beta_rad=beta,
-        load_factor=nz,
+        load_factor=-fz * inv_m * FT_TO_M / G0_MPS2,
         controls=c,
         command=command,
+        g_local_mps2=local_gravity_mps2(grav, radius, lat),
+        on_ground=False,
+        on_wheels=False,
+        events=(),
     )
     return m
 
+
+def gravity_direction_B(euler_rad) -> np.ndarray:
+    """Unit vector of gravity (down) in body axes for Euler angles (phi, theta, psi): R_BC^T e_z."""
+    phi, theta = float(euler_rad[0]), float(euler_rad[1])
+    ct = math.cos(theta)
+    return np.array([-math.sin(theta), math.sin(phi) * ct, math.cos(phi) * ct])
+
+
+def standard_gravity_correction_B_mps2(m: AircraftMotion) -> np.ndarray:
+    """What to add to ``m.f_pilot_B_mps2`` for a consumer that removes standard gravity (G0_MPS2).
+
+    A motion-cueing algorithm recovers the kinematic acceleration as a = f + g e_g (e_g gravity's
+    direction in body axes). JSBSim's gravity at the aircraft is ``m.g_local_mps2`` (9.776 m/s^2 at
+    5000 ft on the equator, the default start), so a cueing that adds G0 would see a sustained
+    (G0 - g_local) e_g = 0.030 m/s^2 in level flight. f + (g_local - G0) e_g is the specific force
+    the same kinematic acceleration would give under standard gravity: exactly (0, 0, -G0) level.
+    """
+    return (m.g_local_mps2 - G0_MPS2) * gravity_direction_B(m.euler_rad)
 
 
 LB_TO_KG = 0.45359237  # avoirdupois pound (exact)
@@ -144,7 +224,8 @@ def jsbsim_controls(cmd: PilotCommand, flap_detents_norm, n_engines: int) -> dic
     ``fcs/aileron-cmd-norm`` +1 rolls right, ``fcs/rudder-cmd-norm`` +1 yaws nose left (FlightGear
     passes -rudder). The project's command: pitch +1 = stick aft (nose up), roll +1 = right,
     yaw +1 = right pedal (nose right). Hence elevator = -pitch, aileron = +roll, rudder = -yaw;
-    tests/test_flightmodel_da42.py checks each sign on the flying model.
+    tests/test_flightmodel_da42.py checks each sign on the flying model. Engine failures are not
+    controls: :meth:`FlightModel.apply` sets them when they change.
     """
     out = {
         "fcs/elevator-cmd-norm": -float(cmd.pitch),
@@ -153,9 +234,11 @@ def jsbsim_controls(cmd: PilotCommand, flap_detents_norm, n_engines: int) -> dic
         "fcs/flap-cmd-norm": float(flap_detents_norm[cmd.flaps]),
         "gear/gear-cmd-norm": float(cmd.gear),
     }
-    throttle = float(cmd.throttle)
-    for thr, mix, adv in _engine_keys(n_engines):
-        out[thr] = throttle
+    # engines in the left half of the aircraft file's list (index < n / 2: the DA42's engine 0 at
+    # y = -62 in) take the left lever, the others the right one
+    left, right = cmd.throttles
+    for i, (thr, mix, adv) in enumerate(_engine_keys(n_engines)):
+        out[thr] = float(left if 2 * i < n_engines else right)
         # single-lever operation of aircraft without a FADEC: mixture rich, propeller lever forward
         # (an aircraft's own FCS, like the DA42's FADEC channel, may override these properties)
         out[mix] = 1.0

@@ -88,6 +88,49 @@ class Limits:
         check_range("max_altitude_m", self.max_altitude_m, 0.0, None, lo_open=True)
 
 
+@dataclass(frozen=True)
+class EnvelopeParams:
+    """The aircraft's limits, for the flight events (:mod:`motionbridge.flightmodel.events`).
+
+    DA42 defaults (sources in ``aircraft/DA42/README.md`` and the TOML): V_NE 194 KIAS; limit load
+    factors +3.8 / -1.52 g (normal category, 14 CFR 23.337: n = 2.1 + 24000 / (W + 10000) capped at
+    3.8, negative 0.4 of it) and +2.0 g with flaps extended (23.345); stall angles of the model's
+    lift curve (``DA42.xml`` CLwbt maxima: 16, 15, 14 deg at flaps UP, APP, LDG); limit descent
+    velocity of the landing gear 4.4 (W/S)^0.25 ft/s (23.473(d), W/S in lb/ft^2 at 1785 kg: 9.6 ft/s);
+    a crash beyond the ultimate load factor (1.5 x limit, 23.303).
+    """
+
+    vne_mps: float = 99.80                 # 194 kt
+    n_max: float = 3.8
+    n_min: float = -1.52
+    n_max_flaps: float = 2.0
+    stall_alpha_rad: tuple[float, float, float] = (0.2793, 0.2618, 0.2443)
+    limit_sink_mps: float = 2.92           # 9.6 ft/s = 575 fpm
+    crash_load_factor: float = 5.7
+    airborne_height_m: float = 1.0         # a touchdown counts after the wheels were this high
+
+    def __post_init__(self):
+        check_range("vne_mps", self.vne_mps, 10.0, 400.0)
+        check_range("n_max", self.n_max, 1.0, 20.0)
+        check_range("n_min", self.n_min, -20.0, 0.0)
+        check_range("n_max_flaps", self.n_max_flaps, 1.0, self.n_max)
+        require(len(self.stall_alpha_rad) == 3, f"stall_alpha_rad needs 3 entries (UP, APP, LDG), "
+                                                f"got {len(self.stall_alpha_rad)}")
+        for v in self.stall_alpha_rad:
+            check_range("stall_alpha_rad[i]", v, 0.0, 1.0, lo_open=True)
+        check_range("limit_sink_mps", self.limit_sink_mps, 0.1, 20.0)
+        check_range("crash_load_factor", self.crash_load_factor, self.n_max, 100.0)
+        check_range("airborne_height_m", self.airborne_height_m, 0.0, 100.0)
+
+    def stall_alpha(self, flap_norm: float) -> float:
+        """Stall angle of attack at a flap position (0 UP .. 1 LDG), linear between the detents."""
+        a0, a1, a2 = self.stall_alpha_rad
+        mid = 0.476190   # APP, 20 of 42 deg
+        if flap_norm <= mid:
+            return a0 + (a1 - a0) * max(flap_norm, 0.0) / mid
+        return a1 + (a2 - a1) * (min(flap_norm, 1.0) - mid) / (1.0 - mid)
+
+
 def _default_cruise() -> AirStart:
     return AirStart(altitude_m=1524.0, ias_mps=77.17)
 
@@ -112,6 +155,7 @@ class FlightModelParams:
     runway: RunwayStart = field(default_factory=RunwayStart)
     trim: TrimParams = field(default_factory=TrimParams)
     limits: Limits = field(default_factory=Limits)
+    envelope: EnvelopeParams = field(default_factory=EnvelopeParams)
 
     def __post_init__(self):
         require(bool(self.aircraft) and "/" not in self.aircraft and ".." not in self.aircraft,

@@ -2,13 +2,20 @@
 
 Sign conventions (the project's conventions page): ``pitch`` +1 is the stick fully aft (nose up),
 ``roll`` +1 the stick fully right (right wing down), ``yaw`` +1 the right pedal fully forward (nose
-right); ``throttle`` 0..1 is the power lever of both engines, ``flaps`` 0/1/2 = UP/APP/LDG,
-``gear`` 0 up / 1 down. The flight model maps these onto JSBSim's own signs in one place
+right); ``throttle`` 0..1 is the power lever of both engines, ``throttle_left`` /
+``throttle_right`` (None: follow ``throttle``) each engine's own lever, ``flaps`` 0/1/2 = UP/APP/LDG,
+``gear`` 0 up / 1 down. ``fail_left`` / ``fail_right`` are the instructor's engine failures (an
+instructor input, carried with the pilot's so that scripts, recordings and the dashboard stick
+hold them at a time): 0 the engine runs, 1 it has failed and its propeller windmills (the governor
+still holds the lever's rpm: fine pitch, the drag FAR 23.149 assumes for V_MC), 2 failed and the
+propeller feathered (the DA42's engine master off feathers it). The flight model maps these onto JSBSim's own signs in one place
 (:func:`motionbridge.flightmodel.model.jsbsim_controls`).
 
 Scripts and recordings share one CSV format: a header row with ``t_s`` (seconds, strictly increasing)
-and any of ``pitch, roll, yaw, throttle, flaps, gear``. Continuous columns interpolate linearly between
-rows; ``flaps`` and ``gear`` are detents and step at the row where they change. Before the first row
+and any of ``pitch, roll, yaw, throttle, throttle_left, throttle_right, flaps, gear, fail_left,
+fail_right``. Continuous columns interpolate linearly between rows; ``flaps``, ``gear`` and the
+failures are detents and step at the row where they change. ``throttle`` sets both levers, and
+``throttle_left`` / ``throttle_right`` (where given) override it for one engine. Before the first row
 the first row's values hold, after the last row the last row's. A column left out holds the trimmed
 value of the flight model (``defaults``). :class:`InputRecorder` writes every column, so a recording
 replays exactly with :class:`ScriptedInput`.
@@ -31,8 +38,12 @@ from motionbridge.flightmodel.errors import ScriptError
 from motionbridge.flightmodel.params import KeyboardParams
 
 AXES = ("pitch", "roll", "yaw")
-CONTINUOUS = ("pitch", "roll", "yaw", "throttle")
-DISCRETE = ("flaps", "gear")
+CONTINUOUS = ("pitch", "roll", "yaw", "throttle", "throttle_left", "throttle_right")
+DISCRETE = ("flaps", "gear", "fail_left", "fail_right")
+# engine failure states (fail_left / fail_right)
+ENGINE_RUNNING, ENGINE_FAILED, ENGINE_FEATHERED = 0, 1, 2
+_RANGES = {"throttle": (0.0, 1.0), "throttle_left": (0.0, 1.0), "throttle_right": (0.0, 1.0),
+           "gear": (0.0, 1.0), "flaps": (0.0, 2.0), "fail_left": (0.0, 2.0), "fail_right": (0.0, 2.0)}
 COLUMNS = ("t_s",) + CONTINUOUS + DISCRETE
 
 
@@ -47,6 +58,10 @@ class PilotCommand:
     flaps: int = 0
     gear: int = 1
     stamp_ns: int = 0
+    throttle_left: float | None = None    # None: the left engine follows ``throttle``
+    throttle_right: float | None = None
+    fail_left: int = ENGINE_RUNNING       # ENGINE_RUNNING, ENGINE_FAILED (windmilling), ENGINE_FEATHERED
+    fail_right: int = ENGINE_RUNNING
 
     def __post_init__(self):
         for name in AXES:
@@ -60,6 +75,27 @@ class PilotCommand:
             raise ValueError(f"flaps must be 0, 1 or 2, got {self.flaps!r}")
         if self.gear not in (0, 1) or isinstance(self.gear, bool):
             raise ValueError(f"gear must be 0 or 1, got {self.gear!r}")
+        for name in ("throttle_left", "throttle_right"):
+            t = getattr(self, name)
+            if t is not None and not (isinstance(t, (int, float)) and math.isfinite(t) and 0.0 <= t <= 1.0):
+                raise ValueError(f"{name} must be None or a finite number in [0, 1], got {t!r}")
+        for name in ("fail_left", "fail_right"):
+            v = getattr(self, name)
+            if v not in (0, 1, 2) or isinstance(v, bool):
+                raise ValueError(f"{name} must be 0 (running), 1 (failed, windmilling) or 2 (failed, "
+                                 f"feathered), got {v!r}")
+
+    @property
+    def throttles(self) -> tuple[float, float]:
+        """(left, right) power levers: each engine's own lever where set, else ``throttle``."""
+        t = self.throttle
+        return (t if self.throttle_left is None else self.throttle_left,
+                t if self.throttle_right is None else self.throttle_right)
+
+    @property
+    def failures(self) -> tuple[int, int]:
+        """(left, right) engine failure states."""
+        return self.fail_left, self.fail_right
 
     def restamped(self, stamp_ns: int | None = None) -> "PilotCommand":
         return replace(self, stamp_ns=time.perf_counter_ns() if stamp_ns is None else stamp_ns)
@@ -110,7 +146,7 @@ class ScriptedInput(PilotInput):
         for name, values in self.columns.items():
             if values.shape != self.t_s.shape:
                 raise ScriptError(f"{source}: column {name!r} has {values.size} values for {self.t_s.size} rows")
-            lo, hi = (-1.0, 1.0) if name in AXES else (0.0, 1.0) if name in ("throttle", "gear") else (0.0, 2.0)
+            lo, hi = (-1.0, 1.0) if name in AXES else _RANGES[name]
             bad = np.flatnonzero(~np.isfinite(values) | (values < lo) | (values > hi))
             if bad.size:
                 i = int(bad[0])
@@ -154,9 +190,10 @@ class ScriptedInput(PilotInput):
     def with_defaults(self, defaults: PilotCommand) -> "ScriptedInput":
         return ScriptedInput(self.t_s, self.columns, defaults, self.source)
 
-    def value(self, name: str, t_s: float) -> float:
+    def value(self, name: str, t_s: float) -> float | None:
         if name not in self.columns:
-            return float(getattr(self.defaults, name))
+            v = getattr(self.defaults, name)
+            return None if v is None else float(v)
         values = self.columns[name]
         if name in DISCRETE:
             i = int(np.searchsorted(self.t_s, t_s, side="right")) - 1
@@ -169,7 +206,9 @@ class ScriptedInput(PilotInput):
         return PilotCommand(
             pitch=self.value("pitch", t_s), roll=self.value("roll", t_s), yaw=self.value("yaw", t_s),
             throttle=self.value("throttle", t_s), flaps=int(self.value("flaps", t_s)),
-            gear=int(self.value("gear", t_s)), stamp_ns=time.perf_counter_ns())
+            gear=int(self.value("gear", t_s)), stamp_ns=time.perf_counter_ns(),
+            throttle_left=self.value("throttle_left", t_s), throttle_right=self.value("throttle_right", t_s),
+            fail_left=int(self.value("fail_left", t_s)), fail_right=int(self.value("fail_right", t_s)))
 
 
 class InputRecorder:
@@ -189,8 +228,10 @@ class InputRecorder:
         if self._last_t is not None and t_s <= self._last_t:
             raise ValueError(f"record times must increase, got {t_s!r} after {self._last_t!r}")
         self._last_t = t_s
+        left, right = cmd.throttles
         self._writer.writerow([repr(float(t_s)), repr(float(cmd.pitch)), repr(float(cmd.roll)),
-                               repr(float(cmd.yaw)), repr(float(cmd.throttle)), cmd.flaps, cmd.gear])
+                               repr(float(cmd.yaw)), repr(float(cmd.throttle)), repr(float(left)),
+                               repr(float(right)), cmd.flaps, cmd.gear, cmd.fail_left, cmd.fail_right])
 
     def close(self) -> None:
         if not self._fh.closed:
@@ -232,7 +273,8 @@ class VirtualStick(PilotInput):
         self._cmd = (initial or PilotCommand()).restamped()
 
     def set(self, **fields) -> PilotCommand:
-        allowed = {"pitch", "roll", "yaw", "throttle", "flaps", "gear"}
+        allowed = {"pitch", "roll", "yaw", "throttle", "throttle_left", "throttle_right", "flaps", "gear",
+                   "fail_left", "fail_right"}
         unknown = sorted(set(fields) - allowed)
         if unknown:
             raise ValueError(f"unknown control {unknown[0]!r}; allowed: {', '.join(sorted(allowed))}")

@@ -10,6 +10,8 @@ blade-element momentum model (Glauert, with Prandtl tip and hub loss) of a gener
 * a Clark-Y-like section: lift slope 0.9 * 2 pi, zero-lift angle -3 deg, cl_max 1.25 with a gentle
   post-stall plateau, profile drag 0.010 + 0.012 cl^2 (plus separation drag past the stall).
 
+The governor works between 10 and 40 deg; the tables go on to 82 deg, the feathered blade angle.
+
 Run ``python make_propeller.py > ../../../aircraft/DA42/Engines/DA42_MTV6_prop.xml`` (from this folder) to
 regenerate; the numbers are deterministic. The flight-model tests check the outcome (climb rate and
 cruise speed against the published figures), not these tables.
@@ -105,7 +107,10 @@ def coefficients(beta75_deg, J):
 
 
 def main():
-    pitches = [10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0]
+    # 10-40 deg is the governing range; 50-82 deg carry the blade to the feathered position (the MTV-6
+    # feathers, at about 80-85 deg at 75 % radius for a feathering hub: JSBSim's FGPropeller moves a
+    # feathered blade to <maxpitch>, so the table must reach it)
+    pitches = [10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0, 50.0, 60.0, 70.0, 82.0]
     Js = [0.05] + [round(0.1 * k, 2) for k in range(1, 31)]
     ct = np.zeros((len(Js), len(pitches)))
     cp = np.zeros_like(ct)
