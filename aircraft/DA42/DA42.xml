@@ -81,14 +81,72 @@
   </mass_balance>
 
   <ground_reactions>
-    <!-- wheelbase 1.735 m, track 2.95 m (AFM 1.4); wheels about 0.97 m below the CG -->
+    <!-- wheelbase 1.735 m, track 2.95 m (AFM 1.4); wheels about 0.97 m below the CG (fully extended).
+
+         Oleo struts (README "Landing gear"): JSBSim's <strut_force> function, force = - (air spring
+         table of compression + damper table of compression speed x tyre ramp), in lbf, ft and ft/s.
+         Main gear, per leg: progressive air spring 0 at full extension, 1500 N at 0.12 m, 7000 N
+         (the static load of one main leg at 1785 kg) at 0.25 m, 14 kN at 0.31 m, bottoming beyond
+         0.35 m (tyre and trailing-link wheel travel together); compression damping of a metered
+         orifice with a blow-off valve: 2000 N at 0.5 m/s, then only +800 N per m/s more (the relief
+         valve opens: no damping spike at first contact), rebound damping 15 kN/(m/s) (no bounce);
+         the damper works through the tyre, so it takes the first 3 cm of travel to build up.
+         Nose gear: 2000 N at 0.10 m, 3500 N (its static load) at 0.15 m, bottoming beyond 0.22 m.
+         The previous linear gear (9000 lbf/ft, 1800 lbf/(ft/s)) put damping x sink rate on the wheels
+         at the instant of contact: 2.5 g at 170 fpm. -->
     <contact type="BOGEY" name="NOSE">
       <location unit="IN"> <x> 63.7 </x> <y> 0 </y> <z> -38 </z> </location>
       <static_friction> 0.8 </static_friction>
       <dynamic_friction> 0.5 </dynamic_friction>
       <rolling_friction> 0.02 </rolling_friction>
-      <spring_coeff unit="LBS/FT"> 4000 </spring_coeff>
-      <damping_coeff unit="LBS/FT/SEC"> 800 </damping_coeff>
+      <strut_force>
+        <function>
+          <product>
+            <value>-1.0</value>
+            <sum>
+              <table>
+                <independentVar>gear/unit[0]/compression-ft</independentVar>
+                <tableData>
+                0.0000        0.0
+                0.0984       89.9
+                0.3281      449.6
+                0.4921      786.8
+                0.6234     1573.7
+                0.7218     4496.2
+                0.8530    33721.3
+                </tableData>
+              </table>
+              <product>
+                <table>
+                  <independentVar>gear/unit[0]/compression-velocity-fps</independentVar>
+                  <tableData>
+              -13.1234   -16186.2
+               -6.5617    -5395.4
+               -3.2808    -2023.3
+               -1.6404     -843.0
+               -0.3281     -141.6
+                0.0000        0.0
+                0.3281        3.4
+                1.6404       84.3
+                3.2808      337.2
+                6.5617     1348.9
+                9.8425     3034.9
+               13.1234     5395.4
+               19.6850    12139.7
+                  </tableData>
+                </table>
+                <table>
+                  <independentVar>gear/unit[0]/compression-ft</independentVar>
+                  <tableData>
+                    0.0 0.0
+                    0.0984 1.0
+                  </tableData>
+                </table>
+              </product>
+            </sum>
+          </product>
+        </function>
+      </strut_force>
       <max_steer unit="DEG"> 30 </max_steer>   <!-- nose wheel steering +/-30 deg -->
       <brake_group> NONE </brake_group>
       <retractable>1</retractable>
@@ -98,8 +156,49 @@
       <static_friction> 0.8 </static_friction>
       <dynamic_friction> 0.5 </dynamic_friction>
       <rolling_friction> 0.02 </rolling_friction>
-      <spring_coeff unit="LBS/FT"> 9000 </spring_coeff>
-      <damping_coeff unit="LBS/FT/SEC"> 1800 </damping_coeff>
+      <strut_force>
+        <function>
+          <product>
+            <value>-1.0</value>
+            <sum>
+              <table>
+                <independentVar>gear/unit[1]/compression-ft</independentVar>
+                <tableData>
+                0.0000        0.0
+                0.0984       67.4
+                0.3937      337.2
+                0.8202     1573.7
+                1.0171     3147.3
+                1.1483     6744.3
+                1.3123    33721.3
+                </tableData>
+              </table>
+              <product>
+                <table>
+                  <independentVar>gear/unit[1]/compression-velocity-fps</independentVar>
+                  <tableData>
+               -9.8425   -10116.4
+               -3.2808    -3372.1
+               -0.9843    -1011.6
+                0.0000        0.0
+                1.6404      449.6
+                4.9213      629.5
+                9.8425      899.2
+               19.6850     1461.3
+                  </tableData>
+                </table>
+                <table>
+                  <independentVar>gear/unit[1]/compression-ft</independentVar>
+                  <tableData>
+                    0.0 0.0
+                    0.0984 1.0
+                  </tableData>
+                </table>
+              </product>
+            </sum>
+          </product>
+        </function>
+      </strut_force>
       <max_steer unit="DEG"> 0 </max_steer>
       <brake_group> LEFT </brake_group>
       <retractable>1</retractable>
@@ -109,8 +208,49 @@
       <static_friction> 0.8 </static_friction>
       <dynamic_friction> 0.5 </dynamic_friction>
       <rolling_friction> 0.02 </rolling_friction>
-      <spring_coeff unit="LBS/FT"> 9000 </spring_coeff>
-      <damping_coeff unit="LBS/FT/SEC"> 1800 </damping_coeff>
+      <strut_force>
+        <function>
+          <product>
+            <value>-1.0</value>
+            <sum>
+              <table>
+                <independentVar>gear/unit[2]/compression-ft</independentVar>
+                <tableData>
+                0.0000        0.0
+                0.0984       67.4
+                0.3937      337.2
+                0.8202     1573.7
+                1.0171     3147.3
+                1.1483     6744.3
+                1.3123    33721.3
+                </tableData>
+              </table>
+              <product>
+                <table>
+                  <independentVar>gear/unit[2]/compression-velocity-fps</independentVar>
+                  <tableData>
+               -9.8425   -10116.4
+               -3.2808    -3372.1
+               -0.9843    -1011.6
+                0.0000        0.0
+                1.6404      449.6
+                4.9213      629.5
+                9.8425      899.2
+               19.6850     1461.3
+                  </tableData>
+                </table>
+                <table>
+                  <independentVar>gear/unit[2]/compression-ft</independentVar>
+                  <tableData>
+                    0.0 0.0
+                    0.0984 1.0
+                  </tableData>
+                </table>
+              </product>
+            </sum>
+          </product>
+        </function>
+      </strut_force>
       <max_steer unit="DEG"> 0 </max_steer>
       <brake_group> RIGHT </brake_group>
       <retractable>1</retractable>

@@ -354,6 +354,7 @@ class FlightModel:
                                            float(self.fdm["inertia/cg-z-in"]), contact_z_in), cmd)
         self._brakes(1.0)
         self._brake_release = cond.brake_release_throttle
+        self.fdm["fcs/pitch-trim-cmd-norm"] = cond.pitch_trim_norm   # the take-off trim setting
         # let the gear settle on its springs with the engines idling
         n = int(round(3.0 * self.params.rate_hz))
         m = None

@@ -37,16 +37,22 @@ class AirStart:
 
 @dataclass(frozen=True)
 class RunwayStart:
-    """On the ground, engines idling, parking brake set."""
+    """On the ground, engines idling, parking brake set, pitch trim at the take-off setting.
+
+    ``pitch_trim_norm`` is JSBSim's ``fcs/pitch-trim-cmd-norm`` (-1 full nose up): the DA42's
+    before-take-off checklist sets the trim to T/O, the setting that flies the initial climb at V_Y
+    (85 KIAS) hands off; tests/test_flightmodel_takeoff.py checks that the value is that trim."""
 
     elevation_m: float = 0.0
     heading_rad: float = 0.0
     brake_release_throttle: float = 0.2
+    pitch_trim_norm: float = -0.39
 
     def __post_init__(self):
         check_range("elevation_m", self.elevation_m, -400.0, 5000.0)
         check_range("heading_rad", self.heading_rad, -2 * math.pi, 2 * math.pi)
         check_range("brake_release_throttle", self.brake_release_throttle, 0.0, 1.0)
+        check_range("pitch_trim_norm", self.pitch_trim_norm, -1.0, 1.0)
 
 
 @dataclass(frozen=True)

@@ -145,3 +145,67 @@ def stall_speed(params: FlightModelParams, flaps: int, payload_kg=(), fuel_kg=()
     else:
         raise RuntimeError("stall not reached: the aircraft held altitude for the whole run")
     return StallResult(stall_ias_mps=v_min, mass_kg=fm.mass_kg, flaps=flaps, alpha_at_stall_rad=alpha_at)
+
+
+@dataclass(frozen=True)
+class TouchdownResult:
+    sink_rate_mps: float          # descent rate when the first wheel touched
+    ias_mps: float                # airspeed then
+    peak_load_factor: float       # normal load factor at the CG, peak during the first 3 s on the wheels
+    peak_f_pilot_mps2: float      # largest |specific force| at the pilot then
+    peak_f_pilot_z_mps2: float    # most negative body-z specific force at the pilot (upward push)
+    mass_kg: float
+    events: tuple = ()            # the flight events of the run (kinds)
+
+
+def touchdown(params: FlightModelParams, sink_rate_mps: float, ias_mps: float = 31.0, flaps: int = 2,
+              payload_kg=(), fuel_kg=(), height_m: float = 31.0, max_time_s: float = 90.0) -> TouchdownResult:
+    """A touchdown at a stated sink rate, flown as a test pilot flies it.
+
+    Trimmed on the glide that gives ``sink_rate_mps`` at ``ias_mps`` (flaps, gear down) ``height_m``
+    above the runway, the stick holds that sink rate (PI on the climb rate, damping on q: it cancels
+    the ground effect's flare) and the power lever holds the airspeed, down to the first wheel
+    contact; from then the power is at idle and the stick holds the touchdown attitude (the back
+    pressure that keeps the nose wheel off). The peaks are taken over 3 s on the wheels (the impact
+    and the rebound)."""
+    # trimmed on the glide (at most the one idle power holds: steeper, the stick makes the rest)
+    gamma = -math.asin(min(1.8, sink_rate_mps) / ias_mps)
+    fm = _model(params, payload_kg, fuel_kg, AirStart(altitude_m=height_m, ias_mps=ias_mps, gamma_rad=gamma,
+                                                       flaps=flaps, gear=1, terrain_elevation_m=0.0))
+    m = fm.start("cruise")
+    trim = fm.trim_command
+    dt = fm.params.dt_s
+    e_i = 0.0
+    cmd = trim
+    contact_at = None
+    sink = ias = 0.0
+    nz, f_abs, f_z = [], [], []
+    for _ in range(int(max_time_s / dt)):
+        if contact_at is None:
+            e = m.climb_rate_mps + sink_rate_mps          # > 0: sinking slower than wanted
+            e_i = min(2.0, max(-2.0, e_i + e * dt))
+            pitch = min(1.0, max(-1.0, -0.15 * e - 0.10 * e_i - 0.3 * m.omega_B_radps[1]))
+            thr = min(1.0, max(0.0, trim.throttle + 0.08 * (ias_mps - m.ias_mps)))
+            cmd = replace(trim, pitch=pitch, throttle=thr)
+        else:
+            # on the wheels the pilot holds the attitude of the touchdown (back pressure keeps the
+            # nose wheel off): PD on pitch attitude around the stick at contact
+            e_th = theta_c - m.euler_rad[1]
+            cmd = replace(cmd, pitch=min(1.0, max(-1.0, pitch_c + 4.0 * e_th - 0.5 * m.omega_B_radps[1])),
+                          throttle=0.0)
+        m = fm.step(cmd)
+        if contact_at is None and m.on_ground:
+            contact_at, sink, ias = m.t_s, -m.climb_rate_mps, m.ias_mps
+            theta_c, pitch_c = float(m.euler_rad[1]), cmd.pitch
+        if contact_at is not None:
+            nz.append(m.load_factor)
+            f = m.f_pilot_B_mps2
+            f_abs.append(float(math.sqrt(f @ f)))
+            f_z.append(float(f[2]))
+            if m.t_s - contact_at > 3.0:
+                break
+    if contact_at is None:
+        raise RuntimeError(f"no touchdown within {max_time_s:g} s")
+    return TouchdownResult(sink_rate_mps=sink, ias_mps=ias, peak_load_factor=max(nz), peak_f_pilot_mps2=max(f_abs),
+                           peak_f_pilot_z_mps2=min(f_z), mass_kg=fm.mass_kg,
+                           events=tuple(e.kind for e in fm.events))
