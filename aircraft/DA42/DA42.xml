@@ -583,6 +583,30 @@
       </table>
     </function>
 
+    <function name="aero/function/rudder-effective-rad">
+      <description>Effective rudder angle: a plain control surface loses effectiveness at large
+        deflections (the flow separates from its hinge line). The factor K' is USAF DATCOM's
+        empirical correction for plain flaps of about 30 % chord (section 6.1.1.1): 1 up to 12 deg,
+        0.92 at 15, 0.78 at 20, 0.66 at 24, 0.59 at the 27 deg stop; effective angle = K' x angle.
+        Side force, roll and yaw moment due to rudder use it.</description>
+      <table>
+        <independentVar>fcs/rudder-pos-rad</independentVar>
+        <tableData>
+           -0.4712   -0.2780
+           -0.4189   -0.2765
+           -0.3491   -0.2723
+           -0.2618   -0.2409
+           -0.2094   -0.2094
+            0.0000    0.0000
+            0.2094    0.2094
+            0.2618    0.2409
+            0.3491    0.2723
+            0.4189    0.2765
+            0.4712    0.2780
+        </tableData>
+      </table>
+    </function>
+
     <axis name="LIFT">
       <function name="aero/coefficient/CLwbt">
         <description>Lift of wing, body and tail versus alpha and flap setting. Linear part:
@@ -763,12 +787,12 @@
         </product>
       </function>
       <function name="aero/coefficient/CYdr">
-        <description>Side force due to rudder (positive rudder = trailing edge left)</description>
+        <description>Side force due to rudder (positive rudder = trailing edge left): a_v (S_v / S) tau eta_v = 2.78 x 0.1495 x 0.52 x 0.9, with a_v the fin's lift slope (effective aspect ratio 2.2, the T-tail's end-plate effect included, 2 pi A / (2 + sqrt(A^2 + 4))), tau the rudder's effectiveness for about 30 % chord (DATCOM 6.1.1.1), eta_v 0.9; times the effective rudder angle</description>
         <product>
           <property>aero/qbar-psf</property>
           <property>metrics/Sw-sqft</property>
-          <property>fcs/rudder-pos-rad</property>
-          <value>0.15</value>
+          <property>aero/function/rudder-effective-rad</property>
+          <value>0.19</value>
         </product>
       </function>
     </axis>
@@ -817,13 +841,13 @@
         </product>
       </function>
       <function name="aero/coefficient/Cldr">
-        <description>Roll moment due to rudder</description>
+        <description>Roll moment due to rudder: CYdr x z_v / b, fin centre of pressure about 1.0 m above the CG</description>
         <product>
           <property>aero/qbar-psf</property>
           <property>metrics/Sw-sqft</property>
           <property>metrics/bw-ft</property>
-          <property>fcs/rudder-pos-rad</property>
-          <value>0.01</value>
+          <property>aero/function/rudder-effective-rad</property>
+          <value>0.014</value>
         </product>
       </function>
     </axis>
@@ -942,13 +966,13 @@
         </product>
       </function>
       <function name="aero/coefficient/Cndr">
-        <description>Yaw moment due to rudder (positive rudder = trailing edge left = nose left)</description>
+        <description>Yaw moment due to rudder (positive rudder = trailing edge left = nose left): -a_v V_v tau eta_v = -2.78 x 0.0526 x 0.52 x 0.9 (V_v = S_v l_v / (S b)); times the effective rudder angle (large deflections lose effectiveness: aero/function/rudder-effective-rad). The earlier -0.075 per rad of geometric angle (tau 0.66, no loss at large deflection) gave an extrapolated V_MC of about 47 KIAS against the DA42's 68</description>
         <product>
           <property>aero/qbar-psf</property>
           <property>metrics/Sw-sqft</property>
           <property>metrics/bw-ft</property>
-          <property>fcs/rudder-pos-rad</property>
-          <value>-0.075</value>
+          <property>aero/function/rudder-effective-rad</property>
+          <value>-0.068</value>
         </product>
       </function>
     </axis>

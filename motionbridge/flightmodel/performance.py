@@ -16,6 +16,8 @@ compare them with the figures cited in ``aircraft/DA42/README.md``.
 from __future__ import annotations
 
 import math
+
+import numpy as np
 from dataclasses import dataclass, replace
 
 from motionbridge.flightmodel.errors import TrimError
@@ -209,3 +211,104 @@ def touchdown(params: FlightModelParams, sink_rate_mps: float, ias_mps: float = 
     return TouchdownResult(sink_rate_mps=sink, ias_mps=ias, peak_load_factor=max(nz), peak_f_pilot_mps2=max(f_abs),
                            peak_f_pilot_z_mps2=min(f_z), mass_kg=fm.mass_kg,
                            events=tuple(e.kind for e in fm.events))
+
+
+@dataclass(frozen=True)
+class VmcResult:
+    vmc_ias_mps: float            # where full rudder just holds the heading (extrapolated if below the stall)
+    extrapolated: bool            # True: the aircraft stalled before the rudder ran out
+    points: tuple                 # (ias_mps, pedal needed) along the deceleration, pedal 0..1
+    failed: str                   # which engine was failed
+    bank_rad: float
+    mass_kg: float
+
+
+def vmc(params: FlightModelParams, failed: str = "left", bank_rad: float = math.radians(5.0),
+        start_ias_mps: float = 46.3, decel_mps2: float = 0.1, altitude_m: float = 1000.0,
+        payload_kg=(), fuel_kg=(), feather: bool = False) -> VmcResult:
+    """Minimum control speed in the air, flown as in 14 CFR 23.149 / FAA-H-8083-3 ch. 12 (the V_MC
+    demonstration): one engine failed with its propeller windmilling (both power levers full: the
+    failed engine's governor holds fine pitch, the most drag), the other at full power, gear up,
+    flaps UP, bank ``bank_rad`` towards the live engine; the stick holds a slowly falling airspeed
+    (``decel_mps2``), the ailerons the bank and the rudder the heading. The rudder needed grows as
+    1/q; V_MC is where it reaches full travel: the lowest airspeed at which the heading was still
+    held, or, if the aircraft stalls first, the speed where a straight line through the measured
+    (1/V^2, rudder) points reaches full rudder."""
+    fm = _model(params, payload_kg, fuel_kg, AirStart(altitude_m=altitude_m, ias_mps=start_ias_mps))
+    m = fm.start("cruise")
+    trim = fm.trim_command
+    dt = fm.params.dt_s
+    live_sign = 1.0 if failed == "left" else -1.0        # bank and rudder towards the live engine
+    fm.fail_engine(failed, feather=feather)
+    cmd = replace(trim, throttle=1.0)
+    psi0 = float(m.euler_rad[2])
+    th_i = float(m.euler_rad[1])
+    e_i = a_i = r_i = 0.0
+    v_tgt = start_ias_mps
+    points = []
+    stall_alpha = fm.params.envelope.stall_alpha(0.0)
+    has_eff = fm.fdm.get_property_manager().hasNode("aero/function/rudder-effective-rad")
+    last_held = None
+    t_off = 0.0
+    for k in range(int(600.0 / dt)):
+        t = k * dt
+        if t > 20.0:                                   # 20 s to settle after the failure, then slow down
+            v_tgt = max(20.0, v_tgt - decel_mps2 * dt)
+        # pitch for airspeed: PI to a pitch attitude, PD on it (stick + = aft)
+        e_v = v_tgt - m.ias_mps
+        th_i = min(0.5, max(-0.5, th_i - 0.002 * e_v * dt))
+        e_th = th_i - 0.01 * e_v - m.euler_rad[1]
+        e_i = min(1.0, max(-1.0, e_i + 0.6 * e_th * dt))
+        pitch = min(1.0, max(-1.0, e_i + 3.0 * e_th - 1.5 * m.omega_B_radps[1]))
+        # bank towards the live engine
+        e_phi = live_sign * bank_rad - m.euler_rad[0]
+        a_i = min(1.0, max(-1.0, a_i + 0.3 * e_phi * dt))
+        roll = min(1.0, max(-1.0, a_i + 1.5 * e_phi - 0.5 * m.omega_B_radps[0]))
+        # rudder holds the heading (pedal + = right)
+        e_psi = math.remainder(psi0 - float(m.euler_rad[2]), 2.0 * math.pi)
+        r_i = min(1.0, max(-1.0, r_i + 0.5 * e_psi * dt))
+        yaw = min(1.0, max(-1.0, r_i + 3.0 * e_psi - 2.0 * m.omega_B_radps[2]))
+        cmd = replace(cmd, pitch=pitch, roll=roll, yaw=yaw)
+        m = fm.step(cmd)
+        if t > 20.0 and k % 12 == 0:
+            points.append((m.ias_mps, abs(fm.last.controls.rudder_rad) / math.radians(27.0), m.beta_rad,
+                           float(fm.fdm["aero/function/rudder-effective-rad"]) if has_eff else float("nan")))
+        if t > 20.0:
+            if abs(e_psi) < math.radians(2.0) and abs(yaw) < 0.999:
+                last_held = m.ias_mps
+            if abs(e_psi) > math.radians(10.0):        # the heading is lost: below V_MC
+                break
+            if m.alpha_rad > stall_alpha - math.radians(1.0):
+                t_off = t
+                break
+    stalled = t_off > 0.0
+    # straight line through the rudder's effect (1/V^2) over the steady part, evaluated at full
+    # rudder. The effect is the effective rudder angle where the aircraft models the loss of
+    # effectiveness at large deflections (aero/function/rudder-effective-rad), else the travel used.
+    if has_eff:
+        full = abs(_effective_rudder_at_full(fm))
+        pts = [(p[0], abs(p[3]) / full) for p in points if p[1] < 0.98]
+    else:
+        pts = [(p[0], p[1]) for p in points if p[1] < 0.98]
+    x = np.array([1.0 / (v * v) for v, _ in pts])
+    y = np.array([r for _, r in pts])
+    slope, icpt = np.polyfit(x, y, 1)
+    v_line = math.sqrt(slope / (1.0 - icpt)) if slope > 0 and icpt < 1.0 else float("nan")
+    if stalled:
+        v = v_line
+    else:
+        v = last_held if last_held is not None else v_line
+    return VmcResult(vmc_ias_mps=v, extrapolated=stalled, points=tuple(points), failed=failed, bank_rad=bank_rad,
+                     mass_kg=fm.mass_kg)
+
+
+def _effective_rudder_at_full(fm: FlightModel) -> float:
+    """The aircraft's effective rudder angle at full travel: its own table read at the stop."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(fm.location.aircraft_dir / fm.params.aircraft / f"{fm.params.aircraft}.xml").getroot()
+    for f in root.iter("function"):
+        if f.get("name") == "aero/function/rudder-effective-rad":
+            rows = [[float(x) for x in line.split()] for line in f.find("table/tableData").text.strip().splitlines()]
+            return max(abs(r[1]) for r in rows)
+    raise ValueError("no aero/function/rudder-effective-rad table")
