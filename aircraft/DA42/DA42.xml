@@ -81,7 +81,10 @@
   </mass_balance>
 
   <ground_reactions>
-    <!-- wheelbase 1.735 m, track 2.95 m (AFM 1.4); wheels about 0.97 m below the CG (fully extended).
+    <!-- wheelbase 1.735 m, track 2.95 m (AFM 1.4); at rest the wheels are about 0.97 m below the CG
+         (the published ground attitude): the locations below are the fully extended wheels, that much
+         plus the static compression of each strut (main 0.18 m, nose 0.08 m lower than at rest at
+         the default loading; the struts sink 0.225 m and 0.133 m under it).
 
          Oleo struts (README "Landing gear"): JSBSim's <strut_force> function, force = - (air spring
          table of compression + damper table of compression speed x tyre ramp), in lbf, ft and ft/s.
@@ -95,7 +98,7 @@
          The previous linear gear (9000 lbf/ft, 1800 lbf/(ft/s)) put damping x sink rate on the wheels
          at the instant of contact: 2.5 g at 170 fpm. -->
     <contact type="BOGEY" name="NOSE">
-      <location unit="IN"> <x> 63.7 </x> <y> 0 </y> <z> -38 </z> </location>
+      <location unit="IN"> <x> 63.7 </x> <y> 0 </y> <z> -41 </z> </location>
       <static_friction> 0.8 </static_friction>
       <dynamic_friction> 0.5 </dynamic_friction>
       <rolling_friction> 0.02 </rolling_friction>
@@ -152,7 +155,7 @@
       <retractable>1</retractable>
     </contact>
     <contact type="BOGEY" name="LEFT_MAIN">
-      <location unit="IN"> <x> 132.0 </x> <y> -58.1 </y> <z> -38 </z> </location>
+      <location unit="IN"> <x> 132.0 </x> <y> -58.1 </y> <z> -45 </z> </location>
       <static_friction> 0.8 </static_friction>
       <dynamic_friction> 0.5 </dynamic_friction>
       <rolling_friction> 0.02 </rolling_friction>
@@ -204,7 +207,7 @@
       <retractable>1</retractable>
     </contact>
     <contact type="BOGEY" name="RIGHT_MAIN">
-      <location unit="IN"> <x> 132.0 </x> <y> 58.1 </y> <z> -38 </z> </location>
+      <location unit="IN"> <x> 132.0 </x> <y> 58.1 </y> <z> -45 </z> </location>
       <static_friction> 0.8 </static_friction>
       <dynamic_friction> 0.5 </dynamic_friction>
       <rolling_friction> 0.02 </rolling_friction>
