@@ -25,10 +25,10 @@ def test_the_shipped_takeoff_lifts_off_and_climbs():
 
 
 def test_gear_retracted_on_the_ground_is_not_ok(tmp_path):
-    """The takeoff script as it used to be: the gear comes up at 26 s, before the aircraft lifts off."""
+    """The gear comes up during the take-off run, before the aircraft lifts off (no rotation)."""
     script = tmp_path / "early_gear.csv"
-    script.write_text("t_s,throttle,pitch,flaps,gear\n0,0,0,0,1\n1,1,0,0,1\n18,1,0,0,1\n19,1,0.45,0,1\n"
-                      "24,1,0.2,0,1\n26,1,0.1,0,0\n40,1,0.05,0,0\n")
+    script.write_text("t_s,throttle,pitch,flaps,gear\n0,0,0,0,1\n1,1,0,0,1\n8,1,0,0,1\n8.1,1,0,0,0\n"
+                      "20,1,0,0,0\n")
     r = fly(CFG, str(script), start="runway")
     assert not r["ok"]
     assert any(e["event"] == "gear_up_contact" for e in r["events"]), r["events"]

@@ -2,19 +2,21 @@
 
 from __future__ import annotations
 
-import xml.etree.ElementTree as ET
 from pathlib import Path
+
+import numpy as np
 
 from motionbridge.commands._output import emit
 from motionbridge.config import load_config
-from motionbridge.conventions import FPM_TO_MPS, FT_TO_M, G0_MPS2, KT_TO_MPS, PSF_TO_PA, RAD_TO_DEG
+from motionbridge.conventions import FPM_TO_MPS, FT_TO_M, RAD_TO_DEG
 from motionbridge.errors import UserError
 
 
 def register(sub) -> None:
     p = sub.add_parser("fly", help="fly a manoeuvre script offline (simulated time) and summarise it",
                        description="Fly a manoeuvre script (CSV: t_s and any of pitch, roll, yaw, throttle, "
-                                   "flaps, gear) from a trimmed start, as fast as possible, and print a summary.")
+                                   "throttle_left, throttle_right, flaps, gear, fail_left, fail_right) from a "
+                                   "trimmed start, as fast as possible, and print a summary.")
     p.add_argument("--script", required=True, metavar="FILE",
                    help="manoeuvre CSV, or the name of a shipped script (e.g. pull_aft)")
     p.add_argument("--start", choices=("runway", "cruise", "approach"), default=None,
@@ -43,21 +45,8 @@ def _state(m) -> dict:
     return {k: float(s[k]) for k in ("airspeed_kias", "altitude_ft", "pitch_deg", "roll_deg")}
 
 
-# CS-23.473(d) (and FAR 23.473(d)): the landing gear's limit descent velocity, V = 4.4 (W/S)^(1/4) ft/s
-# with W/S the wing loading in lbf/ft^2, at least 7 and at most 10 ft/s. A touchdown faster than
-# that is beyond what the gear is designed for.
-def gear_limit_sink_mps(mass_kg: float, wing_area_m2: float) -> float:
-    w_over_s_psf = mass_kg * G0_MPS2 / wing_area_m2 / PSF_TO_PA
-    v_fps = min(10.0, max(7.0, 4.4 * w_over_s_psf ** 0.25))
-    return v_fps * FT_TO_M
-
-
-def contact_names(aircraft_xml: Path) -> list[str]:
-    """The aircraft's ground contacts in JSBSim's order: ``(name, type)``; JSBSim numbers the BOGEY units
-    ``gear/unit[i]`` and the STRUCTURE ones ``contact/unit[i]``, in one sequence."""
-    root = ET.parse(aircraft_xml).getroot()
-    return [(c.get("name") or f"unit {i}", (c.get("type") or "").upper())
-            for i, c in enumerate(root.iter("contact"))]
+# the gear's limit descent velocity (CS-23.473(d)) lives with the flight events
+from motionbridge.flightmodel.events import NOT_OK_KINDS, gear_limit_sink_mps  # noqa: E402,F401
 
 
 def script_expectations(path: Path) -> dict:
@@ -84,64 +73,6 @@ def script_expectations(path: Path) -> dict:
     return out
 
 
-class GroundContacts:
-    """Watches the wheels and the structure's contact points frame by frame and names what happened:
-    lift-off, touchdown (with its sink rate), a touchdown beyond the gear's limit descent velocity, and
-    any contact of the structure (belly, tail, wing tips, nose) with the ground, which with the gear up is
-    a gear-up landing. Times are script time (from the script's start)."""
-
-    def __init__(self, fdm, contacts: list[tuple[str, str]], limit_sink_mps: float):
-        self.fdm = fdm
-        self.limit_sink_mps = limit_sink_mps
-        self.wheels = [(n, f"gear/unit[{i}]/WOW") for i, (n, kind) in enumerate(contacts) if kind == "BOGEY"]
-        self.structure = [(n, f"contact/unit[{i}]/WOW") for i, (n, kind) in enumerate(contacts) if kind != "BOGEY"]
-        self.events: list[dict] = []
-        self.on_wheels = self._wheels_down()
-        self.touching: set[str] = set()
-        self.liftoff_s: float | None = None
-        self.max_sink_mps = 0.0
-
-    def _wheels_down(self) -> bool:
-        return any(self.fdm[prop] > 0.5 for _, prop in self.wheels)
-
-    def update(self, t_s: float, m) -> None:
-        down = self._wheels_down()
-        if self.on_wheels and not down:
-            self.events.append({"t_s": t_s, "event": "liftoff", "ias_kt": m.ias_mps / KT_TO_MPS})
-            if self.liftoff_s is None:
-                self.liftoff_s = t_s
-        elif down and not self.on_wheels:
-            sink = max(0.0, -m.climb_rate_mps)
-            self.max_sink_mps = max(self.max_sink_mps, sink)
-            self.events.append({"t_s": t_s, "event": "touchdown", "sink_fpm": sink / FPM_TO_MPS})
-            if sink > self.limit_sink_mps:
-                self.events.append({"t_s": t_s, "event": "hard_touchdown", "sink_fpm": sink / FPM_TO_MPS,
-                                    "limit_fpm": self.limit_sink_mps / FPM_TO_MPS})
-        self.on_wheels = down
-        for name, prop in self.structure:
-            if self.fdm[prop] > 0.5:
-                if name not in self.touching:
-                    gear_up = m.command.gear < 1 or m.controls.gear_pos < 1.0
-                    self.events.append({"t_s": t_s, "event": "gear_up_contact" if gear_up else "structure_contact",
-                                        "contact": name, "gear_pos": m.controls.gear_pos})
-                    self.touching.add(name)
-            else:
-                self.touching.discard(name)
-
-    def failures(self) -> list[str]:
-        """One reason per event that makes a flight not ok."""
-        out = []
-        for e in self.events:
-            if e["event"] == "hard_touchdown":
-                out.append(f"touchdown at {e['sink_fpm']:.0f} fpm beyond the gear's limit descent velocity "
-                           f"{e['limit_fpm']:.0f} fpm (CS-23.473) at t={e['t_s']:.2f} s")
-            elif e["event"] == "gear_up_contact":
-                out.append(f"{e['contact']} touched the ground with the gear not down at t={e['t_s']:.2f} s")
-            elif e["event"] == "structure_contact":
-                out.append(f"{e['contact']} touched the ground at t={e['t_s']:.2f} s")
-        return out
-
-
 def fly(cfg, script: str, start: str | None = None, record: str | None = None,
         duration_s: float | None = None) -> dict:
     """Fly ``script`` and return the summary dict (see docs/flightmodel.md)."""
@@ -163,7 +94,6 @@ def fly(cfg, script: str, start: str | None = None, record: str | None = None,
     pilot = script_in.with_defaults(fm.trim_command)
     recorder = InputRecorder(record) if record else None
     source = RecordingInput(pilot, recorder) if recorder else pilot
-    t0 = fm.t_s
     duration = duration_s if duration_s is not None else max(1.0, pilot.end_s)
     n = int(round(duration * params.rate_hz))
     nz = [start_motion.load_factor]
@@ -173,37 +103,43 @@ def fly(cfg, script: str, start: str | None = None, record: str | None = None,
     m = start_motion
     error = None
     expect = script_expectations(path)
-    contacts = GroundContacts(fm.fdm, contact_names(fm.location.aircraft_dir / params.aircraft / f"{params.aircraft}.xml"),
-                              gear_limit_sink_mps(fm.mass_kg, fm.fdm["metrics/Sw-sqft"] * FT_TO_M**2))
+    f_lo = start_motion.f_pilot_B_mps2.copy()
+    f_hi = start_motion.f_pilot_B_mps2.copy()
     try:
         for k in range(n):
             t_rel = (k + 1) / params.rate_hz
             m = fm.step(source.read(t_rel))
             nz.append(m.load_factor)
             pitch.append(m.euler_rad[1])
-            contacts.update(t_rel, m)
+            f = m.f_pilot_B_mps2
+            np.minimum(f_lo, f, out=f_lo)
+            np.maximum(f_hi, f, out=f_hi)
     except FlightModelError as exc:
-        error = {"reason": exc.reason, "message": str(exc), "t_s": None if exc.t_s is None else exc.t_s - t0}
+        error = {"reason": exc.reason, "message": str(exc), "t_s": exc.t_s}
     finally:
         if recorder:
             recorder.close()
-    failures = contacts.failures()
+    # the flight events (times from the script's start): ground contacts, limits, engine failures
+    events = fm.event_log()
+    failures = [e["message"] for e in events if e["event"] in NOT_OK_KINDS and e["event"] != "crash"]
     if error:
         failures.insert(0, f"flight model error: {error['message']}")
     climb_ft = (m.altitude_m - start_motion.altitude_m) / FT_TO_M
-    if "liftoff_by_s" in expect and (contacts.liftoff_s is None or contacts.liftoff_s > expect["liftoff_by_s"]):
-        when = "never" if contacts.liftoff_s is None else f"only at t={contacts.liftoff_s:.2f} s"
+    liftoff_s = fm.monitor.liftoff_s
+    if "liftoff_by_s" in expect and (liftoff_s is None or liftoff_s > expect["liftoff_by_s"]):
+        when = "never" if liftoff_s is None else f"only at t={liftoff_s:.2f} s"
         failures.append(f"the script expects lift-off by t={expect['liftoff_by_s']:g} s; it lifted off {when}")
     if "climb_ft" in expect and climb_ft < expect["climb_ft"]:
         failures.append(f"the script expects a climb of at least {expect['climb_ft']:g} ft; it climbed {climb_ft:.0f} ft")
     result.update({
-        "min_load_factor": min(nz), "max_load_factor": max(nz),
+        "min_load_factor": min(nz), "max_load_factor": max(nz), "peak_load_factor": max(nz, key=lambda v: abs(v - 1.0)),
+        "f_pilot_min_mps2": f_lo.tolist(), "f_pilot_max_mps2": f_hi.tolist(),
         "max_pitch_deg": max(pitch) * RAD_TO_DEG, "min_pitch_deg": min(pitch) * RAD_TO_DEG,
-        "final": {**_state(m), "t_s": m.t_s - t0, "on_wheels": contacts.on_wheels},
-        "climb_ft": climb_ft, "liftoff_t_s": contacts.liftoff_s,
-        "max_touchdown_sink_fpm": contacts.max_sink_mps / FPM_TO_MPS,
-        "gear_limit_sink_fpm": contacts.limit_sink_mps / FPM_TO_MPS,
-        "events": contacts.events, "expect": expect,
+        "final": {**_state(m), "t_s": m.t_s, "on_ground": bool(m.on_ground), "on_wheels": bool(m.on_wheels)},
+        "climb_ft": climb_ft, "liftoff_t_s": liftoff_s,
+        "max_touchdown_sink_fpm": fm.monitor.max_touchdown_sink_mps / FPM_TO_MPS,
+        "gear_limit_sink_fpm": fm.monitor.limit_sink_mps / FPM_TO_MPS,
+        "events": events, "expect": expect,
         "ok": not failures, "failures": failures,
         "steps": len(nz) - 1, "rate_hz": params.rate_hz, "script": str(path),
     })

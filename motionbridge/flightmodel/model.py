@@ -27,9 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from motionbridge.conventions import G0_MPS2
+from motionbridge.conventions import FT_TO_M, G0_MPS2, KT_TO_MPS
 from motionbridge.flightmodel.errors import AircraftNotFoundError, FlightModelError, TrimError
-from motionbridge.flightmodel.events import EventMonitor, FlightEvent
+from motionbridge.flightmodel.events import EventMonitor, FlightEvent, gear_limit_sink_mps
 from motionbridge.flightmodel.motion import (
     PROPERTIES, AircraftMotion, air_start_properties, ground_start_properties, jsbsim_controls,
     loading_properties, mass_kg, motion_from_properties,
@@ -255,12 +255,14 @@ class FlightModel:
             fdm[f"propulsion/engine[{i}]/set-running"] = 0 if want != ENGINE_RUNNING else 1
             fdm[f"fcs/feather-cmd-norm[{i}]"] = 1.0 if want == ENGINE_FEATHERED else 0.0
             rpm = float(fdm[f"propulsion/engine[{i}]/propeller-rpm"])
+            ias_kt = self._last.ias_mps / KT_TO_MPS if self._last is not None else 0.0
             if have == ENGINE_RUNNING:
-                self.monitor.instant("engine_failed", t, rpm, 0.0, "rpm", f"{side} engine failed at {rpm:.0f} rpm")
+                self.monitor.instant("engine_failed", t, f"{side} engine failed at {ias_kt:.0f} KIAS, {rpm:.0f} rpm",
+                                     engine=side, rpm=rpm, ias_kt=ias_kt)
             if want == ENGINE_FEATHERED:
-                self.monitor.instant("propeller_feathered", t, rpm, 0.0, "rpm", f"{side} propeller feathered")
+                self.monitor.instant("propeller_feathered", t, f"{side} propeller feathered", engine=side, rpm=rpm)
             if want == ENGINE_RUNNING:
-                self.monitor.instant("engine_restored", t, rpm, 0.0, "rpm", f"{side} engine restarted")
+                self.monitor.instant("engine_restored", t, f"{side} engine restarted", engine=side, rpm=rpm)
             self._engine_state[i] = want
 
     @property
@@ -319,7 +321,12 @@ class FlightModel:
             m = self._start_air(cond)
         # from here on every time (AircraftMotion.t_s, errors, events) counts from the trimmed start
         self._t0_s = float(self.fdm["simulation/sim-time-sec"])
-        self._last = self.check(self._read(m.command))
+        self.monitor.limit_sink_mps = gear_limit_sink_mps(self.mass_kg, self.fdm["metrics/Sw-sqft"] * FT_TO_M ** 2)
+        m = self.check(self._read(m.command))
+        wheels, structure = self._ground()
+        self.monitor.update(m, float(self.fdm["fcs/flap-pos-norm"]), structure, wheels)   # the state at the start
+        self.monitor.take_new()
+        self._last = m
         return self._last
 
     def _init(self, ic: dict, command: PilotCommand) -> None:
@@ -476,7 +483,7 @@ class FlightModel:
                     raise
                 why = str(exc)    # a divergence on hitting the ground is the crash
         if why:
-            mon.instant("crash", m.t_s, m.load_factor, self.params.envelope.crash_load_factor, "g", f"crash: {why}")
+            mon.instant("crash", m.t_s, f"crash: {why}", load_factor=m.load_factor)
             mon.take_new()
             raise FlightModelError(f"crash at t={m.t_s:.3f} s: {why}", "crash", m.t_s)
         m.__dict__["events"] = mon.take_new()

@@ -101,9 +101,9 @@ class EnvelopeParams:
     DA42 defaults (sources in ``aircraft/DA42/README.md`` and the TOML): V_NE 194 KIAS; limit load
     factors +3.8 / -1.52 g (normal category, 14 CFR 23.337: n = 2.1 + 24000 / (W + 10000) capped at
     3.8, negative 0.4 of it) and +2.0 g with flaps extended (23.345); stall angles of the model's
-    lift curve (``DA42.xml`` CLwbt maxima: 16, 15, 14 deg at flaps UP, APP, LDG); limit descent
-    velocity of the landing gear 4.4 (W/S)^0.25 ft/s (23.473(d), W/S in lb/ft^2 at 1785 kg: 9.6 ft/s);
-    a crash beyond the ultimate load factor (1.5 x limit, 23.303).
+    lift curve (``DA42.xml`` CLwbt maxima: 16, 15, 14 deg at flaps UP, APP, LDG); a crash beyond the
+    ultimate load factor (1.5 x limit, 23.303). The gear's limit descent velocity follows from the
+    mass and the wing area (CS-23.473(d): :func:`motionbridge.flightmodel.events.gear_limit_sink_mps`).
     """
 
     vne_mps: float = 99.80                 # 194 kt
@@ -111,9 +111,7 @@ class EnvelopeParams:
     n_min: float = -1.52
     n_max_flaps: float = 2.0
     stall_alpha_rad: tuple[float, float, float] = (0.2793, 0.2618, 0.2443)
-    limit_sink_mps: float = 2.92           # 9.6 ft/s = 575 fpm
     crash_load_factor: float = 5.7
-    airborne_height_m: float = 1.0         # a touchdown counts after the wheels were this high
 
     def __post_init__(self):
         check_range("vne_mps", self.vne_mps, 10.0, 400.0)
@@ -124,9 +122,7 @@ class EnvelopeParams:
                                                 f"got {len(self.stall_alpha_rad)}")
         for v in self.stall_alpha_rad:
             check_range("stall_alpha_rad[i]", v, 0.0, 1.0, lo_open=True)
-        check_range("limit_sink_mps", self.limit_sink_mps, 0.1, 20.0)
         check_range("crash_load_factor", self.crash_load_factor, self.n_max, 100.0)
-        check_range("airborne_height_m", self.airborne_height_m, 0.0, 100.0)
 
     def stall_alpha(self, flap_norm: float) -> float:
         """Stall angle of attack at a flap position (0 UP .. 1 LDG), linear between the detents."""
