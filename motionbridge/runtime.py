@@ -36,6 +36,7 @@ from motionbridge.cueing.mca import build_cueing
 from motionbridge.experiments._closed_loop import control_settings
 from motionbridge.flightmodel.errors import FlightModelError
 from motionbridge.flightmodel.model import FlightModel
+from motionbridge.flightmodel.motion import standard_gravity_correction_B_mps2
 from motionbridge.flightmodel.params import flightmodel_params
 from motionbridge.flightmodel.pilot_input import PilotCommand, PilotInput, VirtualStick
 from motionbridge.io.bridge_port import BridgeCanPort, BridgePortParams
@@ -232,6 +233,15 @@ class Bridge:
             except (TypeError, ValueError) as exc:
                 return f"stick: {exc}"
             return None
+        if cmd.kind == "engine":   # instructor: fail, feather or restore an engine (FlightModel API)
+            try:
+                side, action = cmd.value["side"], cmd.value["action"]
+                if action not in ("fail", "feather", "restore"):
+                    raise ValueError(f"action must be fail, feather or restore, got {action!r}")
+                self.fm.restore_engine(side) if action == "restore" else self.fm.fail_engine(side, feather=action == "feather")
+            except (KeyError, TypeError, ValueError) as exc:
+                return f"engine: {exc}"
+            return None
         if cmd.kind == "algorithm":
             if self.supervisor.state not in (State.PARKED, State.NEUTRAL, State.PRESSURISING):
                 return "the cueing algorithm can only change while motion is not engaged"
@@ -294,6 +304,7 @@ class Bridge:
         if m is self._blk_motion_prev[0]:
             return self._blk_motion_prev[1]
         blk = np.array([m.f_pilot_B_mps2, m.omega_B_radps, m.omega_d1_B_radps2, m.euler_rad], dtype=float)
+        blk[0] += standard_gravity_correction_B_mps2(m)   # the cueing removes G0; JSBSim's gravity is m.g_local_mps2
         self._blk_motion_prev, self._blk_motion = self._blk_motion, (m, blk)
         return blk
 
@@ -556,7 +567,8 @@ class Bridge:
         aircraft.__dict__.update(
             ias_mps=m.ias_mps, altitude_m=m.altitude_m, euler_rad=np.asarray(m.euler_rad), load_factor=m.load_factor,
             stick=np.array([cmd.pitch, cmd.roll, cmd.yaw]), throttle=cmd.throttle,
-            f_pilot_B_mps2=np.asarray(m.f_pilot_B_mps2), omega_B_radps=np.asarray(m.omega_B_radps))
+            f_pilot_B_mps2=np.asarray(m.f_pilot_B_mps2), omega_B_radps=np.asarray(m.omega_B_radps),
+            flight_events=tuple(f"{e.t_s:.1f} s {e.message}" for e in self.fm.events[-6:]))
         snap = _new(Snapshot)
         snap.__dict__.update(
             t_s=self.t_s, wall_ns=time.perf_counter_ns(), state=self.supervisor.state.value,
@@ -604,11 +616,18 @@ class Bridge:
             "u": self._last_u, "overruns": self.overruns,
             "compute_us": (self.last_timing.compute_ns * 1e-3) if self.last_timing else 0.0,
             "stick_pitch": self.pilot.read(t).pitch if self.pilot is not None else 0.0,
+            "flight_event": self._new_flight_event(),
         }
         if self.node is not None:
             tr = self.node.plant.truth()
             row["pose_true"] = tr.pose
         return row
+
+    def _new_flight_event(self) -> str:
+        """The latest flight event (FlightModel.events) if one began since the last telemetry row, else ""."""
+        n, seen = self.fm.event_count, getattr(self, "_events_seen", (None, 0))
+        self._events_seen = (self.fm, n)
+        return self.fm.last_event.message if n > (seen[1] if seen[0] is self.fm else 0) else ""
 
 
 def status_line(b: Bridge) -> str:

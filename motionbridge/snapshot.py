@@ -30,6 +30,7 @@ class AircraftView:
     throttle: float
     f_pilot_B_mps2: np.ndarray  # (3,) cueing input: specific force at the pilot
     omega_B_radps: np.ndarray  # (3,) cueing input: body rates
+    flight_events: tuple = ()  # the flight model's latest flight events ("t s message")
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,7 +91,8 @@ class Command:
     stick, latency_test. ``value`` carries the argument where one is needed; ``token`` is the
     client's operator token (checked by the runtime where access control applies)."""
 
-    kind: Literal["raise", "engage", "park", "estop", "reset", "intensity", "algorithm", "stick", "latency_test"]
+    kind: Literal["raise", "engage", "park", "estop", "reset", "intensity", "algorithm", "stick", "latency_test",
+                  "engine"]
     value: object = None
     token: str | None = None
     client: str = ""

@@ -54,7 +54,7 @@ PART_STYLE = {
 NO_SHADOW = {"cast_shadow": False, "receive_shadow": False}
 GHOST_PARTS = ("tub", "canopy", "panel")
 COMMAND_KINDS_GATED = frozenset({"raise", "engage", "park", "reset", "intensity", "algorithm", "stick",
-                                 "latency_test"})
+                                 "latency_test", "engine"})
 EYE_LEFT_SEAT_Cup_m = (-0.10, 0.30, 1.05)  # left pilot's eyes, in the plate's z-up frame
 #: Camera presets in W (z up): (position, look_at, up).
 OPERATOR_VIEW = ((-3.3, 3.0, 2.9), (0.1, 0.0, 1.45), (0.0, 0.0, 1.0))
@@ -401,6 +401,11 @@ class Dashboard:
                 for k in ("pitch", "roll", "yaw"):
                     sliders[k].value = 0.0
                 send_stick(e)
+        with gui.add_folder("Engine failure (instructor)", order=30, expand_by_default=False):
+            eng = gui.add_button_group("Engine", ("Fail left", "Fail right", "Feather left", "Feather right",
+                                                  "Restore left", "Restore right"))
+            eng.on_click(lambda e: self._post(e.client, "engine", {"action": str(e.target.value).split()[0].lower(),
+                                                                   "side": str(e.target.value).split()[1]}))
         with gui.add_folder("Latency test", order=190):
             runs = gui.add_slider("Runs", min=1, max=20, step=1, initial_value=5)
             lt = gui.add_button("Run latency test", icon=viser.Icon.CLOCK)

@@ -87,7 +87,9 @@ def aircraft_html(snap) -> str:
         _row("Pedals", num(st[2], "{:+.2f}"), ""),
         _row("Throttle", num(100 * a.throttle, "{:.0f}"), "%"),
     ])
-    return f'<div class="mb-card"><h4>Aircraft</h4><table class="mb-kv">{rows}</table></div>'
+    events = "".join(f"<li>{html.escape(x)}</li>" for x in reversed(getattr(a, "flight_events", ())[-4:]))
+    return (f'<div class="mb-card"><h4>Aircraft</h4><table class="mb-kv">{rows}</table>'
+            f'<ul class="mb-events">{events}</ul></div>')
 
 
 def cueing_html(snap) -> str:

@@ -125,6 +125,14 @@ class EventMonitor:
     def events(self) -> list[FlightEvent]:
         return [ep.event for ep in self._log]
 
+    @property
+    def count(self) -> int:
+        return len(self._log)
+
+    @property
+    def last(self) -> FlightEvent | None:
+        return self._log[-1].event if self._log else None
+
     # ----------------------------------------------------------------- the checks
     def update(self, m, flap_norm: float, structure_contacts: tuple[str, ...], wheels_touching: bool) -> None:
         """Check one frame (an :class:`AircraftMotion` with ``on_ground`` filled in)."""

@@ -270,6 +270,15 @@ class FlightModel:
         """Every flight event since the start (see :mod:`motionbridge.flightmodel.events`)."""
         return self.monitor.events
 
+    @property
+    def event_count(self) -> int:
+        """How many flight events so far (cheap: the runtime asks every tick)."""
+        return self.monitor.count
+
+    @property
+    def last_event(self) -> FlightEvent | None:
+        return self.monitor.last
+
     def event_log(self) -> list[dict]:
         """The flight events with their end times and peaks (``fly --json``)."""
         return self.monitor.log()
