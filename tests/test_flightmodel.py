@@ -213,7 +213,8 @@ def test_fly_cli_pull_aft_json_and_record_replay(tmp_path, capsys):
         assert key in out
     assert out["ok"] is True
     assert out["max_load_factor"] > 2.0 and out["max_pitch_deg"] > out["start"]["pitch_deg"] + 5.0
-    assert set(out["final"]) == {"airspeed_kias", "altitude_ft", "pitch_deg", "roll_deg", "t_s"}
+    assert set(out["final"]) == {"airspeed_kias", "altitude_ft", "pitch_deg", "roll_deg", "t_s", "on_ground",
+                                 "on_wheels"}
     # the recording replays to the same flight
     assert main(["fly", "--script", str(rec), "--json"]) == 0
     again = json.loads(capsys.readouterr().out)
