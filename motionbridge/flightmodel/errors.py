@@ -9,7 +9,8 @@ class FlightModelError(RuntimeError):
     """The flight model cannot go on: load error, JSBSim exception, NaN/inf output or divergence.
 
     ``reason`` is a short machine-readable tag (``"load"``, ``"jsbsim"``, ``"non_finite"``,
-    ``"divergence"``, ``"trim"``), ``t_s`` the simulation time when it happened (None before start).
+    ``"divergence"``, ``"crash"``, ``"trim"``), ``t_s`` the simulated time since the trimmed start when it
+    happened (None before the start).
     """
 
     def __init__(self, message: str, reason: str, t_s: float | None = None):
