@@ -81,36 +81,179 @@
   </mass_balance>
 
   <ground_reactions>
-    <!-- wheelbase 1.735 m, track 2.95 m (AFM 1.4); wheels about 0.97 m below the CG -->
+    <!-- wheelbase 1.735 m, track 2.95 m (AFM 1.4); at rest the wheels are about 0.97 m below the CG
+         (the published ground attitude): the locations below are the fully extended wheels, that much
+         plus the static compression of each strut (main 0.18 m, nose 0.08 m lower than at rest at
+         the default loading; the struts sink 0.225 m and 0.133 m under it).
+
+         Oleo struts (README "Landing gear"): JSBSim's <strut_force> function, force = - (air spring
+         table of compression + damper table of compression speed x tyre ramp), in lbf, ft and ft/s.
+         Main gear, per leg: progressive air spring 0 at full extension, 1500 N at 0.12 m, 7000 N
+         (the static load of one main leg at 1785 kg) at 0.25 m, 14 kN at 0.31 m, bottoming beyond
+         0.35 m (tyre and trailing-link wheel travel together); compression damping of a metered
+         orifice with a blow-off valve: 2000 N at 0.5 m/s, then only +800 N per m/s more (the relief
+         valve opens: no damping spike at first contact), rebound damping 15 kN/(m/s) (no bounce);
+         the damper works through the tyre, so it takes the first 3 cm of travel to build up.
+         Nose gear: 2000 N at 0.10 m, 3500 N (its static load) at 0.15 m, bottoming beyond 0.22 m.
+         The previous linear gear (9000 lbf/ft, 1800 lbf/(ft/s)) put damping x sink rate on the wheels
+         at the instant of contact: 2.5 g at 170 fpm. -->
     <contact type="BOGEY" name="NOSE">
-      <location unit="IN"> <x> 63.7 </x> <y> 0 </y> <z> -38 </z> </location>
+      <location unit="IN"> <x> 63.7 </x> <y> 0 </y> <z> -41 </z> </location>
       <static_friction> 0.8 </static_friction>
       <dynamic_friction> 0.5 </dynamic_friction>
       <rolling_friction> 0.02 </rolling_friction>
-      <spring_coeff unit="LBS/FT"> 4000 </spring_coeff>
-      <damping_coeff unit="LBS/FT/SEC"> 800 </damping_coeff>
+      <strut_force>
+        <function>
+          <product>
+            <value>-1.0</value>
+            <sum>
+              <table>
+                <independentVar>gear/unit[0]/compression-ft</independentVar>
+                <tableData>
+                0.0000        0.0
+                0.0984       89.9
+                0.3281      449.6
+                0.4921      786.8
+                0.6234     1573.7
+                0.7218     4496.2
+                0.8530    33721.3
+                </tableData>
+              </table>
+              <product>
+                <table>
+                  <independentVar>gear/unit[0]/compression-velocity-fps</independentVar>
+                  <tableData>
+              -13.1234   -16186.2
+               -6.5617    -5395.4
+               -3.2808    -2023.3
+               -1.6404     -843.0
+               -0.3281     -141.6
+                0.0000        0.0
+                0.3281        3.4
+                1.6404       84.3
+                3.2808      337.2
+                6.5617     1348.9
+                9.8425     3034.9
+               13.1234     5395.4
+               19.6850    12139.7
+                  </tableData>
+                </table>
+                <table>
+                  <independentVar>gear/unit[0]/compression-ft</independentVar>
+                  <tableData>
+                    0.0 0.0
+                    0.0984 1.0
+                  </tableData>
+                </table>
+              </product>
+            </sum>
+          </product>
+        </function>
+      </strut_force>
       <max_steer unit="DEG"> 30 </max_steer>   <!-- nose wheel steering +/-30 deg -->
       <brake_group> NONE </brake_group>
       <retractable>1</retractable>
     </contact>
     <contact type="BOGEY" name="LEFT_MAIN">
-      <location unit="IN"> <x> 132.0 </x> <y> -58.1 </y> <z> -38 </z> </location>
+      <location unit="IN"> <x> 132.0 </x> <y> -58.1 </y> <z> -45 </z> </location>
       <static_friction> 0.8 </static_friction>
       <dynamic_friction> 0.5 </dynamic_friction>
       <rolling_friction> 0.02 </rolling_friction>
-      <spring_coeff unit="LBS/FT"> 9000 </spring_coeff>
-      <damping_coeff unit="LBS/FT/SEC"> 1800 </damping_coeff>
+      <strut_force>
+        <function>
+          <product>
+            <value>-1.0</value>
+            <sum>
+              <table>
+                <independentVar>gear/unit[1]/compression-ft</independentVar>
+                <tableData>
+                0.0000        0.0
+                0.0984       67.4
+                0.3937      337.2
+                0.8202     1573.7
+                1.0171     3147.3
+                1.1483     6744.3
+                1.3123    33721.3
+                </tableData>
+              </table>
+              <product>
+                <table>
+                  <independentVar>gear/unit[1]/compression-velocity-fps</independentVar>
+                  <tableData>
+               -9.8425   -10116.4
+               -3.2808    -3372.1
+               -0.9843    -1011.6
+                0.0000        0.0
+                1.6404      449.6
+                4.9213      629.5
+                9.8425      899.2
+               19.6850     1461.3
+                  </tableData>
+                </table>
+                <table>
+                  <independentVar>gear/unit[1]/compression-ft</independentVar>
+                  <tableData>
+                    0.0 0.0
+                    0.0984 1.0
+                  </tableData>
+                </table>
+              </product>
+            </sum>
+          </product>
+        </function>
+      </strut_force>
       <max_steer unit="DEG"> 0 </max_steer>
       <brake_group> LEFT </brake_group>
       <retractable>1</retractable>
     </contact>
     <contact type="BOGEY" name="RIGHT_MAIN">
-      <location unit="IN"> <x> 132.0 </x> <y> 58.1 </y> <z> -38 </z> </location>
+      <location unit="IN"> <x> 132.0 </x> <y> 58.1 </y> <z> -45 </z> </location>
       <static_friction> 0.8 </static_friction>
       <dynamic_friction> 0.5 </dynamic_friction>
       <rolling_friction> 0.02 </rolling_friction>
-      <spring_coeff unit="LBS/FT"> 9000 </spring_coeff>
-      <damping_coeff unit="LBS/FT/SEC"> 1800 </damping_coeff>
+      <strut_force>
+        <function>
+          <product>
+            <value>-1.0</value>
+            <sum>
+              <table>
+                <independentVar>gear/unit[2]/compression-ft</independentVar>
+                <tableData>
+                0.0000        0.0
+                0.0984       67.4
+                0.3937      337.2
+                0.8202     1573.7
+                1.0171     3147.3
+                1.1483     6744.3
+                1.3123    33721.3
+                </tableData>
+              </table>
+              <product>
+                <table>
+                  <independentVar>gear/unit[2]/compression-velocity-fps</independentVar>
+                  <tableData>
+               -9.8425   -10116.4
+               -3.2808    -3372.1
+               -0.9843    -1011.6
+                0.0000        0.0
+                1.6404      449.6
+                4.9213      629.5
+                9.8425      899.2
+               19.6850     1461.3
+                  </tableData>
+                </table>
+                <table>
+                  <independentVar>gear/unit[2]/compression-ft</independentVar>
+                  <tableData>
+                    0.0 0.0
+                    0.0984 1.0
+                  </tableData>
+                </table>
+              </product>
+            </sum>
+          </product>
+        </function>
+      </strut_force>
       <max_steer unit="DEG"> 0 </max_steer>
       <brake_group> RIGHT </brake_group>
       <retractable>1</retractable>
@@ -300,62 +443,121 @@
       </fcs_function>
       <!-- engine 0: a diesel delivers about constant torque below its rated 2300 rpm, so the load is
            also capped at rpm / 2300 (at least 0.4 %, which still spins a stopped propeller up);
-           idle is 3 % load (the FADEC idles the engine). -->
+           idle is 3 % load (the FADEC idles the engine). The load is multiplied by the engine's
+           running flag (propulsion/engine[0]/set-running: JSBSim's shaft-power engine itself ignores
+           it), so set-running = 0 stops the engine. A stopped engine turned by its windmilling
+           propeller absorbs its friction and pumping power instead: a diesel's motoring friction
+           mean effective pressure is about 10 % of the Centurion's brake mean effective pressure at
+           rated speed (Heywood, Internal Combustion Engine Fundamentals, ch. 13: fmep of 1.5-2 bar
+           at these speeds against a bmep near 17 bar), and it grows about linearly with speed, so
+           the friction power is -0.10 (rpm / 2300)^2 of the rated power. -->
       <fcs_function name="systems/fadec/load-0">
         <function>
-          <min>
-            <max>
-              <value>0.004</value>
+          <sum>
+            <product>
+              <property>propulsion/engine[0]/set-running</property>
+              <min>
+                <max>
+                  <value>0.004</value>
+                  <quotient>
+                    <property>propulsion/engine[0]/propeller-rpm</property>
+                    <value>2300.0</value>
+                  </quotient>
+                </max>
+                <product>
+                  <max>
+                    <value>0.03</value>
+                    <property>fcs/throttle-cmd-norm[0]</property>
+                  </max>
+                  <property>systems/fadec/altitude-factor</property>
+                </product>
+              </min>
+            </product>
+            <product>
+              <value>-0.10</value>
+              <difference>
+                <value>1.0</value>
+                <property>propulsion/engine[0]/set-running</property>
+              </difference>
               <quotient>
                 <property>propulsion/engine[0]/propeller-rpm</property>
                 <value>2300.0</value>
               </quotient>
-            </max>
-            <product>
-              <max>
-                <value>0.03</value>
-                <property>fcs/throttle-cmd-norm[0]</property>
-              </max>
-              <property>systems/fadec/altitude-factor</property>
+              <quotient>
+                <property>propulsion/engine[0]/propeller-rpm</property>
+                <value>2300.0</value>
+              </quotient>
             </product>
-          </min>
+          </sum>
         </function>
         <output>fcs/throttle-pos-norm[0]</output>
       </fcs_function>
       <!-- engine 1: a diesel delivers about constant torque below its rated 2300 rpm, so the load is
            also capped at rpm / 2300 (at least 0.4 %, which still spins a stopped propeller up);
-           idle is 3 % load (the FADEC idles the engine). -->
+           idle is 3 % load (the FADEC idles the engine). The load is multiplied by the engine's
+           running flag (propulsion/engine[1]/set-running: JSBSim's shaft-power engine itself ignores
+           it), so set-running = 0 stops the engine. A stopped engine turned by its windmilling
+           propeller absorbs its friction and pumping power instead: a diesel's motoring friction
+           mean effective pressure is about 10 % of the Centurion's brake mean effective pressure at
+           rated speed (Heywood, Internal Combustion Engine Fundamentals, ch. 13: fmep of 1.5-2 bar
+           at these speeds against a bmep near 17 bar), and it grows about linearly with speed, so
+           the friction power is -0.10 (rpm / 2300)^2 of the rated power. -->
       <fcs_function name="systems/fadec/load-1">
         <function>
-          <min>
-            <max>
-              <value>0.004</value>
+          <sum>
+            <product>
+              <property>propulsion/engine[1]/set-running</property>
+              <min>
+                <max>
+                  <value>0.004</value>
+                  <quotient>
+                    <property>propulsion/engine[1]/propeller-rpm</property>
+                    <value>2300.0</value>
+                  </quotient>
+                </max>
+                <product>
+                  <max>
+                    <value>0.03</value>
+                    <property>fcs/throttle-cmd-norm[1]</property>
+                  </max>
+                  <property>systems/fadec/altitude-factor</property>
+                </product>
+              </min>
+            </product>
+            <product>
+              <value>-0.10</value>
+              <difference>
+                <value>1.0</value>
+                <property>propulsion/engine[1]/set-running</property>
+              </difference>
               <quotient>
                 <property>propulsion/engine[1]/propeller-rpm</property>
                 <value>2300.0</value>
               </quotient>
-            </max>
-            <product>
-              <max>
-                <value>0.03</value>
-                <property>fcs/throttle-cmd-norm[1]</property>
-              </max>
-              <property>systems/fadec/altitude-factor</property>
+              <quotient>
+                <property>propulsion/engine[1]/propeller-rpm</property>
+                <value>2300.0</value>
+              </quotient>
             </product>
-          </min>
+          </sum>
         </function>
         <output>fcs/throttle-pos-norm[1]</output>
       </fcs_function>
-      <!-- propeller governor: 2300 rpm at full load down to 1300 rpm at idle (FADEC schedule) -->
+      <!-- propeller governor: 2300 rpm at full load down to 1300 rpm at idle (FADEC schedule).
+           The FADEC drives the governor itself, so its output is the governor's input,
+           fcs/advance-pos-norm[i]: JSBSim's FGFCS::Run copies fcs/advance-cmd-norm[i] into
+           advance-pos-norm[i] before it runs the channels, so a channel that wrote the command
+           would be overridden every frame by whatever a host writes to the command (a generic
+           host sets the propeller lever to 1, which would make the governor ask for 2300 rpm). -->
       <pure_gain name="systems/fadec/advance-0">
         <input>fcs/throttle-cmd-norm[0]</input>
         <gain>1.0</gain>
-        <output>fcs/advance-cmd-norm[0]</output>
+        <output>fcs/advance-pos-norm[0]</output>
       </pure_gain>
       <pure_gain name="systems/fadec/advance-1">
         <input>fcs/throttle-cmd-norm[1]</input>
         <gain>1.0</gain>
-        <output>fcs/advance-cmd-norm[1]</output>
+        <output>fcs/advance-pos-norm[1]</output>
       </pure_gain>
     </channel>
   </flight_control>
@@ -380,6 +582,30 @@
           0.9  1.003
           1.0  1.002
           1.1  1.000
+        </tableData>
+      </table>
+    </function>
+
+    <function name="aero/function/rudder-effective-rad">
+      <description>Effective rudder angle: a plain control surface loses effectiveness at large
+        deflections (the flow separates from its hinge line). The factor K' is USAF DATCOM's
+        empirical correction for plain flaps of about 30 % chord (section 6.1.1.1): 1 up to 12 deg,
+        0.92 at 15, 0.78 at 20, 0.66 at 24, 0.59 at the 27 deg stop; effective angle = K' x angle.
+        Side force, roll and yaw moment due to rudder use it.</description>
+      <table>
+        <independentVar>fcs/rudder-pos-rad</independentVar>
+        <tableData>
+           -0.4712   -0.2780
+           -0.4189   -0.2765
+           -0.3491   -0.2723
+           -0.2618   -0.2409
+           -0.2094   -0.2094
+            0.0000    0.0000
+            0.2094    0.2094
+            0.2618    0.2409
+            0.3491    0.2723
+            0.4189    0.2765
+            0.4712    0.2780
         </tableData>
       </table>
     </function>
@@ -564,12 +790,12 @@
         </product>
       </function>
       <function name="aero/coefficient/CYdr">
-        <description>Side force due to rudder (positive rudder = trailing edge left)</description>
+        <description>Side force due to rudder (positive rudder = trailing edge left): a_v (S_v / S) tau eta_v = 2.78 x 0.1495 x 0.52 x 0.9, with a_v the fin's lift slope (effective aspect ratio 2.2, the T-tail's end-plate effect included, 2 pi A / (2 + sqrt(A^2 + 4))), tau the rudder's effectiveness for about 30 % chord (DATCOM 6.1.1.1), eta_v 0.9; times the effective rudder angle</description>
         <product>
           <property>aero/qbar-psf</property>
           <property>metrics/Sw-sqft</property>
-          <property>fcs/rudder-pos-rad</property>
-          <value>0.15</value>
+          <property>aero/function/rudder-effective-rad</property>
+          <value>0.19</value>
         </product>
       </function>
     </axis>
@@ -618,13 +844,13 @@
         </product>
       </function>
       <function name="aero/coefficient/Cldr">
-        <description>Roll moment due to rudder</description>
+        <description>Roll moment due to rudder: CYdr x z_v / b, fin centre of pressure about 1.0 m above the CG</description>
         <product>
           <property>aero/qbar-psf</property>
           <property>metrics/Sw-sqft</property>
           <property>metrics/bw-ft</property>
-          <property>fcs/rudder-pos-rad</property>
-          <value>0.01</value>
+          <property>aero/function/rudder-effective-rad</property>
+          <value>0.014</value>
         </product>
       </function>
     </axis>
@@ -743,13 +969,13 @@
         </product>
       </function>
       <function name="aero/coefficient/Cndr">
-        <description>Yaw moment due to rudder (positive rudder = trailing edge left = nose left)</description>
+        <description>Yaw moment due to rudder (positive rudder = trailing edge left = nose left): -a_v V_v tau eta_v = -2.78 x 0.0526 x 0.52 x 0.9 (V_v = S_v l_v / (S b)); times the effective rudder angle (large deflections lose effectiveness: aero/function/rudder-effective-rad). The earlier -0.075 per rad of geometric angle (tau 0.66, no loss at large deflection) gave an extrapolated V_MC of about 47 KIAS against the DA42's 68</description>
         <product>
           <property>aero/qbar-psf</property>
           <property>metrics/Sw-sqft</property>
           <property>metrics/bw-ft</property>
-          <property>fcs/rudder-pos-rad</property>
-          <value>-0.075</value>
+          <property>aero/function/rudder-effective-rad</property>
+          <value>-0.068</value>
         </product>
       </function>
     </axis>

@@ -37,16 +37,22 @@ class AirStart:
 
 @dataclass(frozen=True)
 class RunwayStart:
-    """On the ground, engines idling, parking brake set."""
+    """On the ground, engines idling, parking brake set, pitch trim at the take-off setting.
+
+    ``pitch_trim_norm`` is JSBSim's ``fcs/pitch-trim-cmd-norm`` (-1 full nose up): the DA42's
+    before-take-off checklist sets the trim to T/O, the setting that flies the initial climb at V_Y
+    (85 KIAS) hands off; tests/test_flightmodel_takeoff.py checks that the value is that trim."""
 
     elevation_m: float = 0.0
     heading_rad: float = 0.0
     brake_release_throttle: float = 0.2
+    pitch_trim_norm: float = -0.39
 
     def __post_init__(self):
         check_range("elevation_m", self.elevation_m, -400.0, 5000.0)
         check_range("heading_rad", self.heading_rad, -2 * math.pi, 2 * math.pi)
         check_range("brake_release_throttle", self.brake_release_throttle, 0.0, 1.0)
+        check_range("pitch_trim_norm", self.pitch_trim_norm, -1.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -54,11 +60,11 @@ class TrimParams:
     """Closed-loop trim: stop when everything is steady for ``settle_time_s``; fail after ``max_time_s``."""
 
     max_time_s: float = 240.0
-    settle_time_s: float = 3.0
-    tol_speed_mps: float = 0.05
-    tol_climb_mps: float = 0.05
+    settle_time_s: float = 5.0
+    tol_speed_mps: float = 0.02
+    tol_climb_mps: float = 0.01
     tol_rate_radps: float = 0.001
-    tol_accel_mps2: float = 0.02
+    tol_accel_mps2: float = 0.005
     tol_angle_rad: float = 0.002
 
     def __post_init__(self):
@@ -88,6 +94,45 @@ class Limits:
         check_range("max_altitude_m", self.max_altitude_m, 0.0, None, lo_open=True)
 
 
+@dataclass(frozen=True)
+class EnvelopeParams:
+    """The aircraft's limits, for the flight events (:mod:`motionbridge.flightmodel.events`).
+
+    DA42 defaults (sources in ``aircraft/DA42/README.md`` and the TOML): V_NE 194 KIAS; limit load
+    factors +3.8 / -1.52 g (normal category, 14 CFR 23.337: n = 2.1 + 24000 / (W + 10000) capped at
+    3.8, negative 0.4 of it) and +2.0 g with flaps extended (23.345); stall angles of the model's
+    lift curve (``DA42.xml`` CLwbt maxima: 16, 15, 14 deg at flaps UP, APP, LDG); a crash beyond the
+    ultimate load factor (1.5 x limit, 23.303). The gear's limit descent velocity follows from the
+    mass and the wing area (CS-23.473(d): :func:`motionbridge.flightmodel.events.gear_limit_sink_mps`).
+    """
+
+    vne_mps: float = 99.80                 # 194 kt
+    n_max: float = 3.8
+    n_min: float = -1.52
+    n_max_flaps: float = 2.0
+    stall_alpha_rad: tuple[float, float, float] = (0.2793, 0.2618, 0.2443)
+    crash_load_factor: float = 5.7
+
+    def __post_init__(self):
+        check_range("vne_mps", self.vne_mps, 10.0, 400.0)
+        check_range("n_max", self.n_max, 1.0, 20.0)
+        check_range("n_min", self.n_min, -20.0, 0.0)
+        check_range("n_max_flaps", self.n_max_flaps, 1.0, self.n_max)
+        require(len(self.stall_alpha_rad) == 3, f"stall_alpha_rad needs 3 entries (UP, APP, LDG), "
+                                                f"got {len(self.stall_alpha_rad)}")
+        for v in self.stall_alpha_rad:
+            check_range("stall_alpha_rad[i]", v, 0.0, 1.0, lo_open=True)
+        check_range("crash_load_factor", self.crash_load_factor, self.n_max, 100.0)
+
+    def stall_alpha(self, flap_norm: float) -> float:
+        """Stall angle of attack at a flap position (0 UP .. 1 LDG), linear between the detents."""
+        a0, a1, a2 = self.stall_alpha_rad
+        mid = 0.476190   # APP, 20 of 42 deg
+        if flap_norm <= mid:
+            return a0 + (a1 - a0) * max(flap_norm, 0.0) / mid
+        return a1 + (a2 - a1) * (min(flap_norm, 1.0) - mid) / (1.0 - mid)
+
+
 def _default_cruise() -> AirStart:
     return AirStart(altitude_m=1524.0, ias_mps=77.17)
 
@@ -112,6 +157,7 @@ class FlightModelParams:
     runway: RunwayStart = field(default_factory=RunwayStart)
     trim: TrimParams = field(default_factory=TrimParams)
     limits: Limits = field(default_factory=Limits)
+    envelope: EnvelopeParams = field(default_factory=EnvelopeParams)
 
     def __post_init__(self):
         require(bool(self.aircraft) and "/" not in self.aircraft and ".." not in self.aircraft,
