@@ -6,3 +6,9 @@ Layout (docs/architecture.md): ``flightmodel`` (JSBSim, pilot inputs), ``cueing`
 """
 
 __version__ = "0.1.0"
+
+from pathlib import Path as _Path
+
+from motionbridge.kernel_cache import drop_stale_kernel_caches as _drop_stale
+
+_drop_stale(_Path(__file__).resolve().parent)
