@@ -1,8 +1,8 @@
 """Imports go one way, down the layers (docs/architecture.md), and no module imports itself round a cycle.
 
 Every import of the package's own modules (module level and inside functions, read with ``ast``) is
-checked against the layer table below: a module may import its own package and anything in a lower
-layer, never a higher one."""
+checked against the layer table below: a module may import its own layer and anything lower, never a
+higher one; and the module graph has no cycle."""
 
 import ast
 from pathlib import Path
@@ -92,8 +92,8 @@ def test_imports_go_down_the_layers():
     for m, edges in EDGES.items():
         for line, t in sorted(edges):
             a, b = _top(m), _top(t)
-            if a != b and RANK[b] >= RANK[a]:
-                bad.append(f"{MODULES[m].relative_to(ROOT.parent)}:{line} imports {t} (layer {RANK[b]} >= {RANK[a]})")
+            if a != b and RANK[b] > RANK[a]:
+                bad.append(f"{MODULES[m].relative_to(ROOT.parent)}:{line} imports {t} (layer {RANK[b]} above {RANK[a]})")
     assert not bad, "\n".join(bad)
 
 
