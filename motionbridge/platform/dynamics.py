@@ -29,7 +29,7 @@ from numba import njit
 
 from motionbridge.conventions import G0_MPS2, R_from_euler, W_base, W_base_d1, omega_base_rates, rotation_B_C_into, skew
 from motionbridge.platform.geometry import PlatformGeometry
-from motionbridge.platform.linalg import cross3, mat3_vec, rotate_tensor
+from motionbridge.platform.linalg import cross3, mat3_vec, readonly_array, rotate_tensor
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,10 +106,7 @@ class RigidBody(NamedTuple):
 @functools.lru_cache(maxsize=16)
 def rigid_body(geom: PlatformGeometry) -> RigidBody:
     """The :class:`RigidBody` of a geometry (built once per geometry)."""
-    def c(a):
-        a = np.array(a, dtype=np.float64, order="C")
-        a.setflags(write=False)
-        return a
+    c = readonly_array
 
     return RigidBody(float(geom.mass_kg), c(geom.cg_C_m), c(geom.inertia_origin_C_kgm2))
 

@@ -41,7 +41,7 @@ from numba import njit
 
 from motionbridge.conventions import (R_from_euler, W_base, W_base_d1, W_base_d2, euler_rate_maps, omega_base_derivatives,
                                       omega_base_rates, rotation_B_C_into)
-from motionbridge.platform.linalg import cross3, dot3, factor_guarded, lu_solve, mat3_vec
+from motionbridge.platform.linalg import cross3, dot3, factor_guarded, lu_solve, mat3_vec, readonly_array
 
 if TYPE_CHECKING:
     from motionbridge.platform.geometry import PlatformGeometry
@@ -224,10 +224,7 @@ class LegJoints(NamedTuple):
 @functools.lru_cache(maxsize=16)
 def leg_joints(geom: PlatformGeometry) -> LegJoints:
     """The :class:`LegJoints` of a geometry (geometries are immutable: built once per geometry)."""
-    def c(a):
-        a = np.array(a, dtype=np.float64, order="C")
-        a.setflags(write=False)
-        return a
+    c = readonly_array
 
     return LegJoints(c(np.vstack([geom.base_joints_B_m, geom.mid_base_B_m])),
                      c(np.vstack([geom.top_joints_C_m, geom.mid_top_C_m])), c(geom.retracted_length_m),

@@ -24,6 +24,13 @@ import numpy as np
 from numba import njit
 
 
+
+def readonly_array(a) -> np.ndarray:
+    """A C-ordered float64 copy of ``a`` that cannot be written (for the records built once per geometry)."""
+    out = np.array(a, dtype=np.float64, order="C")
+    out.setflags(write=False)
+    return out
+
 @njit(cache=True, error_model="numpy")
 def lu_factor(A):
     """(LU, piv, ok): P A = L U with partial pivoting (row interchanges, the first largest |pivot|, as
