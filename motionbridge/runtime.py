@@ -44,7 +44,7 @@ from motionbridge.io.bridge_port import BridgeCanPort, BridgePortParams
 from motionbridge.io.buses import BusConfig, open_bus
 from motionbridge.io.messages import SupervisorCode, ValveMode
 from motionbridge.monitors import MonitorInputs
-from motionbridge.pacing import wait_until
+from motionbridge.pacing import wait_until as wait_until_default
 from motionbridge.platform.control import build_controller
 from motionbridge.platform.geometry import geometry_from_config
 from motionbridge.platform.limits import TABLE1
@@ -463,8 +463,12 @@ class Bridge:
         gc.collect()
         gc.freeze()
 
-    def run_live(self, duration_s: float | None, stop=None, status=None, status_period_s: float = 1.0) -> None:
-        """Paced to the wall clock on absolute deadlines until ``duration_s`` or ``stop.is_set()``."""
+    def run_live(self, duration_s: float | None, stop=None, status=None, status_period_s: float = 1.0,
+                 wait=None) -> None:
+        """Paced to the wall clock on absolute deadlines until ``duration_s`` or ``stop.is_set()``;
+        ``wait(deadline_ns)`` is the waiting strategy (``motionbridge.pacing.make_waiter``, from
+        ``[realtime] wait``), by default ``pacing.wait_until``."""
+        wait_until = wait if wait is not None else wait_until_default
         period_ns = int(round(self.dt_s * 1e9))
         self.settle_memory()
         start = time.perf_counter_ns()
@@ -473,7 +477,7 @@ class Bridge:
         k = 0
         while (n_max is None or k < n_max) and not (stop is not None and stop.is_set()):
             deadline = start + k * period_ns
-            wait_until(deadline)  # motionbridge.pacing: spins at 1 kHz (sleep overshoots here)
+            wait_until(deadline)  # motionbridge.pacing (the default spins at 1 kHz)
             began = time.perf_counter_ns()
             late_us = (began - deadline) * 1e-3
             self.lateness_us.append(late_us)

@@ -11,7 +11,7 @@ ROOT = Path(__file__).resolve().parents[1] / "motionbridge"
 
 # lowest first; a name is a top-level module or package of motionbridge
 LAYERS = [
-    {"__init__", "kernel_cache", "errors", "config", "conventions", "output", "pacing"},
+    {"__init__", "kernel_cache", "errors", "config", "conventions", "output", "pacing", "realtime"},
     {"platform", "flightmodel"},  # pure math of the platform; the flight model (JSBSim)
     {"cueing", "io"},  # motion cueing (on the platform's workspace); CAN, the valve node, recording
     {"monitors", "supervisor", "snapshot"},
