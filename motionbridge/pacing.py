@@ -14,6 +14,11 @@ received ~730 of 1000 commands a second and the raise ended in a ``forward_kinem
 the same run raised, held neutral and parked (exit 0), and the single-process live loop kept its
 figures (``motionbridge bench --live 5``, interleaved: 189-689 late ticks in 5 s either way, set by
 the host's stalls).
+
+:func:`make_waiter` gives the strategies that ``[realtime] wait`` selects for the motion computer (busy,
+busy with yield, hybrid sleep-then-spin, hybrid with yield, sleep only); ``motionbridge bench --pacing``
+measures them, and docs/runtime.md ("Real-time operation") says which one this machine wants and why:
+under SCHED_FIFO the spinning :func:`wait_until` is throttled by the kernel's real-time bandwidth limit.
 """
 
 from __future__ import annotations

@@ -13,7 +13,8 @@ called through :mod:`ctypes` on the C library: the standard library has no wrapp
 ``PR_SET_TIMERSLACK`` (the slack the kernel may add to a normal-priority task's timed sleep; a real-time
 task's is always 0) and Python's :func:`gc.freeze` / :func:`gc.disable` / :data:`gc.callbacks`.
 
-This is a base layer: standard library only (and the configuration helpers).
+This is a base layer: standard library only (and the configuration helpers, and motionbridge.pacing
+for :func:`waiter`).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import os
 import sys
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any, Iterator, Literal, Mapping
+from typing import Any, Callable, Iterator, Literal, Mapping
 
 from motionbridge.config import check_range, from_table, require, section
 
@@ -228,6 +229,14 @@ def realtime(settings: RealtimeSettings) -> Iterator[RealtimeStatus]:
         restore(before)
 
 
+def waiter(settings: RealtimeSettings) -> Callable[[int], None]:
+    """The loop's ``wait(deadline_ns)`` for ``settings.wait`` (:func:`motionbridge.pacing.make_waiter`)."""
+    from motionbridge.pacing import make_waiter
+
+    return make_waiter(settings.wait, int(round(settings.sleep_margin_us * 1000)),
+                       int(round(settings.sleep_min_us * 1000)))
+
+
 # ---------------------------------------------------------------- the collector and the engaged loop
 @contextmanager
 def gc_paused() -> Iterator[None]:
@@ -278,5 +287,5 @@ class AllocationMeter:
 
 
 __all__ = ["WAIT_STRATEGIES", "RealtimeSettings", "RealtimeStatus", "ProcessState", "settings_from_config",
-           "apply_realtime", "process_state", "restore", "realtime", "timer_slack_ns", "gc_paused",
+           "apply_realtime", "process_state", "restore", "realtime", "timer_slack_ns", "waiter", "gc_paused",
            "AllocationMeter"]

@@ -20,7 +20,7 @@ import pytest
 import motionbridge.pacing as pacing
 from motionbridge.config import ConfigError, default_config, from_table, load_config
 from motionbridge.realtime import (AllocationMeter, RealtimeSettings, apply_realtime, gc_paused,
-                                   process_state, realtime, restore, settings_from_config)
+                                   process_state, realtime, settings_from_config, waiter)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 IS_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
@@ -36,7 +36,10 @@ def test_the_shipped_realtime_table_is_valid_and_names_a_known_strategy():
     s = settings_from_config(default_config())
     assert s.policy in ("fifo", "rr", "other")
     assert s.wait in pacing.STRATEGIES
-    pacing.make_waiter(s.wait, int(s.sleep_margin_us * 1000), int(s.sleep_min_us * 1000))
+    wait = waiter(s)
+    deadline = time.perf_counter_ns() + 2_000_000
+    wait(deadline)
+    assert time.perf_counter_ns() >= deadline
 
 
 @pytest.mark.parametrize("field, value, words", [

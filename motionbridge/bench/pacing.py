@@ -26,6 +26,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 
 import numpy as np
 
@@ -58,7 +59,6 @@ def work_ns(k: int) -> int:
 def child_main(spec_json: str) -> None:
     """Run one cell (in the child process) and print its figures as one JSON line."""
     import resource
-    import time
 
     from motionbridge.pacing import SLEEP_CALL, make_waiter
     from motionbridge.realtime import AllocationMeter, RealtimeSettings, apply_realtime, gc_paused
@@ -115,15 +115,51 @@ def child_main(spec_json: str) -> None:
     print(json.dumps(out))
 
 
+def other_realtime_tasks(exclude_pid: int) -> set[str]:
+    """User processes (not kernel threads) running under SCHED_FIFO/RR other than ``exclude_pid``, as
+    "pid comm policy/priority" (proc(5): ``/proc/PID/stat`` fields 40 rt_priority and 41 policy). Another
+    user's real-time loop on the same CPU competes with the one measured: the bench names it."""
+    seen = set()
+    for name in os.listdir("/proc"):
+        if not name.isdigit() or int(name) in (exclude_pid, os.getpid()):
+            continue
+        try:
+            with open(f"/proc/{name}/stat") as f:
+                stat = f.read()
+            with open(f"/proc/{name}/cmdline", "rb") as f:
+                if not f.read(1):
+                    continue  # a kernel thread
+        except OSError:
+            continue
+        comm = stat[stat.index("(") + 1: stat.rindex(")")]
+        fields = stat[stat.rindex(")") + 2:].split()  # fields[0] is field 3 (state)
+        rt_prio, policy = int(fields[37]), int(fields[38])
+        if policy in (1, 2):
+            seen.add(f"{name} {comm} {'fifo' if policy == 1 else 'rr'}/{rt_prio}")
+    return seen
+
+
 def _run_cell(seconds: float, strategy: str, margin_us: float, prio: dict) -> dict:
     spec = json.dumps({"seconds": seconds, "strategy": strategy, "margin_us": margin_us, **prio})
     code = "import sys; from motionbridge.bench.pacing import child_main; child_main(sys.argv[1])"
-    proc = subprocess.run([sys.executable, "-c", code, spec], capture_output=True, text=True,
-                          timeout=seconds * 3 + 60)
+    proc = subprocess.Popen([sys.executable, "-c", code, spec], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    others: set[str] = set()
+    t_end = time.monotonic() + seconds * 3 + 60
+    while proc.poll() is None and time.monotonic() < t_end:
+        others |= other_realtime_tasks(proc.pid)
+        time.sleep(0.5)
+    try:
+        stdout, stderr = proc.communicate(timeout=max(1.0, t_end - time.monotonic()))
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        stdout, stderr = proc.communicate()
     if proc.returncode != 0:
-        tail = (proc.stderr.strip().splitlines() or ["(no output)"])[-1]
+        tail = (stderr.strip().splitlines() or ["(no output)"])[-1]
         raise RuntimeError(f"bench --pacing: the {strategy} child failed (exit {proc.returncode}): {tail}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    out = json.loads(stdout.strip().splitlines()[-1])
+    out["other_realtime_tasks"] = sorted(others)
+    return out
 
 
 def _spread(values: list[float], fmt: str) -> str:
@@ -133,14 +169,24 @@ def _spread(values: list[float], fmt: str) -> str:
     return f"{format(med, fmt)} [{format(min(values), fmt)}-{format(max(values), fmt)}]"
 
 
+PRIORITIES = ("normal", "fifo")
+
+
 def measure(seconds: float, load: int, rounds: int, strategies: tuple[str, ...],
-            rt_priority: int, rt_cpu: int, progress=None) -> dict:
-    """Every strategy x priority cell ``rounds`` times (interleaved), with ``load`` burners running."""
+            rt_priority: int, rt_cpu: int, progress=None, priorities: tuple[str, ...] = PRIORITIES) -> dict:
+    """Every strategy x priority cell ``rounds`` times (interleaved), with ``load`` burners running.
+    ``priorities``: "normal" (SCHED_OTHER, not pinned) and/or "fifo" (SCHED_FIFO ``rt_priority`` on
+    CPU ``rt_cpu``)."""
     from motionbridge.bench.load import burners
 
     parsed = [(spec, *parse_strategy(spec)) for spec in strategies]
-    prios = [("normal", {"policy": "other", "priority": 0, "cpu": -1}),
-             (f"fifo{rt_priority}@cpu{rt_cpu}", {"policy": "fifo", "priority": rt_priority, "cpu": rt_cpu})]
+    unknown = sorted(set(priorities) - set(PRIORITIES))
+    if unknown or not priorities:
+        raise ValueError(f"--priorities: must be a comma-separated subset of {', '.join(PRIORITIES)}, "
+                         f"got {','.join(priorities)!r}")
+    prios = [p for p in [("normal", {"policy": "other", "priority": 0, "cpu": -1}),
+                         (f"fifo{rt_priority}@cpu{rt_cpu}", {"policy": "fifo", "priority": rt_priority, "cpu": rt_cpu})]
+             if p[0].startswith(priorities)]
     cells = [(p, s) for p in prios for s in parsed]
     runs: dict[tuple[str, str], list[dict]] = {(p[0], s[0]): [] for p, s in cells}
     total_s = seconds * len(cells) * rounds
@@ -153,7 +199,8 @@ def measure(seconds: float, load: int, rounds: int, strategies: tuple[str, ...],
                 if progress is not None:
                     progress(f"round {r + 1}/{rounds} {prio[0]:>14} {spec:<16} late>1ms {res['late_over_1ms']:5d} "
                              f">2ms {res['late_over_2ms']:5d} p99 {res['late_p99_us']:8.1f} us "
-                             f"max {res['late_max_ms']:6.2f} ms cpu {res['cpu_pct']:5.1f} %")
+                             f"max {res['late_max_ms']:6.2f} ms cpu {res['cpu_pct']:5.1f} %"
+                             + (f" other RT: {'; '.join(res['other_realtime_tasks'])}" if res['other_realtime_tasks'] else ""))
     rows, raw = [], []
     for (prio, spec), rs in runs.items():
         st = rs[0]["realtime"]
@@ -166,6 +213,7 @@ def measure(seconds: float, load: int, rounds: int, strategies: tuple[str, ...],
             "max_ms": _spread([x["late_max_ms"] for x in rs], ".1f"),
             "cpu_pct": _spread([x["cpu_pct"] for x in rs], ".0f"),
             "gc": sum(x["gc_collections"] for x in rs),
+            "other_rt": len({t for x in rs for t in x["other_realtime_tasks"]}),
             "blocks/tick": max(x["blocks_per_tick"] for x in rs),
         })
         raw.append({"priority": prio, "strategy": spec, "runs": rs})
@@ -196,5 +244,6 @@ def run(args) -> dict:
     rt = settings_from_config(load_config(args.config))
     strategies = tuple(s for s in (args.strategies.split(",") if args.strategies else DEFAULT_STRATEGIES) if s)
     progress = lambda line: print(line, file=sys.stderr, flush=True)  # noqa: E731 (stderr: --json stays clean)
+    priorities = tuple(p for p in (args.priorities or ",".join(PRIORITIES)).split(",") if p)
     return measure(args.pacing, args.load, args.rounds, strategies, rt_priority=rt.priority if rt.priority else 80,
-                   rt_cpu=rt.cpu if rt.cpu >= 0 else 1, progress=progress)
+                   rt_cpu=rt.cpu if rt.cpu >= 0 else 1, progress=progress, priorities=priorities)

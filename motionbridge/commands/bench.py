@@ -28,6 +28,8 @@ def register(sub) -> None:
     p.add_argument("--strategies", metavar="LIST", default=None,
                    help="with --pacing: comma-separated name[:margin_us] (default "
                         "busy,busy_yield,hybrid:100,hybrid:300,hybrid_yield:300,sleep)")
+    p.add_argument("--priorities", metavar="LIST", default=None,
+                   help="with --pacing: comma-separated subset of normal,fifo (default both)")
     p.set_defaults(func=run)
 
 
