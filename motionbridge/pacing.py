@@ -110,7 +110,7 @@ def _sleeper() -> Callable[[int], None]:
     return sleep_until
 
 
-def make_waiter(strategy: str, sleep_margin_ns: int = 200_000, sleep_min_ns: int = 250_000
+def make_waiter(strategy: str, sleep_margin_ns: int = 50_000, sleep_min_ns: int = 100_000
                 ) -> Callable[[int], None]:
     """``wait(deadline_ns)`` for one of :data:`STRATEGIES` (hybrid: sleep until ``sleep_margin_ns``
     before the deadline when it is more than ``sleep_min_ns`` away, then spin)."""

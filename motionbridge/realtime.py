@@ -58,8 +58,8 @@ class RealtimeSettings:
     freeze_gc: bool = True        # gc.collect() then gc.freeze() after start-up
     timer_slack_ns: int = 1       # PR_SET_TIMERSLACK for a normal-priority process (0: leave the kernel's)
     wait: Literal["busy", "busy_yield", "hybrid", "hybrid_yield", "sleep"] = "hybrid"
-    sleep_margin_us: float = 200.0  # hybrid: sleep until this long before the deadline, then spin
-    sleep_min_us: float = 250.0     # hybrid: spin only (no sleep) when the deadline is nearer than this
+    sleep_margin_us: float = 50.0  # hybrid: sleep until this long before the deadline, then spin
+    sleep_min_us: float = 100.0     # hybrid: spin only (no sleep) when the deadline is nearer than this
 
     def __post_init__(self) -> None:
         require(self.policy in _POLICIES, f"policy must be one of 'fifo', 'rr', 'other', got {self.policy!r}")

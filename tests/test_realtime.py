@@ -19,7 +19,7 @@ import pytest
 
 import motionbridge.pacing as pacing
 from motionbridge.config import ConfigError, default_config, from_table, load_config
-from motionbridge.realtime import (AllocationMeter, RealtimeSettings, apply_realtime, gc_paused,
+from motionbridge.realtime import (AllocationMeter, RealtimeSettings, gc_paused,
                                    process_state, realtime, settings_from_config, waiter)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
