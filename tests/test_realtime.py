@@ -121,6 +121,7 @@ def test_lock_memory_and_freeze_gc_take_effect_in_a_process():
     assert out.returncode == 0, out.stderr
     r = json.loads(out.stdout)
     assert r["status"]["memory_locked"] and r["status"]["gc_frozen"] and r["status"]["warnings"] == []
+    assert r["status"]["timer_slack_ns"] == 1  # the shipped default, read back with PR_GET_TIMERSLACK
     assert r["vmlck_kb"] > 1000 and r["frozen"] > 1000  # the interpreter and numpy locked and frozen
 
 
