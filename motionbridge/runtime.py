@@ -121,21 +121,28 @@ class Bridge:
     def __init__(self, cfg, *, bus_kind: str | None = None, channel: str | None = None, start: str | None = None,
                  pilot: PilotInput | None = None, plant_in_process: bool = True, seed: int = 1,
                  recorder=None, operator_token: str | None = None, mismatch_scale: float = 1.0,
-                 ideal_plant: bool = False) -> None:
+                 ideal_plant: bool = False, source=None) -> None:
         self.cfg = cfg
         self.params = from_table(RuntimeParams, section(cfg, "runtime"), "runtime")
         self.dt_s = self.params.dt_s
         self.geom = geometry_from_config(cfg)
-        # flight model and pilot
-        self.fm = FlightModel(flightmodel_params(cfg))
+        # the motion's source: the flight model and the pilot here (offline runs, experiments, tests), or
+        # frames from another process or machine (the motion computer: host_link.LinkedSource)
+        self.source = source
+        self._source_now_ns = 0
         self._blk_motion = self._blk_motion_prev = (None, None)
         self._blk_buf = np.empty((4, 3))  # the interpolated cueing input (reused every tick)
-        self.motion = self.fm.start(start)
-        self._motion_prev = self.motion
-        self.fm_dt_s = self.fm.params.dt_s
-        self.virtual_stick = VirtualStick(self.fm.trim_command)
-        self.pilot = pilot or self.virtual_stick
         self.fm_failed: str | None = None
+        if source is None:
+            self.fm = FlightModel(flightmodel_params(cfg))
+            self.motion = self.fm.start(start)
+            self._motion_prev = self.motion
+            self.fm_dt_s = self.fm.params.dt_s
+            self.virtual_stick = VirtualStick(self.fm.trim_command)
+            self.pilot = pilot or self.virtual_stick
+        else:  # the motion computer never steps a flight model
+            self.fm = self.motion = self._motion_prev = self.virtual_stick = self.pilot = None
+            self.fm_dt_s = source.hold.params.frame_period_s
         # cueing, supervisor, servo
         self.cueing = build_cueing(cfg, self.geom)
         self.supervisor = Supervisor(self.geom, from_table(SupervisorParams, section(cfg, "supervisor"), "supervisor"))
@@ -196,7 +203,9 @@ class Bridge:
         self.command_sources: list = []  # callables() -> [Command]: e.g. the dashboard's process
         from motionbridge.latency import LatencyProbe
 
-        self.latency_probe = LatencyProbe(runs=3)
+        # the pilot style moves this process's stick and re-trims its flight model: with a linked source
+        # the regulatory style (a step injected at the cueing input) runs here
+        self.latency_probe = LatencyProbe(runs=3) if source is None else LatencyProbe(runs=3, styles=("regulatory",))
         self.hooks.append(self.latency_probe)
         self._ref_delay: list = []
         from motionbridge.io.plant_node import NodeParams
@@ -233,6 +242,8 @@ class Bridge:
                 return f"intensity must be in [0, 1], got {cmd.value!r}"
             self.intensity = v
             return None
+        if cmd.kind in ("stick", "engine") and self.source is not None:  # the aircraft is the host's
+            return self.source.command(cmd.kind, cmd.value)
         if cmd.kind == "stick":
             try:
                 self.virtual_stick.set(**dict(cmd.value))
@@ -289,8 +300,22 @@ class Bridge:
             self._frame_t = self._fm_next_t
             self._fm_next_t += self.fm_dt_s
 
+    def _poll_source(self, t: float) -> None:
+        """The linked source's frames that arrived; its faults (a lost host, a failed flight model)."""
+        now = self._source_now_ns = time.perf_counter_ns()
+        src = self.source
+        src.poll(now)
+        self._input_ns = src.input_ns or self._input_ns
+        self._frame_t = t
+        f = src.fault(now)
+        if f is not None and f[0] not in self.supervisor.faults:
+            self.supervisor.fault(f[0], f[1], t)
+
     def retrim(self) -> None:
         """Start the flight model again from its trimmed initial condition (between delay tests)."""
+        if self.source is not None:
+            self.source.command("retrim")
+            return
         self.fm = FlightModel(self.fm.params)
         self.motion = self.fm.start(self.fm.start_name)
         self._motion_prev = self.motion
@@ -318,16 +343,17 @@ class Bridge:
         """This tick's cueing input as a (4, 3) block (rows f, omega, omega_d1, euler; see
         :meth:`MotionCueing.step_block`): the flight-model frames interpolated, then the tests' and the
         operator's modifications. It may be a reused buffer or a frame's cached block: read, never kept."""
-        m1, m0 = self.motion, self._motion_prev
-        b1 = self._motion_block(m1)
-        if self.params.fm_interpolation == "linear" and m1 is not m0:
-            # first-order hold, one frame late: at t, the value of time t - dt_fm, between the last
-            # two frames (m0 at frame_t - dt_fm, m1 at frame_t)
-            a = min(max((t - self._frame_t) / self.fm_dt_s, 0.0), 1.0)
-            blk = self._blk_buf
-            blend(self._motion_block(m0), b1, a, blk)  # = (1 - a) * b0 + a * b1
+        if self.source is not None:  # held or extrapolated from the newest frame: no frame of delay
+            blk = self.source.block(self._source_now_ns)
         else:
-            blk = b1
+            m1, m0 = self.motion, self._motion_prev
+            blk = self._motion_block(m1)
+            if self.params.fm_interpolation == "linear" and m1 is not m0:
+                # first-order hold, one frame late: at t, the value of time t - dt_fm, between the last
+                # two frames (m0 at frame_t - dt_fm, m1 at frame_t)
+                a = min(max((t - self._frame_t) / self.fm_dt_s, 0.0), 1.0)
+                b1, blk = blk, self._blk_buf
+                blend(self._motion_block(m0), b1, a, blk)  # = (1 - a) * b0 + a * b1
         if self.cueing_freeze:  # the regulatory delay test: the aircraft's own motion excluded
             blk = np.zeros((4, 3))
             blk[0, 2] = -G0_MPS2
@@ -351,7 +377,10 @@ class Bridge:
         t = self.t_s
         self._apply_commands(t)
         t_fm = clock()
-        self._flight_model(t)
+        if self.source is None:
+            self._flight_model(t)
+        else:
+            self._poll_source(t)
         fm_ns = clock() - t_fm
         supervisor, cueing = self.supervisor, self.cueing
         # cueing: fade follows the supervisor's wish
@@ -543,6 +572,8 @@ class Bridge:
             self.port.close()
             if self.node is not None:
                 self.node.bus.shutdown()
+            if self.source is not None:
+                self.source.close()
 
     # ------------------------------------------------------------------ views
     @property
@@ -566,12 +597,17 @@ class Bridge:
         """The dashboard's view now (every ``1 / snapshot_hz``)."""
         s, out, sup, m = self._sensors, self._last_out, self._last_sup, self.motion
         z7 = _ZERO7
-        cmd = self.pilot.read(self.t_s) if self.pilot is not None else PilotCommand()
-        aircraft = AircraftView(
-            ias_mps=m.ias_mps, altitude_m=m.altitude_m, euler_rad=np.asarray(m.euler_rad), load_factor=m.load_factor,
-            stick=np.array([cmd.pitch, cmd.roll, cmd.yaw]), throttle=cmd.throttle,
-            f_pilot_B_mps2=np.asarray(m.f_pilot_B_mps2), omega_B_radps=np.asarray(m.omega_B_radps),
-            flight_events=tuple(f"{e.t_s:.1f} s {e.message}" for e in self.fm.events[-6:]))
+        if self.source is not None:
+            aircraft = self.source.aircraft()
+            joystick = self.source.joystick_connected
+        else:
+            cmd = self.pilot.read(self.t_s) if self.pilot is not None else PilotCommand()
+            aircraft = AircraftView(
+                ias_mps=m.ias_mps, altitude_m=m.altitude_m, euler_rad=np.asarray(m.euler_rad),
+                load_factor=m.load_factor, stick=np.array([cmd.pitch, cmd.roll, cmd.yaw]), throttle=cmd.throttle,
+                f_pilot_B_mps2=np.asarray(m.f_pilot_B_mps2), omega_B_radps=np.asarray(m.omega_B_radps),
+                flight_events=tuple(f"{e.t_s:.1f} s {e.message}" for e in self.fm.events[-6:]))
+            joystick = getattr(self.pilot, "connected", False)
         snap = Snapshot(
             t_s=self.t_s, wall_ns=time.perf_counter_ns(), state=self.supervisor.state.value,
             faults=self.supervisor.fault_lines(), events=self.supervisor.events(),
@@ -589,7 +625,7 @@ class Bridge:
             valve_u=self._last_u.copy(), p_supply_pa=s.p_supply_pa if s is not None else float("nan"),
             overruns=self.overruns, lateness_p99_us=self.lateness_p99_us(),
             bus_load_percent=self.bus_load_percent(), bad_frames=self.port.checker.drops.dropped,
-            delay=self.delay, joystick_connected=getattr(self.pilot, "connected", False),
+            delay=self.delay, joystick_connected=joystick,
         )
         return snap
 
@@ -602,7 +638,8 @@ class Bridge:
         return self._bus_load
 
     def _telemetry_row(self, t: float, ref, sup) -> dict:
-        s, out, m = self._sensors, self._last_out, self.motion
+        s, out = self._sensors, self._last_out
+        m = self.motion if self.source is None else self.source.aircraft()
         z7 = np.zeros(7)
         row = {
             "t_s": t, "state": sup.state.value, "fade": self.cueing.fade_gain,
@@ -617,7 +654,8 @@ class Bridge:
             "force_ref_n": out.forces.force_n if out is not None else z7,
             "u": self._last_u, "overruns": self.overruns,
             "compute_us": (self.last_timing.compute_ns * 1e-3) if self.last_timing else 0.0,
-            "stick_pitch": self.pilot.read(t).pitch if self.pilot is not None else 0.0,
+            "stick_pitch": (self.pilot.read(t).pitch if self.pilot is not None else
+                            float(m.stick[0]) if self.source is not None else 0.0),
             "flight_event": self._new_flight_event(),
         }
         if self.node is not None:
@@ -627,6 +665,13 @@ class Bridge:
 
     def _new_flight_event(self) -> str:
         """The latest flight event (FlightModel.events) if one began since the last telemetry row, else ""."""
+        if self.source is not None:
+            status = self.source.host.status if self.source.host is not None else None
+            if status is None:
+                return ""
+            seen = getattr(self, "_events_seen", (None, 0))
+            self._events_seen = (None, status.event_count)
+            return status.last_event if status.event_count > seen[1] else ""
         n, seen = self.fm.event_count, getattr(self, "_events_seen", (None, 0))
         self._events_seen = (self.fm, n)
         return self.fm.last_event.message if n > (seen[1] if seen[0] is self.fm else 0) else ""

@@ -15,7 +15,7 @@ LAYERS = [
     {"platform", "flightmodel"},  # pure math of the platform; the flight model (JSBSim)
     {"cueing", "io"},  # motion cueing (on the platform's workspace); CAN, the valve node, recording
     {"monitors", "supervisor", "snapshot"},
-    {"latency"},
+    {"latency", "host", "host_link"},  # the transport-delay probe; the host process and the linked source
     {"runtime"},
     {"faults", "experiments", "dashboard"},
     {"bench"},  # measures the stages and the experiments' closed loop

@@ -17,31 +17,12 @@ import time
 
 from motionbridge.config import load_config
 from motionbridge.errors import UserError
-from motionbridge.flightmodel.pilot_input import PilotCommand, PilotInput, ScriptedInput
+from motionbridge.flightmodel.pilot_input import PilotCommand, PilotInput, PilotSelector, ScriptedInput  # noqa: F401
 from motionbridge.flightmodel.scripted import DelayedScript, resolve_script  # noqa: F401 (also for tests)
 from motionbridge.snapshot import Command
 from motionbridge.supervisor import State
 
 PARK_TIMEOUT_S = 60.0
-
-
-class PilotSelector(PilotInput):
-    """The joystick while one is connected, else the dashboard's virtual stick."""
-
-    def __init__(self, joystick, virtual):
-        self.joystick = joystick
-        self.virtual = virtual
-
-    @property
-    def connected(self) -> bool:
-        return bool(self.joystick is not None and self.joystick.connected)
-
-    def read(self, t_s: float) -> PilotCommand:
-        if self.joystick is not None:
-            cmd = self.joystick.read(t_s)
-            if self.joystick.connected:
-                return cmd
-        return self.virtual.read(t_s)
 
 
 def register(sub) -> None:

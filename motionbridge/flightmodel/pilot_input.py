@@ -384,3 +384,22 @@ def iter_rows(inp: PilotInput, times_s: Iterable[float]):
     """(t_s, command) pairs of an input at the given times (a helper for tests and tools)."""
     for t in times_s:
         yield t, inp.read(t)
+
+
+class PilotSelector(PilotInput):
+    """The joystick while one is connected, else the dashboard's virtual stick."""
+
+    def __init__(self, joystick, virtual):
+        self.joystick = joystick
+        self.virtual = virtual
+
+    @property
+    def connected(self) -> bool:
+        return bool(self.joystick is not None and self.joystick.connected)
+
+    def read(self, t_s: float) -> PilotCommand:
+        if self.joystick is not None:
+            cmd = self.joystick.read(t_s)
+            if self.joystick.connected:
+                return cmd
+        return self.virtual.read(t_s)
