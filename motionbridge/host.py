@@ -57,7 +57,7 @@ class HostLoop:
     """The flight model, the pilot's controls and the link's sender, one frame per :meth:`frame`."""
 
     def __init__(self, cfg, sender, *, start: str | None = None, script: str | None = None,
-                 joystick: bool = True, visual=None) -> None:
+                 joystick: bool = True, visual=None, visual_remove_platform: bool = True) -> None:
         self.params = flightmodel_params(cfg)
         self.start_name = start
         self.fm = FlightModel(self.params)
@@ -82,6 +82,7 @@ class HostLoop:
             self.pilot = PilotSelector(stick, self.virtual_stick)
         self.sender = sender
         self.visual = visual
+        self.visual_remove_platform = visual_remove_platform
         self.seq = 0
         self.t_s = 0.0  # the host's time since its start (the flight model's frames)
         self.fm_failed: str | None = None
@@ -145,8 +146,9 @@ class HostLoop:
                          np.asarray(m.euler_rad, dtype=float), float(m.g_local_mps2), flags, self._stamp_ns)
         self.sender.send(mi)
         self.frames_sent += 1
-        if self.visual is not None:
-            self.visual.send_state(self.fm, platform_pose)
+        if self.visual is not None:  # the out-the-window picture, for a world-fixed screen without the platform's rotation
+            remove = platform_pose is not None and self.visual_remove_platform
+            self.visual.send(self.fm.aircraft_state(), np.asarray(platform_pose)[3:6] if remove else None)
         return mi
 
     def status(self) -> HostStatus:
@@ -170,8 +172,8 @@ class HostLoop:
                 close()
 
 
-def _child(cfg, link, key, start, script, joystick, visual_addr, cmd_q, status_q, pose, ready, stop,
-           error_q) -> None:
+def _child(cfg, link, key, start, script, joystick, visual_addr, visual_remove_platform, cmd_q, status_q, pose,
+           ready, stop, error_q) -> None:
     """The host process: :class:`HostLoop` on absolute deadlines of the flight model's period."""
     try:
         from motionbridge.io.motion_link import MotionLinkSender
@@ -182,7 +184,7 @@ def _child(cfg, link, key, start, script, joystick, visual_addr, cmd_q, status_q
 
             visual = FgnetVisualSender(visual_addr)
         loop = HostLoop(cfg, MotionLinkSender(link, key=key), start=start, script=script, joystick=joystick,
-                        visual=visual)
+                        visual=visual, visual_remove_platform=visual_remove_platform)
         status_q.put(loop.status())
     except Exception as exc:  # reported to the parent as one line
         error_q.put(f"{type(exc).__name__}: {exc}")
@@ -232,7 +234,8 @@ class HostProcess:
     """A :class:`HostLoop` in a child process (see the module docstring)."""
 
     def __init__(self, cfg, link: tuple[str, int], *, key: bytes | None = None, start: str | None = None,
-                 script: str | None = None, joystick: bool = True, visual: tuple[str, int] | None = None):
+                 script: str | None = None, joystick: bool = True, visual: tuple[str, int] | None = None,
+                 visual_remove_platform: bool = True):
         ctx = mp.get_context("spawn")
         self._cmd_q = ctx.Queue(maxsize=256)
         self._status_q = ctx.Queue(maxsize=8)
@@ -243,8 +246,9 @@ class HostProcess:
         self.pose = ctx.RawArray("d", 6)
         np.frombuffer(self.pose, dtype=np.float64)[:] = np.nan
         self._proc = ctx.Process(target=_child, name="motionbridge-host", daemon=True,
-                                 args=(cfg, link, key, start, script, joystick, visual, self._cmd_q, self._status_q,
-                                       self.pose, self._ready, self._stop, self._error_q))
+                                 args=(cfg, link, key, start, script, joystick, visual, visual_remove_platform,
+                                       self._cmd_q, self._status_q, self.pose, self._ready, self._stop,
+                                       self._error_q))
         self.status: HostStatus | None = None
         self.commands_dropped = 0
 
@@ -259,6 +263,10 @@ class HostProcess:
             if time.monotonic() > t_end:
                 raise UserError(f"the host did not start within {timeout_s:.0f} s")
         self.poll_status()
+
+    @property
+    def pid(self) -> int | None:
+        return self._proc.pid
 
     @property
     def alive(self) -> bool:

@@ -30,8 +30,9 @@ HOST_COMMANDS = ("stick", "engine", "retrim", "script_start")
 class LinkedSource:
     """Frames from a receiver, held between frames (see the module docstring).
 
-    ``kind``: "host" (our link) or "fgnet"; ``receiver``: has ``poll(now_ns) -> MotionInput | None``,
-    ``latest_arrival_ns`` and ``counters()``; ``frame_period_s``: the source's nominal frame period;
+    ``kind``: "host" (our link) or "fgnet"; ``receiver``: has ``poll(now_ns) -> MotionInput | None`` (the
+    newest frame that arrived by ``now_ns``) and the counters ``frames``, ``lost``, ``bad``,
+    ``bad_by_reason``; ``frame_period_s``: the source's nominal frame period;
     ``host``: the :class:`~motionbridge.host.HostProcess` that commands go to (None: none);
     ``unauthenticated``: the source listens beyond loopback without authentication (shown in the status).
     """
@@ -53,9 +54,9 @@ class LinkedSource:
         """Take what arrived (never blocks)."""
         m = self.receiver.poll(now_ns)
         if m is not None:
-            self.hold.update(m, self.receiver.latest_arrival_ns)
+            self.hold.update(m, now_ns)
             if not self.hold.host_lost:
-                self.input_ns = m.input_stamp_ns or self.receiver.latest_arrival_ns
+                self.input_ns = m.input_stamp_ns or now_ns
                 self.frame_t_s = m.t_s
 
     def block(self, now_ns: int) -> np.ndarray:
@@ -115,11 +116,15 @@ class LinkedSource:
 
     def summary(self) -> dict:
         """{kind, frames, lost, bad, max_gap_ms} (and the drops by reason) for ``run --json``."""
-        c = self.receiver.counters()
-        out = {"kind": self.kind, "frames": int(c["frames"]), "lost": int(c["lost"]), "bad": int(c["bad"]),
-               "max_gap_ms": float(c["max_gap_ms"])}
-        if c.get("bad_by_reason"):
-            out["bad_by_reason"] = dict(c["bad_by_reason"])
+        r = self.receiver
+        gap_ms = getattr(r, "max_gap_ms", None)
+        if gap_ms is None:
+            gap_ms = getattr(r, "max_gap_ns", 0) * 1e-6
+        out = {"kind": self.kind, "frames": int(r.frames), "lost": int(r.lost), "bad": int(r.bad),
+               "max_gap_ms": float(gap_ms)}
+        bad = {k: v for k, v in r.bad_by_reason.items() if v}
+        if bad:
+            out["bad_by_reason"] = bad
         if self.unauthenticated:
             out["unauthenticated"] = True
         return out

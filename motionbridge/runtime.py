@@ -180,6 +180,11 @@ class Bridge:
         self._stale_ticks = 0
         self._fk_fail_ticks = 0
         self.overruns = 0
+        self.late_over_1ms = 0  # live ticks that started more than 1 ms / 2 ms late, and the latest start
+        self.late_over_2ms = 0
+        self.late_max_us = 0.0
+        self.fm_frames = 0
+        self.max_abs_pose = np.zeros(6)  # the measured pose's largest excursion from neutral while engaged
         self._overrun_times: list[float] = []  # starts of the overrun episodes in the window
         self._late_k: int | None = None  # the last tick that started late
         self._resync_clock = False  # set by retrim(): the live loop takes a fresh time base
@@ -297,6 +302,7 @@ class Bridge:
                 self.supervisor.fault("flight_model", str(exc), t)
                 return
             self._motion_prev, self.motion = self.motion, motion
+            self.fm_frames += 1
             self._frame_t = self._fm_next_t
             self._fm_next_t += self.fm_dt_s
 
@@ -426,6 +432,9 @@ class Bridge:
             out = self.servo.step(st, p1, p2, sup.x, sup.x_d1, sup.x_d2, sup.x_d3)
             if sup.state is State.PRESSURISING and out.fk_ok:
                 supervisor.found_at(out.pose_meas)
+            elif sup.state is State.ENGAGED:
+                excursion = np.abs(out.pose_meas - self.geom.neutral_pose)
+                np.maximum(self.max_abs_pose, excursion, out=self.max_abs_pose)
             self._last_out = out
             if out.fk_ok:
                 self._fk_fail_ticks = 0
@@ -509,6 +518,12 @@ class Bridge:
             wait_until(deadline)  # motionbridge.pacing (the default spins at 1 kHz)
             began = time.perf_counter_ns()
             late_us = (began - deadline) * 1e-3
+            if late_us > 1000.0:
+                self.late_over_1ms += 1
+                if late_us > 2000.0:
+                    self.late_over_2ms += 1
+                if late_us > self.late_max_us:
+                    self.late_max_us = late_us
             self.lateness_us.append(late_us)
             self._late_recent.append(late_us)
             if late_us > self.params.overrun_late_us:

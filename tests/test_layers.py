@@ -18,6 +18,7 @@ LAYERS = [
     {"latency", "host", "host_link"},  # the transport-delay probe; the host process and the linked source
     {"runtime"},
     {"faults", "experiments", "dashboard"},
+    {"live"},  # the live system: the motion computer, the host and the dashboard processes
     {"bench"},  # measures the stages and the experiments' closed loop
     {"commands"},
     {"cli"},

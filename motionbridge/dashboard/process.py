@@ -66,6 +66,11 @@ class DashboardProcess:
         self.dropped = 0
         self.host, self.port = host, port
 
+    @property
+    def pid(self) -> int | None:
+        """The child's process id (None before :meth:`start`)."""
+        return self._proc.pid
+
     def start(self, timeout_s: float = 60.0) -> None:
         self._proc.start()
         t_end = time.monotonic() + timeout_s
