@@ -9,12 +9,13 @@ is measured). At every 1 kHz tick the error |block - truth| of each row is taken
 - ``interp_late``: the in-process path's first-order hold between the last two frames, one frame late
   (``Bridge._cueing_block`` in motionbridge/runtime.py);
 - ``hold``: the newest frame held;
-- ``extrap_all``: every row extrapolated (finite differences of two frames for the specific force and
-  the angular acceleration), limit 1 frame;
-- ``chosen``: :class:`HoldParams`' defaults.
+- ``extrap_all``: every row extrapolated, on the ground too (finite differences of two frames for the
+  specific force and the angular acceleration), limit 1 frame;
+- ``chosen``: :class:`HoldParams`' defaults (body rates, attitude and, in the air, specific force
+  extrapolated; angular acceleration held).
 
 ``lost_every_4th``: every 4th frame dropped (the newest frame gets 2 periods old): the chosen rows'
-largest error for horizon limits of 0.5, 1 and 2 periods. ``false_cue``: the largest amount by which
+errors for horizon limits (both kinds) of 0.5, 1 and 2 periods. ``false_cue``: the largest amount by which
 extrapolation is worse than holding at one tick (the overshoot risk), and a specific-force step of
 1 m/s^2 between two frames through the finite-difference extrapolation (closed form: overshoot =
 step x limit / T).
@@ -30,6 +31,7 @@ NAME = "motion-hold"
 HELP = "hold vs extrapolation of host frames at 1 kHz against a real 1 kHz JSBSim run (docs/motion-link.md)"
 
 TRUTH_RATE_HZ = 1000.0
+TRIM_RATE_HZ = 30.0
 ROW_NAMES = ("f_pilot_B_mps2", "omega_B_radps", "omega_d1_B_radps2", "euler_rad")
 
 
@@ -49,10 +51,15 @@ def truth_run(script: str, duration_s: float, config=None):
     from motionbridge.flightmodel import FlightModel, ScriptedInput, flightmodel_params
     from motionbridge.flightmodel.scripted import resolve_script
 
-    params = replace(flightmodel_params(load_config(config)), rate_hz=TRUTH_RATE_HZ)
+    # an air start is trimmed at TRIM_RATE_HZ, then stepped at 1 kHz: the trim is a simulated closed
+    # loop, 45 s of wall time at 1 kHz against 1.2 s at 30 Hz; after the switch the trimmed cruise
+    # stays steady (over 1 s: q varies by 2e-6 rad/s, f_z by 2e-4 m/s^2). The runway start settles on
+    # the gear, which is stiff: it runs at 1 kHz throughout (at 30 Hz the contact diverges).
+    on_runway = script == "takeoff"
+    params = replace(flightmodel_params(load_config(config)), rate_hz=TRUTH_RATE_HZ if on_runway else TRIM_RATE_HZ)
     fm = FlightModel(params)
-    start = "runway" if script == "takeoff" else "cruise"
-    fm.start(start)
+    fm.start("runway" if on_runway else "cruise")
+    fm.fdm.set_dt(1.0 / TRUTH_RATE_HZ)   # JSBSim's FGFDMExec::Setdt
     pilot = ScriptedInput.from_csv(resolve_script(script), defaults=fm.trim_command)
     n = int(round(min(duration_s, pilot.end_s) * TRUTH_RATE_HZ))
     t = np.empty(n)
@@ -75,14 +82,23 @@ def frame_indices(t_s: np.ndarray, rate_hz: float) -> np.ndarray:
     return np.unique(np.clip(np.searchsorted(t_s, times - 0.5 / TRUTH_RATE_HZ), 0, len(t_s) - 1))
 
 
-def _frame(t_s, blk, g, seq):
-    from motionbridge.io.motion_input import MotionInput
+def _frame(t_s, blk, g, on_ground, seq):
+    from motionbridge.io.motion_input import FLAG_ON_GROUND, MotionInput
 
     return MotionInput(t_s=float(t_s), seq=seq, f_pilot_B_mps2=blk[0].copy(), omega_B_radps=blk[1].copy(),
-                       omega_d1_B_radps2=blk[2].copy(), euler_rad=blk[3].copy(), g_local_mps2=float(g))
+                       omega_d1_B_radps2=blk[2].copy(), euler_rad=blk[3].copy(), g_local_mps2=float(g),
+                       flags=FLAG_ON_GROUND if on_ground else 0)
 
 
-def held_errors(t, blk, g, idx, params, drop=None) -> np.ndarray:
+def _row_errors(out: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Norm of each row's error; attitude errors wrapped to (-pi, pi] (a heading of 359.9 deg is 0.1 deg
+    from 0; the cueing reads the attitude only through sin and cos)."""
+    d = out - truth
+    d[3] = (d[3] + np.pi) % (2 * np.pi) - np.pi
+    return np.linalg.norm(d, axis=1)
+
+
+def held_errors(t, blk, g, on_ground, idx, params, drop=None) -> np.ndarray:
     """|block - truth| per tick and row (n_ticks, 4) through :class:`HeldMotion` with ``params``;
     ``drop(j)`` True drops frame j. Ticks from the first frame on."""
     from motionbridge.io.motion_hold import HeldMotion
@@ -95,9 +111,8 @@ def held_errors(t, blk, g, idx, params, drop=None) -> np.ndarray:
         j = frames.get(i)
         now_ns = int(round(t[i] * 1e9))
         if j is not None and not (drop is not None and drop(j)):
-            held.update(_frame(t[i], blk[i], g[i], j), now_ns)
-        out = held.block(now_ns)
-        err[i - k0] = np.linalg.norm(out - blk[i], axis=1)
+            held.update(_frame(t[i], blk[i], g[i], on_ground[i], j), now_ns)
+        err[i - k0] = _row_errors(held.block(now_ns), blk[i])
     return err
 
 
@@ -113,7 +128,7 @@ def interp_late_errors(t, blk, idx) -> np.ndarray:
         b0 = blk[idx[j - 1]] if j > 0 else b1
         T = t[idx[j]] - t[idx[j - 1]] if j > 0 else 1.0
         a = min(max((t[i] - t[idx[j]]) / T, 0.0), 1.0)
-        err[i - k0] = np.linalg.norm((1 - a) * b0 + a * b1 - blk[i], axis=1)
+        err[i - k0] = _row_errors((1 - a) * b0 + a * b1, blk[i])
     return err
 
 
@@ -129,7 +144,7 @@ def step_overshoot(rate_hz: float, limit_frames: float) -> dict:
     from motionbridge.io.motion_input import MotionInput
 
     T = 1.0 / rate_hz
-    held = HeldMotion(HoldParams(T, extrapolate=(True, False, False, False), horizon_limit_frames=limit_frames))
+    held = HeldMotion(HoldParams(T, extrapolate=(True, False, False, False), difference_limit_frames=limit_frames))
     z = np.zeros(3)
     worst = 0.0
     ticks = int(np.ceil(T * 1000.0 - 1e-9))      # 1 ms ticks from a frame's arrival to the next frame
@@ -164,16 +179,21 @@ def run(args) -> ExperimentResult:
         for rate in rates:
             T = 1.0 / rate
             idx = frame_indices(t, rate)
-            e_hold = held_errors(t, blk, g, idx, HoldParams(T, extrapolate=(False,) * 4))
-            e_all = held_errors(t, blk, g, idx, HoldParams(T, extrapolate=(True,) * 4))
-            e_chosen = held_errors(t, blk, g, idx, HoldParams(T))
+            e_hold = held_errors(t, blk, g, on_ground, idx, HoldParams(T, extrapolate=(False,) * 4))
+            e_all = held_errors(t, blk, g, on_ground, idx, HoldParams(T, extrapolate=(True,) * 4, hold_differences_on_ground=False))
+            e_chosen = held_errors(t, blk, g, on_ground, idx, HoldParams(T))
             e_late = interp_late_errors(t, blk, idx)
             lost = {}
+            drop = lambda j: j % 4 == 3  # noqa: E731
+            eh = held_errors(t, blk, g, on_ground, idx, HoldParams(T, extrapolate=(False,) * 4), drop=drop)
             for lim in (0.5, 1.0, 2.0):
-                e = held_errors(t, blk, g, idx, HoldParams(T, horizon_limit_frames=lim), drop=lambda j: j % 4 == 3)
-                eh = held_errors(t, blk, g, idx, HoldParams(T, extrapolate=(False,) * 4), drop=lambda j: j % 4 == 3)
-                lost[f"limit_{lim:g}T"] = {r: {"max": float(np.max(e[:, k])), "max_hold": float(np.max(eh[:, k]))}
-                                           for k, r in enumerate(ROW_NAMES)}
+                e = held_errors(t, blk, g, on_ground, idx,
+                                HoldParams(T, horizon_limit_frames=lim, difference_limit_frames=lim), drop=drop)
+                lost[f"limit_{lim:g}T"] = {
+                    r: {"rms": float(np.sqrt(np.mean(e[:, k] ** 2))), "max": float(np.max(e[:, k])),
+                        "rms_hold": float(np.sqrt(np.mean(eh[:, k] ** 2))), "max_hold": float(np.max(eh[:, k])),
+                        "worse_than_hold_max": float(np.max(e[:, k] - eh[:, k]))}
+                    for k, r in enumerate(ROW_NAMES)}
             worse_all = np.max(e_all - e_hold, axis=0)
             worse_chosen = np.max(e_chosen - e_hold, axis=0)
             per_rate[f"{rate:g}"] = {
@@ -193,6 +213,9 @@ def run(args) -> ExperimentResult:
                     f"{m} rms {s['rms']:.4g} max {s['max']:.4g}"
                     for m, s in zip(("late", "hold", "extrap", "chosen"), row)))
         data["scripts"][script] = {"ticks": int(len(t)), "ticks_on_ground": int(on_ground.sum()), "rates": per_rate}
-    data["chosen"] = {"extrapolate": dict(zip(ROW_NAMES, HoldParams(0.01).extrapolate)),
-                      "horizon_limit_frames": HoldParams(0.01).horizon_limit_frames}
+    d = HoldParams(0.01)
+    data["chosen"] = {"extrapolate": dict(zip(ROW_NAMES, d.extrapolate)),
+                      "horizon_limit_frames": d.horizon_limit_frames,
+                      "difference_limit_frames": d.difference_limit_frames,
+                      "hold_differences_on_ground": d.hold_differences_on_ground}
     return ExperimentResult(data=data, ok=True, text="\n".join(lines))

@@ -5,7 +5,8 @@ its arrival time (:meth:`HeldMotion.update`) and, every tick, the tick's time (:
 :meth:`HeldMotion.status`), all in nanoseconds on one monotonic clock.
 
 No added delay: at a tick right after a frame arrives the block IS that frame (the horizon is zero);
-later ticks hold it or extrapolate it forward by the frame's age, limited to ``horizon_limit_s``. The
+later ticks hold it or extrapolate it forward by the frame's age, limited per row (``horizon_limit_s``
+for the rows with a true derivative, ``difference_limit_s`` for those extrapolated by a difference). The
 in-process path (``Bridge._cueing_block`` in motionbridge/runtime.py) interpolates between the last two
 frames and so is one frame period late. Which rows extrapolate, and the limit, were chosen on a real
 JSBSim run (``motionbridge experiment motion-hold``; the figures are in docs/motion-link.md):
@@ -14,11 +15,14 @@ JSBSim run (``motionbridge experiment motion-hold``; the figures are in docs/mot
   derivative from the same JSBSim step, no differencing);
 - attitude: euler(t0 + h) = euler + T(euler) omega h (the ZYX Euler-rate map,
   :func:`motionbridge.conventions.T_euler`);
-- specific force and angular acceleration: held (the message has no jerk; a finite difference of two
-  frames overshoots at every step of the force, e.g. a touchdown or a stick step, see the docs).
+- specific force, in the air: f(t0 + h) = f + (f - f_prev) / (t0 - t_prev) h, the slope of the last
+  two consecutive frames (the message has no jerk), limited to one frame period: at a step of the
+  force it overshoots by up to the step for less than a frame (the docs give the figure);
+- specific force on the ground (``FLAG_ON_GROUND``) and angular acceleration: held (contact forces
+  and stick steps make two-frame differences overshoot more than they gain, see the docs).
 
 Late and lost: with T the host's frame period, a frame older than ``late_after_frames * T`` is
-``late`` (tolerated, the block holds at the horizon limit), one older than ``lost_after_frames * T``
+``late`` (tolerated; each row stops at its horizon limit), one older than ``lost_after_frames * T``
 is ``lost``: :attr:`HeldMotion.host_lost` latches (the motion computer faults: washout to neutral,
 then park). While latched the block stays the last frame before the loss, held without extrapolation;
 frames that come back are kept (:attr:`HeldMotion.pending`) but not applied, until the motion computer
@@ -33,7 +37,7 @@ from typing import NamedTuple
 import numpy as np
 
 from motionbridge.conventions import G0_MPS2, T_euler
-from motionbridge.io.motion_input import FLAG_PAUSED, MotionInput
+from motionbridge.io.motion_input import FLAG_ON_GROUND, FLAG_PAUSED, MotionInput
 
 ROWS = ("f_pilot_B_mps2", "omega_B_radps", "omega_d1_B_radps2", "euler_rad")
 
@@ -49,8 +53,12 @@ class HoldParams:
     """How the motion computer bridges host frames (defaults: the evidence in docs/motion-link.md)."""
 
     frame_period_s: float                   # the host's frame period T (1 / flight-model rate)
-    extrapolate: tuple[bool, bool, bool, bool] = (False, True, False, True)   # per row of ROWS
-    horizon_limit_frames: float = 1.0       # extrapolate at most this many T past the frame's arrival
+    extrapolate: tuple[bool, bool, bool, bool] = (True, True, False, True)    # per row of ROWS
+    horizon_limit_frames: float = 2.0       # rows with a true derivative (omega, euler): at most this many
+                                            # T past the frame's arrival
+    difference_limit_frames: float = 1.0    # rows extrapolated by a two-frame difference (f, omega_d1)
+    hold_differences_on_ground: bool = True  # rows extrapolated by a finite difference (f, omega_d1) are
+                                             # held while the frame has FLAG_ON_GROUND (contact forces step)
     late_after_frames: float = 1.5          # age beyond which the newest frame is late (one frame missing)
     lost_after_frames: float = 2.75         # age beyond which the host is lost (host_lost)
     tick_s: float = 1e-3                    # the motion computer's tick: detection is at most one tick late
@@ -61,8 +69,9 @@ class HoldParams:
             raise ValueError(f"frame_period_s {T!r} outside 0.001..0.1 s (10..1000 Hz)")
         if len(self.extrapolate) != 4:
             raise ValueError(f"extrapolate needs 4 flags (rows {', '.join(ROWS)}), got {self.extrapolate!r}")
-        if not (0.0 <= self.horizon_limit_frames <= 2.0):
-            raise ValueError(f"horizon_limit_frames {self.horizon_limit_frames!r} outside 0..2")
+        for name in ("horizon_limit_frames", "difference_limit_frames"):
+            if not (0.0 <= getattr(self, name) <= 2.0):
+                raise ValueError(f"{name} {getattr(self, name)!r} outside 0..2")
         if not (1.0 < self.late_after_frames < self.lost_after_frames):
             raise ValueError(f"need 1 < late_after_frames ({self.late_after_frames}) < lost_after_frames "
                              f"({self.lost_after_frames})")
@@ -75,6 +84,10 @@ class HoldParams:
     @property
     def horizon_limit_s(self) -> float:
         return self.horizon_limit_frames * self.frame_period_s
+
+    @property
+    def difference_limit_s(self) -> float:
+        return self.difference_limit_frames * self.frame_period_s
 
     @property
     def late_after_s(self) -> float:
@@ -96,7 +109,11 @@ class HeldMotion:
     def __init__(self, params: HoldParams):
         self.params = params
         self._T_ns = params.frame_period_s * 1e9
-        self._limit_s = params.horizon_limit_s
+        # each row's horizon limit (s): rows 0 and 2 are two-frame differences, rows 1 and 3 derivatives
+        self._limits_s = np.array([params.difference_limit_s, params.horizon_limit_s,
+                                   params.difference_limit_s, params.horizon_limit_s])
+        self._h = np.zeros(4)                # this tick's horizon per row
+        self._h_col = self._h[:, None]       # a (4, 1) view of it, made once
         self._late_ns = params.late_after_s * 1e9
         self._lost_ns = params.lost_after_s * 1e9
         self._b0 = np.zeros((4, 3))          # the applied frame as a block
@@ -137,6 +154,8 @@ class HeldMotion:
             rate[3] = 0.0
         prev = self.frame
         dt = 0.0 if prev is None or m.seq != prev.seq + 1 else m.t_s - prev.t_s
+        if dt > 0.0 and self.params.hold_differences_on_ground and m.flags & FLAG_ON_GROUND:
+            dt = 0.0            # on the ground: gear and contact forces step; a difference overshoots
         if dt > 0.0:            # finite differences of consecutive frames (used only where configured)
             np.subtract(m.f_pilot_B_mps2, prev.f_pilot_B_mps2, out=rate[0])
             np.subtract(m.omega_d1_B_radps2, prev.omega_d1_B_radps2, out=rate[2])
@@ -188,9 +207,8 @@ class HeldMotion:
         h = age * 1e-9
         if h < 0.0:
             h = 0.0
-        elif h > self._limit_s:
-            h = self._limit_s
-        np.multiply(self._rate, h, out=out)
+        np.minimum(self._limits_s, h, out=self._h)
+        np.multiply(self._rate, self._h_col, out=out)
         np.add(out, self._b0, out=out)
         return out
 
