@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from motionbridge.conventions import FT_TO_M, G0_MPS2, KT_TO_MPS
+from motionbridge.flightmodel.aircraft_state import AircraftState, AircraftStateReader
 from motionbridge.flightmodel.errors import AircraftNotFoundError, FlightModelError, TrimError
 from motionbridge.flightmodel.events import EventMonitor, FlightEvent, gear_limit_sink_mps
 from motionbridge.flightmodel.motion import (
@@ -93,7 +94,9 @@ def _quiet():
 class FlightModel:
     """One JSBSim aircraft, stepped at ``params.rate_hz``; see the module docstring."""
 
-    def __init__(self, params: FlightModelParams | None = None):
+    def __init__(self, params: FlightModelParams | None = None, output_directive: str | os.PathLike | None = None):
+        """``output_directive``: an optional JSBSim output-directives file (``<output .../>``), passed to
+        ``FGFDMExec.set_output_directive`` before the aircraft is loaded (JSBSim ignores it after)."""
         import jsbsim
 
         self.params = params or FlightModelParams()
@@ -107,6 +110,8 @@ class FlightModel:
                 fdm.set_aircraft_path(str(self.location.aircraft_dir))
                 fdm.set_engine_path(str(root / "engine"))
                 fdm.set_systems_path(str(root / "systems"))
+                if output_directive is not None:
+                    fdm.set_output_directive(str(output_directive))
                 ok = fdm.load_model(self.params.aircraft)
         except Exception as exc:  # JSBSim raises its own BaseError subclasses and RuntimeError
             raise FlightModelError(f"aircraft {self.params.aircraft!r}: JSBSim failed to load it ({exc})",
@@ -129,6 +134,7 @@ class FlightModel:
         self._engine_state = [ENGINE_RUNNING] * min(2, self.n_engines)   # applied (left, right)
         self._failures: list[tuple[int, int, float]] = []                # API: (engine, state, at t_s)
         self.monitor = EventMonitor(self.params.envelope)
+        self._state_reader: AircraftStateReader | None = None
         self._apply_loading()
 
     # ------------------------------------------------------------------ helpers
@@ -501,6 +507,12 @@ class FlightModel:
     @property
     def last(self) -> AircraftMotion | None:
         return self._last
+
+    def aircraft_state(self) -> AircraftState:
+        """The state the out-the-window visuals need (SI), read now from JSBSim (aircraft_state.py)."""
+        if self._state_reader is None:
+            self._state_reader = AircraftStateReader(self.fdm)
+        return self._state_reader.read()
 
     def run_for(self, duration_s: float, command: PilotCommand) -> AircraftMotion:
         """Hold ``command`` for ``duration_s`` (simulated) and return the last motion."""
