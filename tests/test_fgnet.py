@@ -144,7 +144,7 @@ class JSBSimRun:
                 continue
             assert len(raw) == 1, f"{len(raw)} JSBSim packets in one frame"
             self.fwd.sendto(raw[0], self.source.listen)
-            select.select([self.source._sock], [], [], 1.0)
+            select.select([self.source], [], [], 1.0)
             m = self.source.poll(int(round(self.fm.t_s * 1e9)))   # arrival on the simulated clock
             assert m is not None, "the forwarded packet was not accepted: " + self.source.last_problem
             self.frames.append((raw[0], m, p, state, prev_state))
@@ -201,9 +201,10 @@ def test_body_rates_from_the_euler_rates_match_jsbsims_pqr(jsbsim_run):
         errs.append(np.max(np.abs(m.omega_B_radps - p["pqr"])))
         peak = max(peak, np.max(np.abs(p["pqr"])))
     assert peak > 0.2          # the manoeuvre really rolls (rad/s)
-    # float32 rounding of the Euler rates and angles: a few 1e-8 rad/s; JSBSim's Euler rates are
-    # relative to the local frame, p, q, r to the Earth: they differ by the transport rate (v/R, 1e-5)
-    assert max(errs) < 5e-5, max(errs)
+    # JSBSim computes its Euler rates from these p, q, r (FGAuxiliary, T(beta) omega): what is left is
+    # the float32 rounding of the packet's angles and rates (measured: 3e-8 rad/s)
+    assert max(errs) < 1e-6, max(errs)
+    print(f"\nfgnet body rates vs JSBSim p, q, r: max error {max(errs):.2e} rad/s (peak {peak:.2f})")
 
 
 def test_jsbsim_integrates_its_rates_with_the_previous_frames_pdot(jsbsim_run):
@@ -336,7 +337,7 @@ class Feeder:
 
     def send(self, data: bytes, now_ns=None):
         self.tx.sendto(data, self.source.listen)
-        select.select([self.source._sock], [], [], 1.0)
+        select.select([self.source], [], [], 1.0)
         self.k += 1
         return self.source.poll(int(round(self.k * 1e9 / 60)) if now_ns is None else now_ns)
 
@@ -371,14 +372,14 @@ def test_bad_packets_are_counted_by_reason_and_never_applied():
                     for p in packets:
                         assert fed.source.poll(0) is None
                         fed.tx.sendto(p, fed.source.listen)
-                        select.select([fed.source._sock], [], [], 1.0)
-                        assert fed.source.poll(fed.source._last_arrival_ns) is None
+                        select.select([fed.source], [], [], 1.0)
+                        assert fed.source.poll(int(round(fed.k * 1e9 / 60))) is None
                         assert fed.source.newest is newest
         st = fed.source.status()
         assert st.bad_by_reason == {r: len(p) for r, p in bad.items()}
         assert st.bad == sum(len(p) for p in bad.values()) and st.frames == 6
-        assert "30" not in st.last_problem and "psidot" not in st.last_problem   # one line, the last one:
-        assert "body rates" in st.last_problem and "beyond" in st.last_problem  # the 40 rad/s yaw
+        # one line naming the last one, the 40 rad/s yaw
+        assert st.last_problem.startswith("FGNetFDM frame: body rates") and "beyond +-10" in st.last_problem
         # the good frames came out exactly as from a source that never saw the bad ones
         for a, b in zip(outs, refs):
             assert a.t_s == b.t_s and a.seq == b.seq

@@ -238,42 +238,42 @@ class SlopeFilter:
     def __init__(self, n: int = 3, dim: int = 3):
         if n < 2:
             raise ValueError(f"slope window must hold at least 2 samples, got {n}")
-        self.n = n
-        self._t = np.zeros(n)
-        self._x = np.zeros((n, dim))
+        self.n, self.dim = n, dim
+        # a ring of Python floats: a window of three 3-vectors costs a few microseconds in plain
+        # arithmetic, where numpy's per-call overhead would be tens
+        self._t = [0.0] * n
+        self._x = [[0.0] * dim for _ in range(n)]
         self._count = 0
-        self._head = 0          # index of the oldest sample once full
-        self._out = np.zeros(dim)
+        self._head = 0          # index of the oldest sample
 
     def reset(self) -> None:
         self._count = 0
         self._head = 0
 
-    def _window(self, t_s: float, x):
-        """(times, values) of the window with the candidate as its newest sample (t relative to it)."""
-        k = min(self._count, self.n - 1)
-        idx = [(self._head + self._count - k + j) % self.n for j in range(k)]
-        ts = [self._t[i] - t_s for i in idx] + [0.0]
-        xs = [self._x[i] for i in idx] + [np.asarray(x, dtype=float)]
-        return ts, xs
-
     def slope_with(self, t_s: float, x) -> tuple[np.ndarray, float]:
         """(slope, delay_s) of the window that would hold the candidate (t_s, x) as its newest sample;
-        delay_s = t_s - the window's mean time (the time the slope belongs to)."""
-        ts, xs = self._window(t_s, x)
-        m = len(ts)
-        out = self._out
+        delay_s = t_s - the window's mean time (the time the slope belongs to). The slope is a new
+        array (the frame that carries it keeps it)."""
+        xc = [float(v) for v in x]
+        k = min(self._count, self.n - 1)
+        m = k + 1
         if m < 2:
-            out[:] = 0.0
-            return out.copy(), 0.0
+            return np.zeros(self.dim), 0.0
+        first = self._head + self._count - k
+        idx = [(first + j) % self.n for j in range(k)]
+        ts = [self._t[i] - t_s for i in idx]
+        ts.append(0.0)
         tm = sum(ts) / m
-        den = sum((t - tm) ** 2 for t in ts)
-        if den <= 0.0:
-            out[:] = 0.0
-            return out.copy(), 0.0
-        xm = sum(xs) / m
-        out[:] = sum((t - tm) * (xv - xm) for t, xv in zip(ts, xs)) / den
-        return out.copy(), -tm
+        dts = [t - tm for t in ts]
+        den = sum(d * d for d in dts)
+        rows = [self._x[i] for i in idx]
+        rows.append(xc)
+        out = [0.0] * self.dim
+        for c in range(self.dim):
+            col = [r[c] for r in rows]
+            xm = sum(col) / m
+            out[c] = sum(d * (v - xm) for d, v in zip(dts, col)) / den
+        return np.array(out), -tm
 
     def push(self, t_s: float, x) -> None:
         if self._count < self.n:
@@ -282,8 +282,10 @@ class SlopeFilter:
         else:
             i = self._head
             self._head = (self._head + 1) % self.n
-        self._t[i] = t_s
-        self._x[i] = x
+        self._t[i] = float(t_s)
+        row = self._x[i]
+        for c in range(self.dim):
+            row[c] = float(x[c])
 
 
 # ---------------------------------------------------------------- authentication rule
@@ -348,6 +350,9 @@ ANCHOR_GAIN = 0.05     # per good frame: the nominal clock's phase follows the a
 BAD_REASONS = ("size", "version", "non_finite", "out_of_range")
 _USED_FLOATS = ("latitude_rad", "altitude_m", "phi_rad", "theta_rad", "psi_rad", "phidot_radps",
                 "thetadot_radps", "psidot_radps", "A_X_pilot_fps2", "A_Y_pilot_fps2", "A_Z_pilot_fps2")
+_I_USED = tuple(_IX[n] for n in _USED_FLOATS)
+_I_PHI, _I_PHIDOT, _I_AX = _IX["phi_rad"], _IX["phidot_radps"], _IX["A_X_pilot_fps2"]   # three in a row each
+_I_LAT, _I_ALT, _I_NUM_WHEELS, _I_WOW = _IX["latitude_rad"], _IX["altitude_m"], _IX["num_wheels"], _IX["wow"]
 
 
 class FgnetSource:
@@ -429,6 +434,10 @@ class FgnetSource:
     def port(self) -> int:
         return self.listen[1]
 
+    def fileno(self) -> int:
+        """The socket's descriptor (for a caller that waits with select/poll before polling)."""
+        return self._sock.fileno()
+
     def close(self) -> None:
         if not self.closed:
             self._sock.close()
@@ -464,19 +473,16 @@ class FgnetSource:
             self._drop(exc.reason, str(exc))
             return None
         flat = FGNET_STRUCT.unpack_from(buf)
-        for name in _USED_FLOATS:
-            v = flat[_IX[name]]
-            if not math.isfinite(v):
-                self._drop("non_finite", f"FGNetFDM field {name} is {v!r}")
+        for i, name in zip(_I_USED, _USED_FLOATS):
+            if not math.isfinite(flat[i]):
+                self._drop("non_finite", f"FGNetFDM field {name} is {flat[i]!r}")
                 return None
-        ix = _IX
-        euler = np.array((flat[ix["phi_rad"]], flat[ix["theta_rad"]], flat[ix["psi_rad"]]))
-        if abs(math.cos(euler[1])) < 1e-6:
-            self._drop("out_of_range", f"FGNetFDM pitch {euler[1]!r} rad: the Euler rates are singular at 90 deg")
+        euler = np.array(flat[_I_PHI:_I_PHI + 3])
+        if abs(math.cos(flat[_I_PHI + 1])) < 1e-6:
+            self._drop("out_of_range", f"FGNetFDM pitch {flat[_I_PHI + 1]!r} rad: the Euler rates are singular at 90 deg")
             return None
-        euler_d1 = (flat[ix["phidot_radps"]], flat[ix["thetadot_radps"]], flat[ix["psidot_radps"]])
-        omega = body_rates_from_euler_rates(euler, euler_d1)
-        f = np.array((flat[ix["A_X_pilot_fps2"]], flat[ix["A_Y_pilot_fps2"]], flat[ix["A_Z_pilot_fps2"]])) * FT_TO_M
+        omega = body_rates_from_euler_rates(euler, flat[_I_PHIDOT:_I_PHIDOT + 3])
+        f = np.array(flat[_I_AX:_I_AX + 3]) * FT_TO_M
         # the frame's time on the nominal clock (class docstring)
         if self._k < 0:
             k, gap_ns = 0, 0
@@ -487,12 +493,11 @@ class FgnetSource:
         if k - self._k > self.filter.n:       # a gap longer than the window: start the slope afresh
             self.filter.reset()
         omega_d1, _ = self.filter.slope_with(t_s, omega)
-        n_wheels = min(int(flat[ix["num_wheels"]]), FG_MAX_WHEELS)
-        w0 = ix["wow"]
-        on_ground = any(flat[w0 + i] for i in range(n_wheels))
+        n_wheels = min(flat[_I_NUM_WHEELS], FG_MAX_WHEELS)
+        on_ground = any(flat[_I_WOW:_I_WOW + n_wheels])
         m = MotionInput(t_s=t_s, seq=k, f_pilot_B_mps2=f, omega_B_radps=omega, omega_d1_B_radps2=omega_d1,
                         euler_rad=euler,
-                        g_local_mps2=normal_gravity_mps2(flat[ix["latitude_rad"]], flat[ix["altitude_m"]]),
+                        g_local_mps2=normal_gravity_mps2(flat[_I_LAT], flat[_I_ALT]),
                         flags=FLAG_ON_GROUND if on_ground else 0, input_stamp_ns=0)
         why = input_problem(m)
         if why is not None:

@@ -54,12 +54,12 @@ def input_problem(m: MotionInput) -> str | None:
                            ("body rates", m.omega_B_radps, OMEGA_MAX_RADPS),
                            ("angular accelerations", m.omega_d1_B_radps2, OMEGA_D1_MAX_RADPS2)):
         a = np.asarray(v, dtype=float)
-        if a.shape != (3,) or not np.all(np.isfinite(a)):
+        if a.shape != (3,) or not all(map(math.isfinite, a.tolist())):   # floats: a few us, not numpy's 20
             return f"{name} {a.tolist()} is not three finite numbers"
-        if np.any(np.abs(a) > bound):
+        if max(map(abs, a.tolist())) > bound:
             return f"{name} {a.tolist()} beyond +-{bound:g}"
     e = np.asarray(m.euler_rad, dtype=float)
-    if e.shape != (3,) or not np.all(np.isfinite(e)):
+    if e.shape != (3,) or not all(map(math.isfinite, e.tolist())):
         return f"attitude {e.tolist()} is not three finite numbers"
     if abs(e[0]) > math.pi + 1e-9 or abs(e[1]) > math.pi / 2 + 1e-9 or abs(e[2]) > 2 * math.pi + 1e-9:
         return f"attitude {e.tolist()} rad out of range (|roll| <= pi, |pitch| <= pi/2, |heading| <= 2 pi)"
