@@ -94,7 +94,7 @@ class JSBSimRun:
     pitch manoeuvre. A relay socket receives JSBSim's datagrams (kept raw) and forwards them to the
     FgnetSource; after every frame the JSBSim properties of that frame are recorded."""
 
-    def __init__(self, tmp_path):
+    def __init__(self, tmp_path, start="cruise"):
         self.relay = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.relay.bind(("127.0.0.1", 0))
         self.relay.setblocking(False)
@@ -106,7 +106,7 @@ class JSBSimRun:
         self.fm.fdm.disable_output()                  # no packets while it trims
         self.fm.fdm["ic/lat-geod-deg"] = 52.0         # off the equator: geodetic and geocentric differ
         self.fm.fdm["ic/long-gc-deg"] = 5.0
-        self.fm.start("cruise")
+        self.fm.start(start)
         self.fm.fdm.enable_output()
         self.source = FgnetSource(("127.0.0.1", 0), rate_hz=60.0)
         self.fwd = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -126,7 +126,7 @@ class JSBSimRun:
                                  g("accelerations/a-pilot-z-ft_sec2")]),
         }
 
-    def fly(self, seconds=3.0):
+    def fly(self, seconds=3.0, ground=False):
         cmd = self.fm.trim_command
         n = int(round(seconds * self.fm.params.rate_hz))
         state = self.fm.aircraft_state()
@@ -135,7 +135,12 @@ class JSBSimRun:
             # smooth inputs (zero slope at the start: no step in p', q', r')
             roll = 0.6 * math.sin(2 * math.pi * 0.35 * t) ** 2
             pitch = -0.25 * math.sin(2 * math.pi * 0.25 * t) ** 2
-            self.fm.step(dataclasses.replace(cmd, roll=roll, pitch=pitch, yaw=0.2 * roll))
+            if ground:      # parked, brakes set: nose-wheel steering (the DA42's pedals do not drive
+                # fcs/steer-cmd-norm, so it is set here) and a stick wiggle
+                self.fm.fdm["fcs/steer-cmd-norm"] = 0.8 * math.sin(2 * math.pi * t)
+                self.fm.step(dataclasses.replace(cmd, yaw=0.8 * math.sin(2 * math.pi * t), pitch=0.3 * roll))
+            else:
+                self.fm.step(dataclasses.replace(cmd, roll=roll, pitch=pitch, yaw=0.2 * roll))
             p = self.props()
             self.history.append(p)
             prev_state, state = state, self.fm.aircraft_state()
@@ -167,6 +172,14 @@ class JSBSimRun:
 def jsbsim_run(tmp_path_factory):
     run = JSBSimRun(tmp_path_factory.mktemp("fgnet"))
     run.fly(3.0)
+    yield run
+    run.close()
+
+
+@pytest.fixture(scope="module")
+def jsbsim_ground(tmp_path_factory):
+    run = JSBSimRun(tmp_path_factory.mktemp("fgnet_ground"), start="runway")
+    run.fly(1.0, ground=True)
     yield run
     run.close()
 
@@ -286,6 +299,20 @@ def test_visual_packet_is_jsbsims_own_packet_field_by_field(jsbsim_run):
     lat_geod, lat_gc = jsbsim_run.fm.fdm["position/lat-geod-rad"], jsbsim_run.fm.fdm["position/lat-gc-rad"]
     assert last.latitude_rad == pytest.approx(lat_geod, abs=1e-5) and abs(last.latitude_rad - lat_gc) > 1e-3
     assert last.latitude_rad == pytest.approx(52.0 * math.pi / 180, abs=0.2 * math.pi / 180)
+
+
+def test_on_the_ground_too_visual_packet_is_jsbsims_field_by_field(jsbsim_ground):
+    """Parked on the runway: weight on wheels, gear compression and nose-wheel steering move."""
+    for raw, m, _, state, _ in jsbsim_ground.frames:
+        theirs = unpack_fgnet(raw)
+        bad = _fields_equal(unpack_fgnet(visual_packet(state))._replace(rpm=theirs.rpm), theirs)
+        assert not bad, "\n".join(bad)
+        assert m.flags & FLAG_ON_GROUND
+    last = unpack_fgnet(jsbsim_ground.frames[-1][0])
+    assert last.wow == (1, 1, 1) and last.gear_pos_norm == (1.0, 1.0, 1.0)
+    assert min(last.gear_compression) > 0.01                  # ft
+    assert max(abs(unpack_fgnet(r).gear_steer_norm[0]) for r, *_ in jsbsim_ground.frames) > 0.1
+    assert jsbsim_ground.source.status().bad == 0
 
 
 def test_visual_sender_puts_the_packet_on_the_wire(jsbsim_run):
