@@ -548,3 +548,41 @@ def test_normal_gravity_closed_form():
     assert normal_gravity_mps2(0.0, 0.0) == pytest.approx(9.7803253359, abs=1e-10)        # equator
     assert normal_gravity_mps2(math.pi / 2, 0.0) == pytest.approx(9.8321849378, abs=1e-9)  # pole (TR8350.2)
     assert normal_gravity_mps2(0.9, 1000.0) - normal_gravity_mps2(0.9, 0.0) == pytest.approx(-3.086e-3, rel=2e-3)
+
+
+def test_poll_cost_is_reported_and_empty_polls_do_not_grow_memory():
+    """Speed is reported, not asserted (-s prints it); memory: 10 000 empty polls keep nothing."""
+    import statistics
+    import time
+    import tracemalloc
+
+    f = Feeder()
+    try:
+        empty = []
+        for i in range(2000):
+            t0 = time.perf_counter_ns()
+            f.source.poll(i)
+            empty.append(time.perf_counter_ns() - t0)
+        tracemalloc.start()
+        for i in range(1000):
+            f.source.poll(i)
+        before = tracemalloc.take_snapshot()
+        for i in range(10000):
+            f.source.poll(i)
+        after = tracemalloc.take_snapshot()
+        tracemalloc.stop()
+        growth = sum(s.size_diff for s in after.compare_to(before, "filename"))
+        assert growth < 10000, f"{growth} bytes kept by 10000 empty polls"
+        full = []
+        for k in range(2000):
+            f.tx.sendto(_good(k), f.source.listen)
+            select.select([f.source], [], [], 1.0)
+            t0 = time.perf_counter_ns()
+            m = f.source.poll(int(round(k * 1e9 / 60)))
+            full.append(time.perf_counter_ns() - t0)
+            assert m is not None
+        print(f"\nfgnet poll: empty {statistics.median(empty) / 1e3:.1f} us median, with one packet "
+              f"{statistics.median(full) / 1e3:.1f} us median (p99 {sorted(full)[int(0.99 * len(full))] / 1e3:.1f} us); "
+              f"memory kept by 10000 empty polls: {growth} bytes")
+    finally:
+        f.close()
