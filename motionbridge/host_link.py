@@ -78,7 +78,7 @@ class LinkedSource:
         hold), ``flight_model`` (the host's flight model failed)."""
         st = self.hold.status(now_ns)
         if st.state == LOST:
-            return "host_lost", self.hold.lost_line
+            return "host_lost", self.hold.lost_line.removeprefix("host_lost: ")
         if self.hold.flags & FLAG_FM_FAILED:
             detail = "the host's flight model failed"
             status = self.host.status if self.host is not None else None
@@ -117,11 +117,8 @@ class LinkedSource:
     def summary(self) -> dict:
         """{kind, frames, lost, bad, max_gap_ms} (and the drops by reason) for ``run --json``."""
         r = self.receiver
-        gap_ms = getattr(r, "max_gap_ms", None)
-        if gap_ms is None:
-            gap_ms = getattr(r, "max_gap_ns", 0) * 1e-6
         out = {"kind": self.kind, "frames": int(r.frames), "lost": int(r.lost), "bad": int(r.bad),
-               "max_gap_ms": float(gap_ms)}
+               "max_gap_ms": float(r.max_gap_ms)}
         bad = {k: v for k, v in r.bad_by_reason.items() if v}
         if bad:
             out["bad_by_reason"] = bad

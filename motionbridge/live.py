@@ -213,9 +213,11 @@ class LiveSystem:
             self.host.send("script_start")
 
     def waiter(self):
-        from motionbridge.realtime import waiter
+        """The live loop's wait(deadline_ns): ``[realtime] wait`` and its margins (motionbridge/pacing.py)."""
+        from motionbridge.pacing import make_waiter
 
-        return waiter(self.rt_settings)
+        st = self.rt_settings
+        return make_waiter(st.wait, int(st.sleep_margin_us * 1e3), int(st.sleep_min_us * 1e3))
 
     # ------------------------------------------------------------------ the end
     def summary(self, final_state: str) -> dict:

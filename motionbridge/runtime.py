@@ -30,7 +30,7 @@ from typing import Literal
 
 import numpy as np
 
-from motionbridge.config import check_range, from_table, section
+from motionbridge.config import ConfigError, check_range, from_table, section
 from motionbridge.conventions import G0_MPS2
 from motionbridge.cueing import blend
 from motionbridge.cueing.mca import build_cueing
@@ -71,9 +71,13 @@ OPERATOR_KINDS = {"raise", "engage", "park", "reset"}
 class RuntimeParams:
     """The ``[runtime]`` table. ``fm_interpolation``: "linear" (first-order hold of the flight model's
     output, one frame of delay, no staircase in the cueing's jerk) or "hold" (zero-order hold).
-    Overruns: a tick that starts later than ``overrun_late_us`` after its deadline; late ticks in a row
-    are one episode; more than ``overrun_fault_count`` episodes within ``overrun_window_s``, or one
-    lasting ``overrun_episode_max_s``, is a fault. ``fk_fault_ticks``: forward
+    Overruns (docs/safety.md "Overruns"): a tick that starts later than ``overrun_late_us`` after its
+    deadline is counted; late ticks in a row are one episode. What is a fault is what endangers the
+    valves or the cues: with the valve node outside this process, two ticks' commands more than
+    ``overrun_gap_fault_s`` apart (the node times out at ``can.command_timeout_s``); one episode
+    lasting ``overrun_episode_max_s`` (the loop does not get back on time); more than
+    ``overrun_fraction_max`` of the ticks of the last ``overrun_window_s`` late (sustained lateness).
+    ``fk_fault_ticks``: forward
     kinematics failing this many ticks in a row is a fault. ``snapshot_hz``: dashboard publishing rate.
     """
 
@@ -81,9 +85,10 @@ class RuntimeParams:
     fm_interpolation: Literal["linear", "hold"] = "linear"
     snapshot_hz: float = 50.0
     overrun_late_us: float = 1000.0
-    overrun_fault_count: int = 50
-    overrun_window_s: float = 1.0
+    overrun_gap_fault_s: float = 0.015
     overrun_episode_max_s: float = 0.5
+    overrun_window_s: float = 1.0
+    overrun_fraction_max: float = 0.25
     fk_fault_ticks: int = 5
     sensor_fault_ticks: int = 3
     extra_reference_delay_ticks: int = 0  # an artificial lag in the chain (latency-test verification)
@@ -92,9 +97,10 @@ class RuntimeParams:
         check_range("control_rate_hz", self.control_rate_hz, 100.0, 4000.0)
         check_range("snapshot_hz", self.snapshot_hz, 1.0, 200.0)
         check_range("overrun_late_us", self.overrun_late_us, 10.0, 1e6)
-        check_range("overrun_fault_count", self.overrun_fault_count, 1, 100000)
-        check_range("overrun_window_s", self.overrun_window_s, 0.01, 60.0)
+        check_range("overrun_gap_fault_s", self.overrun_gap_fault_s, 0.002, 10.0)
         check_range("overrun_episode_max_s", self.overrun_episode_max_s, 0.005, 60.0)
+        check_range("overrun_window_s", self.overrun_window_s, 0.01, 60.0)
+        check_range("overrun_fraction_max", self.overrun_fraction_max, 0.001, 1.0)
         check_range("fk_fault_ticks", self.fk_fault_ticks, 1, 10000)
         check_range("sensor_fault_ticks", self.sensor_fault_ticks, 1, 10000)
         check_range("extra_reference_delay_ticks", self.extra_reference_delay_ticks, 0, 1000)
@@ -185,7 +191,10 @@ class Bridge:
         self.late_max_us = 0.0
         self.fm_frames = 0
         self.max_abs_pose = np.zeros(6)  # the measured pose's largest excursion from neutral while engaged
-        self._overrun_times: list[float] = []  # starts of the overrun episodes in the window
+        n_win = max(1, int(round(self.params.overrun_window_s / self.dt_s)))
+        self._late_ring = bytearray(n_win)  # 1 for each late tick of the last overrun_window_s
+        self._late_ring_i = 0
+        self._late_in_window = 0
         self._late_k: int | None = None  # the last tick that started late
         self._resync_clock = False  # set by retrim(): the live loop takes a fresh time base
         self._episode_t0 = 0.0
@@ -218,6 +227,10 @@ class Bridge:
 
         ctl = self.servo.controller
         node_params = NodeParams.from_config(cfg) if "can" in cfg else NodeParams()
+        self._node_timeout_s = node_params.command_timeout_s
+        if self.params.overrun_gap_fault_s >= node_params.command_timeout_s:
+            raise ConfigError(f"runtime.overrun_gap_fault_s ({self.params.overrun_gap_fault_s} s) must be below the "
+                              f"valve node's command timeout can.command_timeout_s ({node_params.command_timeout_s} s)")
         self.monitors = Monitors.from_config(cfg, self.dt_s, self.supervisor, self.geom,
                                              valve_cylinders(ctl.outer, ctl.middle), node_params,
                                              functools.partial(_node_descent_path_s, node_params))
@@ -511,6 +524,7 @@ class Bridge:
         self.settle_memory()
         start = time.perf_counter_ns()
         next_status = start
+        prev_began = 0
         n_max = None if duration_s is None else int(round(duration_s / self.dt_s))
         k = 0
         while (n_max is None or k < n_max) and not (stop is not None and stop.is_set()):
@@ -526,8 +540,8 @@ class Bridge:
                     self.late_max_us = late_us
             self.lateness_us.append(late_us)
             self._late_recent.append(late_us)
-            if late_us > self.params.overrun_late_us:
-                self._overrun(late_us)
+            self._pace(late_us, (began - prev_began) * 1e-9 if prev_began else 0.0)
+            prev_began = began
             self.tick()
             self.tick_us.append((time.perf_counter_ns() - began) * 1e-3)
             if len(self.lateness_us) > 200_000:
@@ -560,26 +574,40 @@ class Bridge:
 
     def report_overrun(self, late_us: float) -> None:
         """Count a tick that started ``late_us`` late, as the live loop does (the overrun fault scenario)."""
-        self._overrun(late_us)
+        self._pace(late_us, 0.0)
+
+    def _pace(self, late_us: float, gap_s: float) -> None:
+        """Judge this tick's start: ``late_us`` behind its deadline, ``gap_s`` after the previous tick's
+        start (0: not measured). The rules are :class:`RuntimeParams`' (docs/safety.md "Overruns")."""
+        p = self.params
+        late = late_us > p.overrun_late_us
+        ring, i = self._late_ring, self._late_ring_i
+        self._late_in_window += late - ring[i]
+        ring[i] = late
+        self._late_ring_i = i + 1 if i + 1 < len(ring) else 0
+        if late:
+            self._overrun(late_us)
+        if self.node is None and gap_s > p.overrun_gap_fault_s:
+            # a valve node outside this process saw no command for this long (it holds, then descends, at
+            # its command timeout): the loop stalled
+            self.supervisor.fault("overruns", f"commands {gap_s * 1e3:.1f} ms apart (limit "
+                                  f"{p.overrun_gap_fault_s * 1e3:.0f} ms; the valve node times out at "
+                                  f"{self._node_timeout_s * 1e3:.0f} ms)", self.t_s)
+        elif self._late_in_window > p.overrun_fraction_max * len(ring) and self.k >= len(ring):
+            self.supervisor.fault("overruns", f"{self._late_in_window} of the last {len(ring)} ticks late "
+                                  f"(> {p.overrun_fraction_max:.0%}): the loop does not hold its rate", self.t_s)
 
     def _overrun(self, late_us: float) -> None:
-        """A tick that started late (``late_us`` after its deadline). Late ticks in a row are ONE
-        episode; the fault ("sustained overrun") is more than ``overrun_fault_count`` episodes within
-        ``overrun_window_s``, or one episode lasting more than ``overrun_episode_max_s`` (the loop did
-        not get back on time). An isolated stall of the host (measured on this 2-core VM: 10-40 ms a
-        few times in 5 s, even for a bare spin loop, docs/performance.md) is one short episode."""
+        """A tick that started late. Late ticks in a row are ONE episode; one lasting more than
+        ``overrun_episode_max_s`` is a fault (the loop did not get back on time). An isolated stall of
+        the machine (this 2-core VM holds a process for 10-76 ms now and then) is one short episode."""
         self.overruns += 1
         t = self.t_s
         p = self.params
         if self._late_k is None or self.k > self._late_k + 1:  # a new episode
             self._episode_t0 = t
-            self._overrun_times.append(t)
         self._late_k = self.k
-        w = p.overrun_window_s
-        self._overrun_times = [x for x in self._overrun_times if x > t - w]
-        if len(self._overrun_times) > p.overrun_fault_count:
-            self.supervisor.fault("overruns", f"{len(self._overrun_times)} overrun episodes within {w:g} s", t)
-        elif t - self._episode_t0 >= p.overrun_episode_max_s - 1e-9:
+        if t - self._episode_t0 >= p.overrun_episode_max_s - 1e-9:
             self.supervisor.fault("overruns", f"ticks late for {(t - self._episode_t0) * 1e3:.0f} ms in a row "
                                   f"(> {p.overrun_episode_max_s * 1e3:.0f} ms)", t)
 

@@ -28,7 +28,7 @@ def running(tmp_path):
     # The page and the loop together are under test here, not the timing of a loaded test machine
     # (a software-rendering browser shares its two cores): the overrun fault is relaxed here only.
     cfg = tmp_path / "lenient.toml"
-    cfg.write_text("[runtime]\noverrun_fault_count = 100000\noverrun_episode_max_s = 60.0\n[can.bridge]\n"
+    cfg.write_text("[runtime]\noverrun_fraction_max = 1.0\noverrun_episode_max_s = 60.0\n[can.bridge]\n"
                    "sensor_timeout_s = 0.05\n")
     port = _free_port()
     proc = subprocess.Popen([sys.executable, "-m", "motionbridge", "run", "--port", str(port), "--channel", "rb",

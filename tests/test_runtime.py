@@ -192,38 +192,69 @@ def test_run_rejects_a_bad_host_without_token():
     assert r.returncode == 2 and "operator-token" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_overruns_count_episodes_a_single_stall_is_not_sustained():
-    """Late ticks in a row are one episode: a 80 ms stall of the host (one episode) is no fault; more
-    than ``overrun_fault_count`` separate episodes within the window are; so is one episode that lasts
-    ``overrun_episode_max_s`` (the loop never got back on time)."""
+def test_overrun_faults_are_what_endangers_the_valves_or_the_cues():
+    """docs/safety.md "Overruns": late ticks are counted, and only these are faults: one episode (late
+    ticks in a row) lasting ``overrun_episode_max_s``; more than ``overrun_fraction_max`` of the ticks of
+    the last window late; with the valve node outside the process, commands ``overrun_gap_fault_s``
+    apart. Scheduling jitter (separate late ticks, a few % of them) and one 80 ms stall are not."""
 
-    def late_ticks(b, pattern):
+    def ticks(b, pattern, gap_s=0.0):
         for late in pattern:
-            if late:
-                b._overrun(2000.0)
+            b._pace(2000.0 if late else 10.0, gap_s)
             b.k += 1
             b.t_s = b.k * b.dt_s
 
     b = _bridge("ovr-1")
     try:
         p = b.params
-        late_ticks(b, [True] * 80 + [False] * 10)
+        n_win = int(round(p.overrun_window_s / b.dt_s))
+        ticks(b, [False] * n_win)
+        ticks(b, [True] * 80 + [False] * 10)  # one 80 ms stall: one short episode
         assert b.overruns == 80 and "overruns" not in b.supervisor.faults
-        late_ticks(b, [True, False] * (p.overrun_fault_count - 1))
-        assert "overruns" not in b.supervisor.faults  # 1 + 49 episodes within the second
-        late_ticks(b, [True, False])
-        assert "overruns" in b.supervisor.faults and "episodes" in b.supervisor.faults["overruns"]
+        ticks(b, ([True] + [False] * 9) * 60)  # jitter: every tenth tick late (10 %), 60 separate episodes
+        assert "overruns" not in b.supervisor.faults
+        ticks(b, ([True, True] + [False] * 2) * 150)  # half the ticks late: sustained lateness
+        assert "overruns" in b.supervisor.faults and "ticks late" in b.supervisor.faults["overruns"]
+        assert "does not hold its rate" in b.supervisor.faults["overruns"]
     finally:
         b.close()
     b = _bridge("ovr-2")
     try:
         n = int(round(b.params.overrun_episode_max_s / b.dt_s))
-        late_ticks(b, [True] * (n - 1))
+        ticks(b, [True] * (n - 1))
         assert "overruns" not in b.supervisor.faults
-        late_ticks(b, [True] * 2)
+        ticks(b, [True] * 2)
         assert "in a row" in b.supervisor.faults["overruns"]
     finally:
         b.close()
+
+
+def test_a_command_gap_is_a_fault_only_for_a_valve_node_outside_the_process():
+    """The gap rule: an external node times out at can.command_timeout_s (20 ms), so commands 15 ms apart
+    are a fault there; with the plant in this process the node stalls with the loop (no gap it sees)."""
+    b = _bridge("gap-in")
+    try:
+        b._pace(10.0, 0.030)
+        assert "overruns" not in b.supervisor.faults
+    finally:
+        b.close()
+    b = Bridge(load_config(None), plant_in_process=False, channel="gap-out")
+    try:
+        b._pace(10.0, 0.014)
+        assert "overruns" not in b.supervisor.faults
+        b._pace(10.0, 0.016)
+        assert "commands 16.0 ms apart" in b.supervisor.faults["overruns"]
+    finally:
+        b.close()
+
+
+def test_the_gap_limit_must_be_below_the_nodes_command_timeout(tmp_path):
+    from motionbridge.config import ConfigError
+
+    cfg = load_config(None)
+    cfg["runtime"]["overrun_gap_fault_s"] = 0.025
+    with pytest.raises(ConfigError, match="must be below the valve node's command timeout"):
+        Bridge(cfg, channel="gap-cfg")
 
 
 def test_lateness_p99_is_over_the_last_seconds_and_cheap_to_read():

@@ -434,6 +434,11 @@ class FgnetSource:
     def port(self) -> int:
         return self.listen[1]
 
+    @property
+    def max_gap_ms(self) -> float:
+        """The largest time between two good packets' arrivals (ms)."""
+        return self.max_gap_ns / 1e6
+
     def fileno(self) -> int:
         """The socket's descriptor (for a caller that waits with select/poll before polling)."""
         return self._sock.fileno()
