@@ -136,6 +136,9 @@ class Bridge:
         # frames from another process or machine (the motion computer: host_link.LinkedSource)
         self.source = source
         self._source_now_ns = 0
+        # the clock the linked source's frames are timed on (arrivals, the hold, host_lost): the wall clock;
+        # a test that ticks offline sets the bridge's simulated time instead
+        self.clock_ns = time.perf_counter_ns
         self._blk_motion = self._blk_motion_prev = (None, None)
         self._blk_buf = np.empty((4, 3))  # the interpolated cueing input (reused every tick)
         self.fm_failed: str | None = None
@@ -321,7 +324,7 @@ class Bridge:
 
     def _poll_source(self, t: float) -> None:
         """The linked source's frames that arrived; its faults (a lost host, a failed flight model)."""
-        now = self._source_now_ns = time.perf_counter_ns()
+        now = self._source_now_ns = self.clock_ns()
         src = self.source
         src.poll(now)
         self._input_ns = src.input_ns or self._input_ns
