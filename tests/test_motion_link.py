@@ -129,6 +129,13 @@ def test_poll_drains_every_waiting_datagram_and_returns_the_newest(rx):
     assert rx.sock.getblocking() is False
 
 
+def test_a_frame_that_does_not_fit_the_layout_is_refused_by_the_encoder():
+    with pytest.raises(ValueError, match="cannot encode"):
+        encode(frame(input_stamp_ns=-1))
+    with pytest.raises(ValueError, match="outside 0..2\\^64-1"):
+        encode(frame(seq=-1))
+
+
 def test_the_sender_never_blocks_and_refuses_a_falling_sequence(rx):
     with MotionLinkSender(rx.address) as tx:
         assert tx.sock.getblocking() is False

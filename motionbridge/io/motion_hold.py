@@ -12,9 +12,9 @@ frames and so is one frame period late. Which rows extrapolate, and the limit, w
 JSBSim run (``motionbridge experiment motion-hold``; the figures are in docs/motion-link.md):
 
 - body rates: omega(t0 + h) = omega + omega_d1 h, with the frame's own angular acceleration (a true
-  derivative from the same JSBSim step, no differencing);
+  derivative from the same JSBSim step, no differencing), h up to two frame periods;
 - attitude: euler(t0 + h) = euler + T(euler) omega h (the ZYX Euler-rate map,
-  :func:`motionbridge.conventions.T_euler`);
+  :func:`motionbridge.conventions.T_euler`), h up to two frame periods;
 - specific force, in the air: f(t0 + h) = f + (f - f_prev) / (t0 - t_prev) h, the slope of the last
   two consecutive frames (the message has no jerk), limited to one frame period: at a step of the
   force it overshoots by up to the step for less than a frame (the docs give the figure);

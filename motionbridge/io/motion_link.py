@@ -116,9 +116,12 @@ def encode_into(m: MotionInput, key: bytes | None, buf: bytearray) -> int:
     if not 0 <= m.seq <= SEQ_MAX:
         raise ValueError(f"sequence {m.seq} outside 0..2^64-1")
     f, w, wd, e = m.f_pilot_B_mps2, m.omega_B_radps, m.omega_d1_B_radps2, m.euler_rad
-    LAYOUT.pack_into(buf, 0, MAGIC, VERSION, HDR_MAC if key is not None else 0, m.seq, m.t_s,
-                     m.input_stamp_ns, m.flags, 0,
-                     f[0], f[1], f[2], w[0], w[1], w[2], wd[0], wd[1], wd[2], e[0], e[1], e[2], m.g_local_mps2)
+    try:
+        LAYOUT.pack_into(buf, 0, MAGIC, VERSION, HDR_MAC if key is not None else 0, m.seq, m.t_s,
+                         m.input_stamp_ns, m.flags, 0,
+                         f[0], f[1], f[2], w[0], w[1], w[2], wd[0], wd[1], wd[2], e[0], e[1], e[2], m.g_local_mps2)
+    except struct.error as exc:   # a stamp or flags word outside its unsigned field
+        raise ValueError(f"seq {m.seq}: cannot encode (input_stamp_ns {m.input_stamp_ns}, flags {m.flags}): {exc}") from None
     if key is None:
         return BODY_SIZE
     buf[BODY_SIZE:SIZE_WITH_MAC] = hmac.new(key, memoryview(buf)[:BODY_SIZE], hashlib.sha256).digest()
