@@ -482,3 +482,34 @@ def test_the_documented_host_example_sends_frames_the_receiver_accepts(tmp_path)
         m = r.latest
         assert m.seq == 12 and m.t_s > 0 and m.input_stamp_ns > 0
         assert -11.0 < m.f_pilot_B_mps2[2] < -8.5   # cruise: about 1 g up through the seat
+
+
+def test_jsbsim_frames_over_udp_into_held_motion_arrive_unchanged_and_without_delay():
+    """The whole path the motion computer will run: a real 60 Hz DA42 frame, encoded with a key, sent
+    over loopback, polled, handed to HeldMotion: at its arrival tick the block is the frame bit for bit;
+    between frames the rates follow omega + omega' h."""
+    from dataclasses import replace
+
+    from motionbridge.flightmodel import FlightModel, FlightModelParams
+
+    fm = FlightModel(replace(FlightModelParams(), rate_hz=30.0))   # the trim is quicker at 30 Hz
+    fm.start("cruise")
+    fm.fdm.set_dt(1 / 60)                                           # then a 60 Hz host
+    held = HeldMotion(HoldParams(T60))
+    cmd = replace(fm.trim_command, pitch=0.3)       # pull: the aircraft pitches up
+    with MotionLinkReceiver(("127.0.0.1", 0), key=KEY, allowed_senders=["127.0.0.1"]) as r, \
+            MotionLinkSender(r.address, key=KEY) as tx:
+        for seq in range(1, 31):
+            a = fm.step(cmd)
+            sent = MotionInput(t_s=a.t_s, seq=seq, f_pilot_B_mps2=a.f_pilot_B_mps2, omega_B_radps=a.omega_B_radps,
+                               omega_d1_B_radps2=a.omega_d1_B_radps2, euler_rad=a.euler_rad,
+                               g_local_mps2=a.g_local_mps2)
+            tx.send(sent)
+            arrival = seq * 16_666_667
+            got = deliver(r, seq, now_ns=arrival)
+            held.update(got[-1], arrival)
+            np.testing.assert_array_equal(held.block(arrival), rows(sent))
+            b = held.block(arrival + 10 * MS)
+            np.testing.assert_allclose(b[1], sent.omega_B_radps + sent.omega_d1_B_radps2 * 0.010, rtol=0, atol=1e-15)
+        assert r.frames == 30 and r.bad == 0 and r.lost == 0
+        assert sent.omega_B_radps[1] > 0.01             # it really pitched (q, rad/s)
