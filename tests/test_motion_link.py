@@ -481,7 +481,8 @@ def test_the_documented_host_example_sends_frames_the_receiver_accepts(tmp_path)
         assert r.frames == 12 and r.bad == 0 and r.lost == 0
         m = r.latest
         assert m.seq == 12 and m.t_s > 0 and m.input_stamp_ns > 0
-        assert -11.0 < m.f_pilot_B_mps2[2] < -8.5   # cruise: about 1 g up through the seat
+        assert -11.0 < m.f_pilot_B_mps2[2] < -8.5   # at rest on the runway: about 1 g up through the seat
+        assert m.flags == FLAG_ON_GROUND
 
 
 def test_jsbsim_frames_over_udp_into_held_motion_arrive_unchanged_and_without_delay():
