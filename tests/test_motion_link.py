@@ -4,6 +4,8 @@ Every socket binds a 127.x.y.z address (Linux routes all of 127/8 to the loopbac
 network is needed. Clocks are passed in (``now_ns``): nothing here asserts a speed.
 """
 
+import hashlib
+import hmac
 import math
 import re
 import select
@@ -22,7 +24,7 @@ from motionbridge.conventions import G0_MPS2
 from motionbridge.io.motion_hold import LATE, LOST, OK, WAITING, HeldMotion, HoldParams
 from motionbridge.io.motion_input import FLAG_ON_GROUND, FLAG_PAUSED, MotionInput
 from motionbridge.io.motion_link import (
-    BODY_SIZE, LAYOUT, MAC_SIZE, SIZE_WITH_MAC, BadPacket, LinkRefused, MotionLinkReceiver,
+    BODY_SIZE, MAC_SIZE, SIZE_WITH_MAC, BadPacket, LinkRefused, MotionLinkReceiver,
     MotionLinkSender, check_listen, decode, encode, read_key,
 )
 
@@ -101,8 +103,6 @@ def test_the_layout_is_the_documented_one():
     assert vals[12] == m.g_local_mps2
     k = encode(m, KEY)
     assert len(k) == SIZE_WITH_MAC == 176 and k[6:8] == b"\x00\x01"
-    import hashlib
-    import hmac
     assert k[144:] == hmac.new(KEY, k[:144], hashlib.sha256).digest()
 
 

@@ -108,7 +108,7 @@ def check_listen(host: str, key: bytes | None) -> None:
     check_key(key)
     if key is None and not is_loopback(host):
         raise LinkRefused(f"motion link: listening on {host} (not loopback) needs a shared key "
-                          f"(--source-key FILE); without one only 127.0.0.1 is allowed")
+                          f"(--source-key FILE); without one only a loopback address (127.x.y.z) is allowed")
 
 
 def encode_into(m: MotionInput, key: bytes | None, buf: bytearray) -> int:
