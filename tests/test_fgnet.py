@@ -13,13 +13,14 @@ import numpy as np
 import pytest
 
 from motionbridge.conventions import FT_TO_M, R_from_euler, T_euler
+from motionbridge.errors import UserError
 from motionbridge.flightmodel.model import FlightModel
 from motionbridge.flightmodel.params import FlightModelParams
 from motionbridge.io.fgnet import (
     FGNET_LAYOUT, FGNET_SIZE, FGNET_STRUCT, FGNetFDM, FgnetDecodeError, FgnetSizeError, FgnetSource,
     FgnetVersionError, FgnetVisualSender, SlopeFilter, UnauthenticatedSourceError, body_rates_from_euler_rates,
-    check_listen_address, is_loopback_host, normal_gravity_mps2, pack_fgnet, screen_fixed_euler, unpack_fgnet,
-    visual_packet, visual_record,
+    check_listen_address, is_loopback_host, normal_gravity_mps2, pack_fgnet, parse_address, screen_fixed_euler,
+    unpack_fgnet, visual_packet, visual_record,
 )
 from motionbridge.io.motion_input import FLAG_ON_GROUND
 
@@ -403,7 +404,7 @@ def test_bad_packets_are_counted_by_reason_and_never_applied():
                         assert fed.source.poll(int(round(fed.k * 1e9 / 60))) is None
                         assert fed.source.newest is newest
         st = fed.source.status()
-        assert st.bad_by_reason == {r: len(p) for r, p in bad.items()}
+        assert st.bad_by_reason == {"sender": 0, **{r: len(p) for r, p in bad.items()}}
         assert st.bad == sum(len(p) for p in bad.values()) and st.frames == 6
         # one line naming the last one, the 40 rad/s yaw
         assert st.last_problem.startswith("FGNetFDM frame: body rates") and "beyond +-10" in st.last_problem
@@ -473,6 +474,42 @@ def test_the_source_refuses_before_it_binds():
     # 192.0.2.1 (TEST-NET-1) is on no interface here: binding would fail with another error
     with pytest.raises(UnauthenticatedSourceError):
         FgnetSource("192.0.2.1:5500")
+
+
+def test_a_packet_from_an_unexpected_sender_is_dropped():
+    with FgnetSource("127.0.0.1:0", senders=["127.0.0.1"]) as src, \
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stranger, \
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sim:
+        stranger.bind(("127.0.0.2", 0))       # another loopback address: another "host"
+        sim.bind(("127.0.0.1", 0))
+        stranger.sendto(_good(0), src.listen)
+        select.select([src], [], [], 1.0)
+        assert src.poll(0) is None
+        st = src.status()
+        assert st.bad_by_reason["sender"] == 1 and st.frames == 0 and "127.0.0.2" in st.last_problem
+        sim.sendto(_good(0), src.listen)
+        select.select([src], [], [], 1.0)
+        assert src.poll(1) is not None and src.status().frames == 1
+
+
+@pytest.mark.parametrize("text, expect", [("127.0.0.1:5500", ("127.0.0.1", 5500)), ("127.0.0.1", ("127.0.0.1", 5500)),
+                                          ("[::1]:5600", ("::1", 5600)), ("::1", ("::1", 5500)),
+                                          ("localhost:7", ("localhost", 7))])
+def test_listen_addresses_parse(text, expect):
+    assert parse_address(text, 5500) == expect
+
+
+@pytest.mark.parametrize("text", ["127.0.0.1:port", "127.0.0.1:70000"])
+def test_a_bad_port_is_one_clear_line(text):
+    with pytest.raises(UserError, match="port"):
+        parse_address(text, 5500)
+
+
+def test_an_ipv6_loopback_source_receives():
+    with FgnetSource("[::1]:0") as src, socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as tx:
+        tx.sendto(_good(0), src.listen[:2])
+        select.select([src], [], [], 1.0)
+        assert src.poll(0) is not None
 
 
 def test_the_source_reports_whether_it_is_exposed():

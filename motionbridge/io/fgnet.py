@@ -314,19 +314,26 @@ def check_listen_address(host: str, allow_unauthenticated: bool) -> bool:
 
 
 def parse_address(addr, default_port: int) -> tuple[str, int]:
-    """("host", port) from "host:port", "host", or a (host, port) pair."""
+    """("host", port) from "host:port", "[v6]:port", "host", a bare IPv6 address, or a (host, port) pair."""
     if isinstance(addr, tuple):
         return str(addr[0]), int(addr[1])
-    host, sep, port = str(addr).rpartition(":")
-    if not sep:
-        return str(addr), default_port
+    text = str(addr)
+    if text.startswith("["):
+        host, _, rest = text[1:].partition("]")
+        port = rest[1:] if rest.startswith(":") else ""
+    elif text.count(":") == 1:
+        host, _, port = text.partition(":")
+    else:
+        host, port = text, ""           # a name, an IPv4 address or a bare IPv6 address
+    if not port:
+        return host, default_port
     try:
         p = int(port)
     except ValueError:
         raise UserError(f"address {addr!r}: port {port!r} is not a number") from None
     if not 0 <= p <= 65535:
         raise UserError(f"address {addr!r}: port {p} out of 0..65535")
-    return host.strip("[]"), p
+    return host, p
 
 
 # ---------------------------------------------------------------- the receiver
@@ -339,7 +346,7 @@ class FgnetStatus(NamedTuple):
     frames: int                     # good packets applied
     lost: int                       # nominal frames missing between good packets (from arrival gaps)
     bad: int                        # packets dropped, all reasons
-    bad_by_reason: dict             # reason -> count ("size", "version", "non_finite", "out_of_range")
+    bad_by_reason: dict             # reason -> count (BAD_REASONS)
     last_problem: str               # one line naming what was wrong with the last bad packet
     max_gap_ms: float               # largest arrival gap between two good packets
     rate_measured_hz: float         # mean arrival rate of good packets (0 until two arrived)
@@ -347,7 +354,7 @@ class FgnetStatus(NamedTuple):
 
 
 ANCHOR_GAIN = 0.05     # per good frame: the nominal clock's phase follows the arrivals (20-frame time constant)
-BAD_REASONS = ("size", "version", "non_finite", "out_of_range")
+BAD_REASONS = ("sender", "size", "version", "non_finite", "out_of_range")
 _USED_FLOATS = ("latitude_rad", "altitude_m", "phi_rad", "theta_rad", "psi_rad", "phidot_radps",
                 "thetadot_radps", "psidot_radps", "A_X_pilot_fps2", "A_Y_pilot_fps2", "A_Z_pilot_fps2")
 _I_USED = tuple(_IX[n] for n in _USED_FLOATS)
@@ -389,23 +396,32 @@ class FgnetSource:
     must be the sender's output rate (``rate_measured_hz`` in the status shows if it is not).
 
     ``poll(now_ns)`` never blocks: it drains every datagram waiting into one preallocated buffer and
-    returns the newest good frame received in this poll (None if none). A bad packet (wrong size or
-    version, a non-finite value in a field used, or what :func:`input_problem` names) is counted
-    under its reason and dropped: it never reaches the filter or the frame.
+    returns the newest good frame received in this poll (None if none). A bad packet (from a sender
+    not in ``senders``, wrong size or version, a non-finite value in a field used, or what
+    :func:`input_problem` names) is counted under its reason and dropped: it never reaches the filter
+    or the frame.
     """
 
     kind = "fgnet"
 
     def __init__(self, listen=DEFAULT_LISTEN, *, rate_hz: float = 60.0, slope_window: int = 3,
-                 allow_unauthenticated: bool = False, rcvbuf_bytes: int = 1 << 20):
+                 allow_unauthenticated: bool = False, senders=None, rcvbuf_bytes: int = 1 << 20):
         host, port = parse_address(listen, DEFAULT_LISTEN[1])
+        # senders: None takes a datagram from anyone who can reach the address; else only from these
+        # source addresses (the others are counted under "sender"): no authentication, but it keeps
+        # a second simulator or a stray tool on the network from moving the platform by mistake
+        self.senders = None if senders is None else frozenset(str(a) for a in senders)
         # the refusal comes before any socket exists
         self.unauthenticated_exposed = check_listen_address(host, allow_unauthenticated)
         if not (math.isfinite(rate_hz) and 1.0 <= rate_hz <= 1000.0):
             raise ValueError(f"rate_hz must be in 1..1000, got {rate_hz!r}")
         self.rate_hz = float(rate_hz)
         self._period_ns = 1e9 / self.rate_hz
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            family = socket.AF_INET6 if ipaddress.ip_address(host).version == 6 else socket.AF_INET
+        except ValueError:
+            family = socket.AF_INET          # "localhost"
+        self._sock = socket.socket(family, socket.SOCK_DGRAM)
         try:
             self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf_bytes)
             self._sock.bind((host, port))
@@ -459,9 +475,12 @@ class FgnetSource:
         got = None
         while True:
             try:
-                n = self._sock.recv_into(self._buf)
+                n, addr = self._sock.recvfrom_into(self._buf)
             except (BlockingIOError, InterruptedError):
                 return got
+            if self.senders is not None and addr[0] not in self.senders:
+                self._drop("sender", f"FGNetFDM packet from {addr[0]}, not one of the senders {sorted(self.senders)}")
+                continue
             m = self._accept(self._view[:n], now_ns)
             if m is not None:
                 got = m
@@ -625,7 +644,7 @@ class FgnetVisualSender:
 
 
 __all__ = [
-    "FGNetFDM", "FGNET_SIZE", "FG_NET_FDM_VERSION", "FgnetDecodeError", "FgnetSizeError", "FgnetVersionError",
+    "FGNetFDM", "FGNET_LAYOUT", "FGNET_STRUCT", "FGNET_SIZE", "FG_NET_FDM_VERSION", "parse_address", "FgnetDecodeError", "FgnetSizeError", "FgnetVersionError",
     "UnauthenticatedSourceError", "pack_fgnet", "unpack_fgnet", "body_rates_from_euler_rates",
     "normal_gravity_mps2", "SlopeFilter", "is_loopback_host", "check_listen_address", "FgnetSource",
     "FgnetStatus", "screen_fixed_euler", "visual_record", "visual_packet", "FgnetVisualSender",
