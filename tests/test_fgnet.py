@@ -623,3 +623,36 @@ def test_poll_cost_is_reported_and_empty_polls_do_not_grow_memory():
               f"memory kept by 10000 empty polls: {growth} bytes")
     finally:
         f.close()
+
+
+def test_jsbsim_paced_to_the_wall_clock_is_received_on_its_own_clock(tmp_path):
+    """JSBSim stepped in real time (120 Hz, FLIGHTGEAR output at 60 Hz), the source polled about every
+    millisecond on the monotonic clock: every packet arrives good, and the frame time it gets follows
+    JSBSim's simulation time. Lost frames, gaps and the clock's drift are printed, not asserted (they
+    depend on how loaded the machine is: a frame later than T/2 would be taken for the next one)."""
+    import time
+
+    with FgnetSource("127.0.0.1:0") as src:
+        directive = tmp_path / "paced.xml"
+        directive.write_text('<?xml version="1.0"?>\n<output name="127.0.0.1" type="FLIGHTGEAR" '
+                             f'port="{src.port}" protocol="UDP" rate="60"/>\n')
+        fm = FlightModel(FlightModelParams(), output_directive=directive)
+        fm.fdm.disable_output()
+        fm.start("cruise")
+        fm.fdm.enable_output()
+        cmd, sim0 = fm.trim_command, fm.t_s
+        offsets = []
+        next_ns = time.perf_counter_ns()
+        while fm.t_s - sim0 < 2.0:
+            if time.perf_counter_ns() >= next_ns:
+                fm.step(dataclasses.replace(cmd, roll=0.3 * math.sin(math.pi * (fm.t_s - sim0))))
+                next_ns += int(1e9 / fm.params.rate_hz)
+            m = src.poll(time.perf_counter_ns())
+            if m is not None:
+                offsets.append((fm.t_s - sim0) - m.t_s)
+            time.sleep(0.0005)
+        st = src.status()
+    assert st.bad == 0 and st.frames == len(offsets) and st.frames >= 100
+    drift_ms = (max(offsets) - min(offsets)) * 1e3
+    print(f"\nfgnet paced JSBSim, 2 s: frames {st.frames}, lost {st.lost}, max gap {st.max_gap_ms:.1f} ms, "
+          f"measured rate {st.rate_measured_hz:.2f} Hz, frame clock vs JSBSim's time: spread {drift_ms:.2f} ms")
