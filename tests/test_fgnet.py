@@ -618,8 +618,9 @@ def test_poll_cost_is_reported_and_empty_polls_do_not_grow_memory():
             m = f.source.poll(int(round(k * 1e9 / 60)))
             full.append(time.perf_counter_ns() - t0)
             assert m is not None
+        p99_us = sorted(full)[int(0.99 * len(full))] / 1e3
         print(f"\nfgnet poll: empty {statistics.median(empty) / 1e3:.1f} us median, with one packet "
-              f"{statistics.median(full) / 1e3:.1f} us median (p99 {sorted(full)[int(0.99 * len(full))] / 1e3:.1f} us); "
+              f"{statistics.median(full) / 1e3:.1f} us median (p99 {p99_us:.1f} us); "
               f"memory kept by 10000 empty polls: {growth} bytes")
     finally:
         f.close()

@@ -73,7 +73,7 @@ class FGNetFDM(NamedTuple):
     phidot_radps: float            # float, roll rate: the Euler-angle rate d(phi)/dt (FGAuxiliary::GetEulerRates)
     thetadot_radps: float          # float, pitch rate: d(theta)/dt
     psidot_radps: float            # float, yaw rate: d(psi)/dt
-    vcas_kt: float                 # float, calibrated airspeed (native_fdm.cxx: get_V_calibrated_kts; JSBSim 1.3.3 knots)
+    vcas_kt: float                 # float, calibrated airspeed (native_fdm.cxx: knots; JSBSim 1.3.3: knots)
     climb_rate_fps: float          # float, feet per second
     v_north_fps: float             # float, north velocity in local/body frame
     v_east_fps: float              # float, east velocity
@@ -143,15 +143,19 @@ if tuple(n for n, _, _ in FGNET_LAYOUT) != FGNetFDM._fields:    # the layout nam
     raise RuntimeError("FGNetFDM layout and record disagree")
 FGNET_STRUCT = struct.Struct("!" + "".join(f"{c}" if k == 1 else f"{k}{c}" for _, c, k in FGNET_LAYOUT))
 FGNET_SIZE = FGNET_STRUCT.size        # 408 == sizeof(FGNetFDM) (see the module docstring)
-# (start, count) of each field in the flat tuple struct gives
-_SLICES = []
-_i = 0
-for _n, _c, _k in FGNET_LAYOUT:
-    _SLICES.append((_i, _k))
-    _i += _k
-_FLAT_LEN = _i
-# flat indices of the fields the source reads
-_IX = {n: s for n, (s, _) in zip(FGNetFDM._fields, _SLICES)}
+
+
+def _slices(layout) -> tuple:
+    """(start, count) of each field in the flat tuple ``struct`` unpacks."""
+    out, start = [], 0
+    for _, _, count in layout:
+        out.append((start, count))
+        start += count
+    return tuple(out)
+
+
+_SLICES = _slices(FGNET_LAYOUT)
+_IX = {n: start for n, (start, _) in zip(FGNetFDM._fields, _SLICES)}   # field -> its flat index
 
 
 class FgnetDecodeError(ValueError):
@@ -498,7 +502,8 @@ class FgnetSource:
                 return None
         euler = np.array(flat[_I_PHI:_I_PHI + 3])
         if abs(math.cos(flat[_I_PHI + 1])) < 1e-6:
-            self._drop("out_of_range", f"FGNetFDM pitch {flat[_I_PHI + 1]!r} rad: the Euler rates are singular at 90 deg")
+            self._drop("out_of_range",
+                       f"FGNetFDM pitch {flat[_I_PHI + 1]!r} rad: the Euler rates are singular at 90 deg")
             return None
         omega = body_rates_from_euler_rates(euler, flat[_I_PHIDOT:_I_PHIDOT + 3])
         f = np.array(flat[_I_AX:_I_AX + 3]) * FT_TO_M
@@ -644,7 +649,8 @@ class FgnetVisualSender:
 
 
 __all__ = [
-    "FGNetFDM", "FGNET_LAYOUT", "FGNET_STRUCT", "FGNET_SIZE", "FG_NET_FDM_VERSION", "parse_address", "FgnetDecodeError", "FgnetSizeError", "FgnetVersionError",
+    "FGNetFDM", "FGNET_LAYOUT", "FGNET_STRUCT", "FGNET_SIZE", "FG_NET_FDM_VERSION", "parse_address",
+    "FgnetDecodeError", "FgnetSizeError", "FgnetVersionError",
     "UnauthenticatedSourceError", "pack_fgnet", "unpack_fgnet", "body_rates_from_euler_rates",
     "normal_gravity_mps2", "SlopeFilter", "is_loopback_host", "check_listen_address", "FgnetSource",
     "FgnetStatus", "screen_fixed_euler", "visual_record", "visual_packet", "FgnetVisualSender",
