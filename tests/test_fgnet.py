@@ -440,6 +440,23 @@ def test_an_empty_poll_returns_none_and_changes_nothing():
         f.close()
 
 
+def test_a_flood_is_taken_a_bounded_number_per_poll():
+    f = Feeder(max_per_poll=8)
+    try:
+        for k in range(20):
+            f.tx.sendto(_good(k), f.source.listen)
+        select.select([f.source], [], [], 1.0)
+        taken = []
+        for i in range(4):
+            m = f.source.poll(10**9 + i)
+            taken.append(f.source.frames)
+            assert m is not None or taken[-1] == 20
+        assert taken == [8, 16, 20, 20]
+        assert f.source.status().last_arrival_ns == 10**9 + 2
+    finally:
+        f.close()
+
+
 def test_frame_time_is_the_nominal_clock_through_jitter_and_a_lost_packet():
     f = Feeder()
     try:

@@ -354,6 +354,7 @@ class FgnetStatus(NamedTuple):
     last_problem: str               # one line naming what was wrong with the last bad packet
     max_gap_ms: float               # largest arrival gap between two good packets
     rate_measured_hz: float         # mean arrival rate of good packets (0 until two arrived)
+    last_arrival_ns: int            # now_ns of the poll that took the newest good frame (0: none yet)
     newest: MotionInput | None      # the newest good frame
 
 
@@ -399,8 +400,9 @@ class FgnetSource:
     taken one period apart, and for such a sender ``lost`` undercounts. ``seq`` is k. ``rate_hz``
     must be the sender's output rate (``rate_measured_hz`` in the status shows if it is not).
 
-    ``poll(now_ns)`` never blocks: it drains every datagram waiting into one preallocated buffer and
-    returns the newest good frame received in this poll (None if none). A bad packet (from a sender
+    ``poll(now_ns)`` never blocks: it drains the datagrams waiting (at most ``max_per_poll``, so that
+    a flood cannot hold the tick) into one preallocated buffer and returns the newest good frame
+    received in this poll (None if none). A bad packet (from a sender
     not in ``senders``, wrong size or version, a non-finite value in a field used, or what
     :func:`input_problem` names) is counted under its reason and dropped: it never reaches the filter
     or the frame.
@@ -409,7 +411,8 @@ class FgnetSource:
     kind = "fgnet"
 
     def __init__(self, listen=DEFAULT_LISTEN, *, rate_hz: float = 60.0, slope_window: int = 3,
-                 allow_unauthenticated: bool = False, senders=None, rcvbuf_bytes: int = 1 << 20):
+                 allow_unauthenticated: bool = False, senders=None, max_per_poll: int = 64,
+                 rcvbuf_bytes: int = 1 << 20):
         host, port = parse_address(listen, DEFAULT_LISTEN[1])
         # senders: None takes a datagram from anyone who can reach the address; else only from these
         # source addresses (the others are counted under "sender"): no authentication, but it keeps
@@ -420,6 +423,9 @@ class FgnetSource:
         if not (math.isfinite(rate_hz) and 1.0 <= rate_hz <= 1000.0):
             raise ValueError(f"rate_hz must be in 1..1000, got {rate_hz!r}")
         self.rate_hz = float(rate_hz)
+        if max_per_poll < 1:
+            raise ValueError(f"max_per_poll must be at least 1, got {max_per_poll!r}")
+        self.max_per_poll = int(max_per_poll)   # a flood cannot hold one poll (one tick) for long
         self._period_ns = 1e9 / self.rate_hz
         try:
             family = socket.AF_INET6 if ipaddress.ip_address(host).version == 6 else socket.AF_INET
@@ -475,9 +481,10 @@ class FgnetSource:
         self.last_problem = line
 
     def poll(self, now_ns: int) -> MotionInput | None:
-        """Drain every waiting datagram (never blocks); the newest good frame of them, or None."""
+        """Drain the waiting datagrams, at most ``max_per_poll`` (never blocks; the rest wait for the
+        next poll); the newest good frame of them, or None."""
         got = None
-        while True:
+        for _ in range(self.max_per_poll):
             try:
                 n, addr = self._sock.recvfrom_into(self._buf)
             except (BlockingIOError, InterruptedError):
@@ -488,6 +495,7 @@ class FgnetSource:
             m = self._accept(self._view[:n], now_ns)
             if m is not None:
                 got = m
+        return got
 
     def _accept(self, buf, now_ns: int) -> MotionInput | None:
         try:
@@ -554,7 +562,7 @@ class FgnetSource:
                            unauthenticated_exposed=self.unauthenticated_exposed, frames=self.frames,
                            lost=self.lost, bad=self.bad, bad_by_reason=dict(self.bad_by_reason),
                            last_problem=self.last_problem, max_gap_ms=self.max_gap_ns / 1e6,
-                           rate_measured_hz=rate, newest=self.newest)
+                           rate_measured_hz=rate, last_arrival_ns=self._last_arrival_ns, newest=self.newest)
 
 
 # ---------------------------------------------------------------- the visuals
