@@ -30,7 +30,7 @@ from typing import Literal
 
 import numpy as np
 
-from motionbridge.config import check_range, from_table, section
+from motionbridge.config import ConfigError, check_range, from_table, section
 from motionbridge.conventions import G0_MPS2
 from motionbridge.cueing import blend
 from motionbridge.cueing.mca import build_cueing
@@ -44,7 +44,7 @@ from motionbridge.io.bridge_port import BridgeCanPort, BridgePortParams
 from motionbridge.io.buses import BusConfig, open_bus
 from motionbridge.io.messages import SupervisorCode, ValveMode
 from motionbridge.monitors import MonitorInputs
-from motionbridge.pacing import wait_until
+from motionbridge.pacing import wait_until as wait_until_default
 from motionbridge.platform.control import build_controller
 from motionbridge.platform.geometry import geometry_from_config
 from motionbridge.platform.limits import TABLE1
@@ -71,9 +71,13 @@ OPERATOR_KINDS = {"raise", "engage", "park", "reset"}
 class RuntimeParams:
     """The ``[runtime]`` table. ``fm_interpolation``: "linear" (first-order hold of the flight model's
     output, one frame of delay, no staircase in the cueing's jerk) or "hold" (zero-order hold).
-    Overruns: a tick that starts later than ``overrun_late_us`` after its deadline; late ticks in a row
-    are one episode; more than ``overrun_fault_count`` episodes within ``overrun_window_s``, or one
-    lasting ``overrun_episode_max_s``, is a fault. ``fk_fault_ticks``: forward
+    Overruns (docs/safety.md "Overruns"): a tick that starts later than ``overrun_late_us`` after its
+    deadline is counted; late ticks in a row are one episode. What is a fault is what endangers the
+    valves or the cues: with the valve node outside this process, two ticks' commands more than
+    ``overrun_gap_fault_s`` apart (the node times out at ``can.command_timeout_s``); one episode
+    lasting ``overrun_episode_max_s`` (the loop does not get back on time); more than
+    ``overrun_fraction_max`` of the ticks of the last ``overrun_window_s`` late (sustained lateness).
+    ``fk_fault_ticks``: forward
     kinematics failing this many ticks in a row is a fault. ``snapshot_hz``: dashboard publishing rate.
     """
 
@@ -81,9 +85,10 @@ class RuntimeParams:
     fm_interpolation: Literal["linear", "hold"] = "linear"
     snapshot_hz: float = 50.0
     overrun_late_us: float = 1000.0
-    overrun_fault_count: int = 50
-    overrun_window_s: float = 1.0
+    overrun_gap_fault_s: float = 0.015
     overrun_episode_max_s: float = 0.5
+    overrun_window_s: float = 1.0
+    overrun_fraction_max: float = 0.25
     fk_fault_ticks: int = 5
     sensor_fault_ticks: int = 3
     extra_reference_delay_ticks: int = 0  # an artificial lag in the chain (latency-test verification)
@@ -92,9 +97,10 @@ class RuntimeParams:
         check_range("control_rate_hz", self.control_rate_hz, 100.0, 4000.0)
         check_range("snapshot_hz", self.snapshot_hz, 1.0, 200.0)
         check_range("overrun_late_us", self.overrun_late_us, 10.0, 1e6)
-        check_range("overrun_fault_count", self.overrun_fault_count, 1, 100000)
-        check_range("overrun_window_s", self.overrun_window_s, 0.01, 60.0)
+        check_range("overrun_gap_fault_s", self.overrun_gap_fault_s, 0.002, 10.0)
         check_range("overrun_episode_max_s", self.overrun_episode_max_s, 0.005, 60.0)
+        check_range("overrun_window_s", self.overrun_window_s, 0.01, 60.0)
+        check_range("overrun_fraction_max", self.overrun_fraction_max, 0.001, 1.0)
         check_range("fk_fault_ticks", self.fk_fault_ticks, 1, 10000)
         check_range("sensor_fault_ticks", self.sensor_fault_ticks, 1, 10000)
         check_range("extra_reference_delay_ticks", self.extra_reference_delay_ticks, 0, 1000)
@@ -121,21 +127,28 @@ class Bridge:
     def __init__(self, cfg, *, bus_kind: str | None = None, channel: str | None = None, start: str | None = None,
                  pilot: PilotInput | None = None, plant_in_process: bool = True, seed: int = 1,
                  recorder=None, operator_token: str | None = None, mismatch_scale: float = 1.0,
-                 ideal_plant: bool = False) -> None:
+                 ideal_plant: bool = False, source=None) -> None:
         self.cfg = cfg
         self.params = from_table(RuntimeParams, section(cfg, "runtime"), "runtime")
         self.dt_s = self.params.dt_s
         self.geom = geometry_from_config(cfg)
-        # flight model and pilot
-        self.fm = FlightModel(flightmodel_params(cfg))
+        # the motion's source: the flight model and the pilot here (offline runs, experiments, tests), or
+        # frames from another process or machine (the motion computer: host_link.LinkedSource)
+        self.source = source
+        self._source_now_ns = 0
         self._blk_motion = self._blk_motion_prev = (None, None)
         self._blk_buf = np.empty((4, 3))  # the interpolated cueing input (reused every tick)
-        self.motion = self.fm.start(start)
-        self._motion_prev = self.motion
-        self.fm_dt_s = self.fm.params.dt_s
-        self.virtual_stick = VirtualStick(self.fm.trim_command)
-        self.pilot = pilot or self.virtual_stick
         self.fm_failed: str | None = None
+        if source is None:
+            self.fm = FlightModel(flightmodel_params(cfg))
+            self.motion = self.fm.start(start)
+            self._motion_prev = self.motion
+            self.fm_dt_s = self.fm.params.dt_s
+            self.virtual_stick = VirtualStick(self.fm.trim_command)
+            self.pilot = pilot or self.virtual_stick
+        else:  # the motion computer never steps a flight model
+            self.fm = self.motion = self._motion_prev = self.virtual_stick = self.pilot = None
+            self.fm_dt_s = source.hold.params.frame_period_s
         # cueing, supervisor, servo
         self.cueing = build_cueing(cfg, self.geom)
         self.supervisor = Supervisor(self.geom, from_table(SupervisorParams, section(cfg, "supervisor"), "supervisor"))
@@ -173,7 +186,15 @@ class Bridge:
         self._stale_ticks = 0
         self._fk_fail_ticks = 0
         self.overruns = 0
-        self._overrun_times: list[float] = []  # starts of the overrun episodes in the window
+        self.late_over_1ms = 0  # live ticks that started more than 1 ms / 2 ms late, and the latest start
+        self.late_over_2ms = 0
+        self.late_max_us = 0.0
+        self.fm_frames = 0
+        self.max_abs_pose = np.zeros(6)  # the measured pose's largest excursion from neutral while engaged
+        n_win = max(1, int(round(self.params.overrun_window_s / self.dt_s)))
+        self._late_ring = bytearray(n_win)  # 1 for each late tick of the last overrun_window_s
+        self._late_ring_i = 0
+        self._late_in_window = 0
         self._late_k: int | None = None  # the last tick that started late
         self._resync_clock = False  # set by retrim(): the live loop takes a fresh time base
         self._episode_t0 = 0.0
@@ -196,7 +217,9 @@ class Bridge:
         self.command_sources: list = []  # callables() -> [Command]: e.g. the dashboard's process
         from motionbridge.latency import LatencyProbe
 
-        self.latency_probe = LatencyProbe(runs=3)
+        # the pilot style moves this process's stick and re-trims its flight model: with a linked source
+        # the regulatory style (a step injected at the cueing input) runs here
+        self.latency_probe = LatencyProbe(runs=3) if source is None else LatencyProbe(runs=3, styles=("regulatory",))
         self.hooks.append(self.latency_probe)
         self._ref_delay: list = []
         from motionbridge.io.plant_node import NodeParams
@@ -204,6 +227,10 @@ class Bridge:
 
         ctl = self.servo.controller
         node_params = NodeParams.from_config(cfg) if "can" in cfg else NodeParams()
+        self._node_timeout_s = node_params.command_timeout_s
+        if self.params.overrun_gap_fault_s >= node_params.command_timeout_s:
+            raise ConfigError(f"runtime.overrun_gap_fault_s ({self.params.overrun_gap_fault_s} s) must be below the "
+                              f"valve node's command timeout can.command_timeout_s ({node_params.command_timeout_s} s)")
         self.monitors = Monitors.from_config(cfg, self.dt_s, self.supervisor, self.geom,
                                              valve_cylinders(ctl.outer, ctl.middle), node_params,
                                              functools.partial(_node_descent_path_s, node_params))
@@ -233,6 +260,8 @@ class Bridge:
                 return f"intensity must be in [0, 1], got {cmd.value!r}"
             self.intensity = v
             return None
+        if cmd.kind in ("stick", "engine") and self.source is not None:  # the aircraft is the host's
+            return self.source.command(cmd.kind, cmd.value)
         if cmd.kind == "stick":
             try:
                 self.virtual_stick.set(**dict(cmd.value))
@@ -286,11 +315,26 @@ class Bridge:
                 self.supervisor.fault("flight_model", str(exc), t)
                 return
             self._motion_prev, self.motion = self.motion, motion
+            self.fm_frames += 1
             self._frame_t = self._fm_next_t
             self._fm_next_t += self.fm_dt_s
 
+    def _poll_source(self, t: float) -> None:
+        """The linked source's frames that arrived; its faults (a lost host, a failed flight model)."""
+        now = self._source_now_ns = time.perf_counter_ns()
+        src = self.source
+        src.poll(now)
+        self._input_ns = src.input_ns or self._input_ns
+        self._frame_t = t
+        f = src.fault(now)
+        if f is not None and f[0] not in self.supervisor.faults:
+            self.supervisor.fault(f[0], f[1], t)
+
     def retrim(self) -> None:
         """Start the flight model again from its trimmed initial condition (between delay tests)."""
+        if self.source is not None:
+            self.source.command("retrim")
+            return
         self.fm = FlightModel(self.fm.params)
         self.motion = self.fm.start(self.fm.start_name)
         self._motion_prev = self.motion
@@ -318,16 +362,17 @@ class Bridge:
         """This tick's cueing input as a (4, 3) block (rows f, omega, omega_d1, euler; see
         :meth:`MotionCueing.step_block`): the flight-model frames interpolated, then the tests' and the
         operator's modifications. It may be a reused buffer or a frame's cached block: read, never kept."""
-        m1, m0 = self.motion, self._motion_prev
-        b1 = self._motion_block(m1)
-        if self.params.fm_interpolation == "linear" and m1 is not m0:
-            # first-order hold, one frame late: at t, the value of time t - dt_fm, between the last
-            # two frames (m0 at frame_t - dt_fm, m1 at frame_t)
-            a = min(max((t - self._frame_t) / self.fm_dt_s, 0.0), 1.0)
-            blk = self._blk_buf
-            blend(self._motion_block(m0), b1, a, blk)  # = (1 - a) * b0 + a * b1
+        if self.source is not None:  # held or extrapolated from the newest frame: no frame of delay
+            blk = self.source.block(self._source_now_ns)
         else:
-            blk = b1
+            m1, m0 = self.motion, self._motion_prev
+            blk = self._motion_block(m1)
+            if self.params.fm_interpolation == "linear" and m1 is not m0:
+                # first-order hold, one frame late: at t, the value of time t - dt_fm, between the last
+                # two frames (m0 at frame_t - dt_fm, m1 at frame_t)
+                a = min(max((t - self._frame_t) / self.fm_dt_s, 0.0), 1.0)
+                b1, blk = blk, self._blk_buf
+                blend(self._motion_block(m0), b1, a, blk)  # = (1 - a) * b0 + a * b1
         if self.cueing_freeze:  # the regulatory delay test: the aircraft's own motion excluded
             blk = np.zeros((4, 3))
             blk[0, 2] = -G0_MPS2
@@ -351,7 +396,10 @@ class Bridge:
         t = self.t_s
         self._apply_commands(t)
         t_fm = clock()
-        self._flight_model(t)
+        if self.source is None:
+            self._flight_model(t)
+        else:
+            self._poll_source(t)
         fm_ns = clock() - t_fm
         supervisor, cueing = self.supervisor, self.cueing
         # cueing: fade follows the supervisor's wish
@@ -397,6 +445,9 @@ class Bridge:
             out = self.servo.step(st, p1, p2, sup.x, sup.x_d1, sup.x_d2, sup.x_d3)
             if sup.state is State.PRESSURISING and out.fk_ok:
                 supervisor.found_at(out.pose_meas)
+            elif sup.state is State.ENGAGED:
+                excursion = np.abs(out.pose_meas - self.geom.neutral_pose)
+                np.maximum(self.max_abs_pose, excursion, out=self.max_abs_pose)
             self._last_out = out
             if out.fk_ok:
                 self._fk_fail_ticks = 0
@@ -463,23 +514,34 @@ class Bridge:
         gc.collect()
         gc.freeze()
 
-    def run_live(self, duration_s: float | None, stop=None, status=None, status_period_s: float = 1.0) -> None:
-        """Paced to the wall clock on absolute deadlines until ``duration_s`` or ``stop.is_set()``."""
+    def run_live(self, duration_s: float | None, stop=None, status=None, status_period_s: float = 1.0,
+                 wait=None) -> None:
+        """Paced to the wall clock on absolute deadlines until ``duration_s`` or ``stop.is_set()``;
+        ``wait(deadline_ns)`` is the waiting strategy (``motionbridge.pacing.make_waiter``, from
+        ``[realtime] wait``), by default ``pacing.wait_until``."""
+        wait_until = wait if wait is not None else wait_until_default
         period_ns = int(round(self.dt_s * 1e9))
         self.settle_memory()
         start = time.perf_counter_ns()
         next_status = start
+        prev_began = 0
         n_max = None if duration_s is None else int(round(duration_s / self.dt_s))
         k = 0
         while (n_max is None or k < n_max) and not (stop is not None and stop.is_set()):
             deadline = start + k * period_ns
-            wait_until(deadline)  # motionbridge.pacing: spins at 1 kHz (sleep overshoots here)
+            wait_until(deadline)  # motionbridge.pacing (the default spins at 1 kHz)
             began = time.perf_counter_ns()
             late_us = (began - deadline) * 1e-3
+            if late_us > 1000.0:
+                self.late_over_1ms += 1
+                if late_us > 2000.0:
+                    self.late_over_2ms += 1
+                if late_us > self.late_max_us:
+                    self.late_max_us = late_us
             self.lateness_us.append(late_us)
             self._late_recent.append(late_us)
-            if late_us > self.params.overrun_late_us:
-                self._overrun(late_us)
+            self._pace(late_us, (began - prev_began) * 1e-9 if prev_began else 0.0)
+            prev_began = began
             self.tick()
             self.tick_us.append((time.perf_counter_ns() - began) * 1e-3)
             if len(self.lateness_us) > 200_000:
@@ -512,26 +574,40 @@ class Bridge:
 
     def report_overrun(self, late_us: float) -> None:
         """Count a tick that started ``late_us`` late, as the live loop does (the overrun fault scenario)."""
-        self._overrun(late_us)
+        self._pace(late_us, 0.0)
+
+    def _pace(self, late_us: float, gap_s: float) -> None:
+        """Judge this tick's start: ``late_us`` behind its deadline, ``gap_s`` after the previous tick's
+        start (0: not measured). The rules are :class:`RuntimeParams`' (docs/safety.md "Overruns")."""
+        p = self.params
+        late = late_us > p.overrun_late_us
+        ring, i = self._late_ring, self._late_ring_i
+        self._late_in_window += late - ring[i]
+        ring[i] = late
+        self._late_ring_i = i + 1 if i + 1 < len(ring) else 0
+        if late:
+            self._overrun(late_us)
+        if self.node is None and gap_s > p.overrun_gap_fault_s:
+            # a valve node outside this process saw no command for this long (it holds, then descends, at
+            # its command timeout): the loop stalled
+            self.supervisor.fault("overruns", f"commands {gap_s * 1e3:.1f} ms apart (limit "
+                                  f"{p.overrun_gap_fault_s * 1e3:.0f} ms; the valve node times out at "
+                                  f"{self._node_timeout_s * 1e3:.0f} ms)", self.t_s)
+        elif self._late_in_window > p.overrun_fraction_max * len(ring) and self.k >= len(ring):
+            self.supervisor.fault("overruns", f"{self._late_in_window} of the last {len(ring)} ticks late "
+                                  f"(> {p.overrun_fraction_max:.0%}): the loop does not hold its rate", self.t_s)
 
     def _overrun(self, late_us: float) -> None:
-        """A tick that started late (``late_us`` after its deadline). Late ticks in a row are ONE
-        episode; the fault ("sustained overrun") is more than ``overrun_fault_count`` episodes within
-        ``overrun_window_s``, or one episode lasting more than ``overrun_episode_max_s`` (the loop did
-        not get back on time). An isolated stall of the host (measured on this 2-core VM: 10-40 ms a
-        few times in 5 s, even for a bare spin loop, docs/performance.md) is one short episode."""
+        """A tick that started late. Late ticks in a row are ONE episode; one lasting more than
+        ``overrun_episode_max_s`` is a fault (the loop did not get back on time). An isolated stall of
+        the machine (this 2-core VM holds a process for 10-76 ms now and then) is one short episode."""
         self.overruns += 1
         t = self.t_s
         p = self.params
         if self._late_k is None or self.k > self._late_k + 1:  # a new episode
             self._episode_t0 = t
-            self._overrun_times.append(t)
         self._late_k = self.k
-        w = p.overrun_window_s
-        self._overrun_times = [x for x in self._overrun_times if x > t - w]
-        if len(self._overrun_times) > p.overrun_fault_count:
-            self.supervisor.fault("overruns", f"{len(self._overrun_times)} overrun episodes within {w:g} s", t)
-        elif t - self._episode_t0 >= p.overrun_episode_max_s - 1e-9:
+        if t - self._episode_t0 >= p.overrun_episode_max_s - 1e-9:
             self.supervisor.fault("overruns", f"ticks late for {(t - self._episode_t0) * 1e3:.0f} ms in a row "
                                   f"(> {p.overrun_episode_max_s * 1e3:.0f} ms)", t)
 
@@ -543,6 +619,8 @@ class Bridge:
             self.port.close()
             if self.node is not None:
                 self.node.bus.shutdown()
+            if self.source is not None:
+                self.source.close()
 
     # ------------------------------------------------------------------ views
     @property
@@ -566,12 +644,17 @@ class Bridge:
         """The dashboard's view now (every ``1 / snapshot_hz``)."""
         s, out, sup, m = self._sensors, self._last_out, self._last_sup, self.motion
         z7 = _ZERO7
-        cmd = self.pilot.read(self.t_s) if self.pilot is not None else PilotCommand()
-        aircraft = AircraftView(
-            ias_mps=m.ias_mps, altitude_m=m.altitude_m, euler_rad=np.asarray(m.euler_rad), load_factor=m.load_factor,
-            stick=np.array([cmd.pitch, cmd.roll, cmd.yaw]), throttle=cmd.throttle,
-            f_pilot_B_mps2=np.asarray(m.f_pilot_B_mps2), omega_B_radps=np.asarray(m.omega_B_radps),
-            flight_events=tuple(f"{e.t_s:.1f} s {e.message}" for e in self.fm.events[-6:]))
+        if self.source is not None:
+            aircraft = self.source.aircraft()
+            joystick = self.source.joystick_connected
+        else:
+            cmd = self.pilot.read(self.t_s) if self.pilot is not None else PilotCommand()
+            aircraft = AircraftView(
+                ias_mps=m.ias_mps, altitude_m=m.altitude_m, euler_rad=np.asarray(m.euler_rad),
+                load_factor=m.load_factor, stick=np.array([cmd.pitch, cmd.roll, cmd.yaw]), throttle=cmd.throttle,
+                f_pilot_B_mps2=np.asarray(m.f_pilot_B_mps2), omega_B_radps=np.asarray(m.omega_B_radps),
+                flight_events=tuple(f"{e.t_s:.1f} s {e.message}" for e in self.fm.events[-6:]))
+            joystick = getattr(self.pilot, "connected", False)
         snap = Snapshot(
             t_s=self.t_s, wall_ns=time.perf_counter_ns(), state=self.supervisor.state.value,
             faults=self.supervisor.fault_lines(), events=self.supervisor.events(),
@@ -589,7 +672,7 @@ class Bridge:
             valve_u=self._last_u.copy(), p_supply_pa=s.p_supply_pa if s is not None else float("nan"),
             overruns=self.overruns, lateness_p99_us=self.lateness_p99_us(),
             bus_load_percent=self.bus_load_percent(), bad_frames=self.port.checker.drops.dropped,
-            delay=self.delay, joystick_connected=getattr(self.pilot, "connected", False),
+            delay=self.delay, joystick_connected=joystick,
         )
         return snap
 
@@ -602,7 +685,8 @@ class Bridge:
         return self._bus_load
 
     def _telemetry_row(self, t: float, ref, sup) -> dict:
-        s, out, m = self._sensors, self._last_out, self.motion
+        s, out = self._sensors, self._last_out
+        m = self.motion if self.source is None else self.source.aircraft()
         z7 = np.zeros(7)
         row = {
             "t_s": t, "state": sup.state.value, "fade": self.cueing.fade_gain,
@@ -617,7 +701,8 @@ class Bridge:
             "force_ref_n": out.forces.force_n if out is not None else z7,
             "u": self._last_u, "overruns": self.overruns,
             "compute_us": (self.last_timing.compute_ns * 1e-3) if self.last_timing else 0.0,
-            "stick_pitch": self.pilot.read(t).pitch if self.pilot is not None else 0.0,
+            "stick_pitch": (self.pilot.read(t).pitch if self.pilot is not None else
+                            float(m.stick[0]) if self.source is not None else 0.0),
             "flight_event": self._new_flight_event(),
         }
         if self.node is not None:
@@ -627,6 +712,13 @@ class Bridge:
 
     def _new_flight_event(self) -> str:
         """The latest flight event (FlightModel.events) if one began since the last telemetry row, else ""."""
+        if self.source is not None:
+            status = self.source.host.status if self.source.host is not None else None
+            if status is None:
+                return ""
+            seen = getattr(self, "_events_seen", (None, 0))
+            self._events_seen = (None, status.event_count)
+            return status.last_event if status.event_count > seen[1] else ""
         n, seen = self.fm.event_count, getattr(self, "_events_seen", (None, 0))
         self._events_seen = (self.fm, n)
         return self.fm.last_event.message if n > (seen[1] if seen[0] is self.fm else 0) else ""

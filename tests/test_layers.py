@@ -11,13 +11,14 @@ ROOT = Path(__file__).resolve().parents[1] / "motionbridge"
 
 # lowest first; a name is a top-level module or package of motionbridge
 LAYERS = [
-    {"__init__", "kernel_cache", "errors", "config", "conventions", "output", "pacing"},
+    {"__init__", "kernel_cache", "errors", "config", "conventions", "output", "pacing", "realtime"},
     {"platform", "flightmodel"},  # pure math of the platform; the flight model (JSBSim)
     {"cueing", "io"},  # motion cueing (on the platform's workspace); CAN, the valve node, recording
     {"monitors", "supervisor", "snapshot"},
-    {"latency"},
+    {"latency", "host", "host_link"},  # the transport-delay probe; the host process and the linked source
     {"runtime"},
     {"faults", "experiments", "dashboard"},
+    {"live"},  # the live system: the motion computer, the host and the dashboard processes
     {"bench"},  # measures the stages and the experiments' closed loop
     {"commands"},
     {"cli"},
