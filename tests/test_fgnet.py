@@ -13,13 +13,14 @@ import numpy as np
 import pytest
 
 from motionbridge.conventions import FT_TO_M, R_from_euler, T_euler
+from motionbridge.errors import UserError
 from motionbridge.flightmodel.model import FlightModel
 from motionbridge.flightmodel.params import FlightModelParams
 from motionbridge.io.fgnet import (
     FGNET_LAYOUT, FGNET_SIZE, FGNET_STRUCT, FGNetFDM, FgnetDecodeError, FgnetSizeError, FgnetSource,
     FgnetVersionError, FgnetVisualSender, SlopeFilter, UnauthenticatedSourceError, body_rates_from_euler_rates,
-    check_listen_address, is_loopback_host, normal_gravity_mps2, pack_fgnet, screen_fixed_euler, unpack_fgnet,
-    visual_packet, visual_record,
+    check_listen_address, is_loopback_host, normal_gravity_mps2, pack_fgnet, parse_address, screen_fixed_euler,
+    unpack_fgnet, visual_packet, visual_record,
 )
 from motionbridge.io.motion_input import FLAG_ON_GROUND
 
@@ -403,7 +404,7 @@ def test_bad_packets_are_counted_by_reason_and_never_applied():
                         assert fed.source.poll(int(round(fed.k * 1e9 / 60))) is None
                         assert fed.source.newest is newest
         st = fed.source.status()
-        assert st.bad_by_reason == {r: len(p) for r, p in bad.items()}
+        assert st.bad_by_reason == {"sender": 0, **{r: len(p) for r, p in bad.items()}}
         assert st.bad == sum(len(p) for p in bad.values()) and st.frames == 6
         # one line naming the last one, the 40 rad/s yaw
         assert st.last_problem.startswith("FGNetFDM frame: body rates") and "beyond +-10" in st.last_problem
@@ -435,6 +436,23 @@ def test_an_empty_poll_returns_none_and_changes_nothing():
         assert f.source.poll(123) is None
         st = f.source.status()
         assert (st.frames, st.bad, st.newest) == (0, 0, None)
+    finally:
+        f.close()
+
+
+def test_a_flood_is_taken_a_bounded_number_per_poll():
+    f = Feeder(max_per_poll=8)
+    try:
+        for k in range(20):
+            f.tx.sendto(_good(k), f.source.listen)
+        select.select([f.source], [], [], 1.0)
+        taken = []
+        for i in range(4):
+            m = f.source.poll(10**9 + i)
+            taken.append(f.source.frames)
+            assert m is not None or taken[-1] == 20
+        assert taken == [8, 16, 20, 20]
+        assert f.source.status().last_arrival_ns == 10**9 + 2
     finally:
         f.close()
 
@@ -473,6 +491,42 @@ def test_the_source_refuses_before_it_binds():
     # 192.0.2.1 (TEST-NET-1) is on no interface here: binding would fail with another error
     with pytest.raises(UnauthenticatedSourceError):
         FgnetSource("192.0.2.1:5500")
+
+
+def test_a_packet_from_an_unexpected_sender_is_dropped():
+    with FgnetSource("127.0.0.1:0", senders=["127.0.0.1"]) as src, \
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stranger, \
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sim:
+        stranger.bind(("127.0.0.2", 0))       # another loopback address: another "host"
+        sim.bind(("127.0.0.1", 0))
+        stranger.sendto(_good(0), src.listen)
+        select.select([src], [], [], 1.0)
+        assert src.poll(0) is None
+        st = src.status()
+        assert st.bad_by_reason["sender"] == 1 and st.frames == 0 and "127.0.0.2" in st.last_problem
+        sim.sendto(_good(0), src.listen)
+        select.select([src], [], [], 1.0)
+        assert src.poll(1) is not None and src.status().frames == 1
+
+
+@pytest.mark.parametrize("text, expect", [("127.0.0.1:5500", ("127.0.0.1", 5500)), ("127.0.0.1", ("127.0.0.1", 5500)),
+                                          ("[::1]:5600", ("::1", 5600)), ("::1", ("::1", 5500)),
+                                          ("localhost:7", ("localhost", 7))])
+def test_listen_addresses_parse(text, expect):
+    assert parse_address(text, 5500) == expect
+
+
+@pytest.mark.parametrize("text", ["127.0.0.1:port", "127.0.0.1:70000"])
+def test_a_bad_port_is_one_clear_line(text):
+    with pytest.raises(UserError, match="port"):
+        parse_address(text, 5500)
+
+
+def test_an_ipv6_loopback_source_receives():
+    with FgnetSource("[::1]:0") as src, socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as tx:
+        tx.sendto(_good(0), src.listen[:2])
+        select.select([src], [], [], 1.0)
+        assert src.poll(0) is not None
 
 
 def test_the_source_reports_whether_it_is_exposed():
@@ -581,8 +635,42 @@ def test_poll_cost_is_reported_and_empty_polls_do_not_grow_memory():
             m = f.source.poll(int(round(k * 1e9 / 60)))
             full.append(time.perf_counter_ns() - t0)
             assert m is not None
+        p99_us = sorted(full)[int(0.99 * len(full))] / 1e3
         print(f"\nfgnet poll: empty {statistics.median(empty) / 1e3:.1f} us median, with one packet "
-              f"{statistics.median(full) / 1e3:.1f} us median (p99 {sorted(full)[int(0.99 * len(full))] / 1e3:.1f} us); "
+              f"{statistics.median(full) / 1e3:.1f} us median (p99 {p99_us:.1f} us); "
               f"memory kept by 10000 empty polls: {growth} bytes")
     finally:
         f.close()
+
+
+def test_jsbsim_paced_to_the_wall_clock_is_received_on_its_own_clock(tmp_path):
+    """JSBSim stepped in real time (120 Hz, FLIGHTGEAR output at 60 Hz), the source polled about every
+    millisecond on the monotonic clock: every packet arrives good, and the frame time it gets follows
+    JSBSim's simulation time. Lost frames, gaps and the clock's drift are printed, not asserted (they
+    depend on how loaded the machine is: a frame later than T/2 would be taken for the next one)."""
+    import time
+
+    with FgnetSource("127.0.0.1:0") as src:
+        directive = tmp_path / "paced.xml"
+        directive.write_text('<?xml version="1.0"?>\n<output name="127.0.0.1" type="FLIGHTGEAR" '
+                             f'port="{src.port}" protocol="UDP" rate="60"/>\n')
+        fm = FlightModel(FlightModelParams(), output_directive=directive)
+        fm.fdm.disable_output()
+        fm.start("cruise")
+        fm.fdm.enable_output()
+        cmd, sim0 = fm.trim_command, fm.t_s
+        offsets = []
+        next_ns = time.perf_counter_ns()
+        while fm.t_s - sim0 < 2.0:
+            if time.perf_counter_ns() >= next_ns:
+                fm.step(dataclasses.replace(cmd, roll=0.3 * math.sin(math.pi * (fm.t_s - sim0))))
+                next_ns += int(1e9 / fm.params.rate_hz)
+            m = src.poll(time.perf_counter_ns())
+            if m is not None:
+                offsets.append((fm.t_s - sim0) - m.t_s)
+            time.sleep(0.0005)
+        st = src.status()
+    assert st.bad == 0 and st.frames == len(offsets) and st.frames >= 100
+    drift_ms = (max(offsets) - min(offsets)) * 1e3
+    print(f"\nfgnet paced JSBSim, 2 s: frames {st.frames}, lost {st.lost}, max gap {st.max_gap_ms:.1f} ms, "
+          f"measured rate {st.rate_measured_hz:.2f} Hz, frame clock vs JSBSim's time: spread {drift_ms:.2f} ms")
