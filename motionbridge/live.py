@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 from motionbridge.config import check_range, from_table, require, section
 from motionbridge.errors import UserError
+from motionbridge.io.fgnet import parse_address
 
 SOURCE_KINDS = ("host", "fgnet", "inprocess")
 
@@ -46,14 +47,6 @@ class SourceSettings:
 
 def source_settings(cfg) -> SourceSettings:
     return from_table(SourceSettings, section(cfg, "source"), "source")
-
-
-def parse_address(text: str, what: str) -> tuple[str, int]:
-    """("host", port) of "HOST:PORT" (one clear line if it is not)."""
-    host, sep, port = str(text).rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
-        raise UserError(f"{what} {text!r}: expected HOST:PORT, e.g. 127.0.0.1:5502")
-    return host, int(port)
 
 
 def pin_elsewhere(pid: int, cpu: int) -> list[int] | None:
@@ -138,9 +131,9 @@ class LiveSystem:
         from motionbridge.host_link import LinkedSource
         from motionbridge.io.motion_link import MotionLinkReceiver
 
-        addr = parse_address(self.listen or self.settings.listen, "--listen")
+        addr = parse_address(self.listen or self.settings.listen, 5502)
         receiver = MotionLinkReceiver(addr, key=self.key)
-        visual = parse_address(self.visual, "--visual") if self.visual else None
+        visual = parse_address(self.visual, 5501) if self.visual else None
         try:
             self.host = HostProcess(self.cfg, receiver.address, key=self.key, start=self.start_name,
                                     script=self.script, joystick=self.joystick, visual=visual,
@@ -158,7 +151,7 @@ class LiveSystem:
 
         if self.script:
             raise UserError("--script needs the host (--source host): FlightGear's pilot flies FlightGear")
-        addr = parse_address(self.listen or self.settings.fgnet_listen, "--listen")
+        addr = parse_address(self.listen or self.settings.fgnet_listen, 5500)
         receiver = FgnetSource(addr, rate_hz=self.settings.fgnet_rate_hz,
                                allow_unauthenticated=self.allow_unauthenticated)
         return LinkedSource("fgnet", receiver, 1.0 / self.settings.fgnet_rate_hz,
