@@ -175,6 +175,7 @@ class HostLoop:
 def _child(cfg, link, key, start, script, joystick, visual_addr, visual_remove_platform, cmd_q, status_q, pose,
            ready, stop, error_q) -> None:
     """The host process: :class:`HostLoop` on absolute deadlines of the flight model's period."""
+    sys.stdout = sys.stderr  # the parent's standard output is its own (``run --json`` prints one object there)
     try:
         from motionbridge.io.motion_link import MotionLinkSender
 

@@ -121,6 +121,9 @@ class LiveSystem:
             self.bridge.command_sources.append(self.dashboard.drain)
         if self.host is not None:
             self.bridge.publishers.append(self._pose_to_host)
+        # the first ticks load every compiled function from numba's cache (a few hundred ms): run them
+        # before the live loop's clock starts (the platform is off, pressurising: nothing moves)
+        self.bridge.run_offline(0.05)
         if self.use_realtime:
             self._realtime()
         return self

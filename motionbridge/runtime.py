@@ -192,6 +192,8 @@ class Bridge:
         self.late_over_1ms = 0  # live ticks that started more than 1 ms / 2 ms late, and the latest start
         self.late_over_2ms = 0
         self.late_max_us = 0.0
+        self.lateness_log = None  # optional preallocated array: every live tick's lateness (us) at its tick number
+        self.lateness_log_n = 0
         self.fm_frames = 0
         self.max_abs_pose = np.zeros(6)  # the measured pose's largest excursion from neutral while engaged
         n_win = max(1, int(round(self.params.overrun_window_s / self.dt_s)))
@@ -543,6 +545,10 @@ class Bridge:
                     self.late_max_us = late_us
             self.lateness_us.append(late_us)
             self._late_recent.append(late_us)
+            log = self.lateness_log
+            if log is not None and self.k < len(log):
+                log[self.k] = late_us
+                self.lateness_log_n = self.k + 1
             self._pace(late_us, (began - prev_began) * 1e-9 if prev_began else 0.0)
             prev_began = began
             self.tick()

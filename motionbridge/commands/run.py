@@ -105,12 +105,13 @@ def run(args) -> int:
                     "channel": bridge.bus_cfg.channel, "dt_s": bridge.dt_s, "source": system.kind}
             recorder = Recorder(args.record, meta, can_bus=open_bus(config=bridge.bus_cfg))
             bridge.recorder = recorder
+        info = sys.stderr if args.json else sys.stdout  # --json: stdout carries the summary object only
         if system.dashboard is not None:
-            print(f"motionbridge: dashboard on http://{args.host}:{args.port}", flush=True)
+            print(f"motionbridge: dashboard on http://{args.host}:{args.port}", file=info, flush=True)
         if system.kind != "inprocess":
             src = bridge.source.receiver
             where = getattr(src, "address", None) or getattr(src, "listen", None)
-            print(f"motionbridge: motion from {system.kind} on {where[0]}:{where[1]}", flush=True)
+            print(f"motionbridge: motion from {system.kind} on {where[0]}:{where[1]}", file=info, flush=True)
         return _drive(system, args, status_line)
     finally:
         system.close()
