@@ -681,9 +681,23 @@ class Bridge:
             valve_u=self._last_u.copy(), p_supply_pa=s.p_supply_pa if s is not None else float("nan"),
             overruns=self.overruns, lateness_p99_us=self.lateness_p99_us(),
             bus_load_percent=self.bus_load_percent(), bad_frames=self.port.checker.drops.dropped,
-            delay=self.delay, joystick_connected=joystick,
+            delay=self.delay, joystick_connected=joystick, **self._source_view(),
         )
         return snap
+
+    def _source_view(self) -> dict:
+        """The snapshot's line about the motion's source, and a warning the page shows in red."""
+        if self.source is None:
+            return {"source": "JSBSim in this process", "source_warning": ""}
+        c = self.source.summary()
+        line = (f"{c['kind']}: {c['frames']} frames, {c['lost']} lost, {c['bad']} bad, "
+                f"longest gap {c['max_gap_ms']:.0f} ms")
+        warn = []
+        if self.source.unauthenticated:
+            warn.append("UNAUTHENTICATED source beyond loopback (--allow-unauthenticated-source)")
+        if "host_lost" in self.supervisor.faults:
+            warn.append(f"host lost: {self.supervisor.faults['host_lost']}")
+        return {"source": line, "source_warning": "; ".join(warn)}
 
     def bus_load_percent(self) -> float:
         if not hasattr(self, "_bus_load"):

@@ -83,6 +83,8 @@ class Snapshot:
     bad_frames: int
     delay: DelayStats = field(default_factory=DelayStats)
     joystick_connected: bool = False
+    source: str = "jsbsim in process"   # where the motion comes from, with its link's counters (one line)
+    source_warning: str = ""            # e.g. an unauthenticated source beyond loopback, a lost host
 
 
 @dataclass(frozen=True)

@@ -180,3 +180,25 @@ def test_fgnet_from_jsbsims_own_encoder_moves_the_platform_and_the_regulatory_de
     finally:
         b.close()
         jsb.fm.fdm.disable_output()
+
+
+def test_the_page_shows_the_source_and_an_unauthenticated_source_in_red():
+    from motionbridge.dashboard.panels import loop_html
+
+    receiver = MotionLinkReceiver(("127.0.0.1", 0))
+    b = Bridge(CFG, channel="mc-unauth", source=LinkedSource("fgnet", receiver, 1.0 / 60.0, unauthenticated=True))
+    try:
+        snap = b.snapshot()
+        assert snap.source.startswith("fgnet: 0 frames, 0 lost, 0 bad")
+        assert "UNAUTHENTICATED" in snap.source_warning
+        page = loop_html(snap)
+        assert "data-mb-source-warning" in page and "mb-bad" in page and "UNAUTHENTICATED" in page
+    finally:
+        b.close()
+    b = Bridge(CFG, channel="mc-inproc")
+    try:
+        snap = b.snapshot()
+        assert snap.source == "JSBSim in this process" and snap.source_warning == ""
+        assert "data-mb-source-warning" not in loop_html(snap)
+    finally:
+        b.close()

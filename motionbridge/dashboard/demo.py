@@ -292,7 +292,7 @@ class DemoFeed:
             pose_limits_lo=TABLE1.lo, pose_limits_hi=TABLE1.hi, stroke_m=stroke, stroke_ref_m=stroke_ref,
             stroke_max_m=g.stroke_m.copy(), p1_pa=p1, p2_pa=p2, force_n=force, force_ref_n=f_ref, valve_u=u,
             p_supply_pa=8.0e5 + P_ATM_PA, overruns=0, lateness_p99_us=3.0, bus_load_percent=31.0,
-            bad_frames=0, delay=self._delay, joystick_connected=False)
+            bad_frames=0, delay=self._delay, joystick_connected=False, source="demo: synthetic motion")
 
     # ------------------------------------------------------------ latency test (simulated time)
     def latency_test(self, runs: int) -> DelayStats:

@@ -191,7 +191,9 @@ def loop_html(snap) -> str:
                              f'{num(snap.bus_load_percent, "{:.0f}")}</span>', "%"),
         _row("bad frames", f'<span class="{"mb-warn" if snap.bad_frames else ""}">{snap.bad_frames}</span>', ""),
         _row("joystick", "connected" if snap.joystick_connected else "none (virtual stick)", ""),
-    ])
+        _row("motion source", html.escape(snap.source), ""),
+    ] + ([_row("source", f'<span class="mb-bad" data-mb-source-warning>{html.escape(snap.source_warning)}</span>', "")]
+         if snap.source_warning else []))
     return f'<div class="mb-card"><h4>Loop and bus</h4><table class="mb-kv">{rows}</table></div>'
 
 
