@@ -86,6 +86,7 @@ class HostLoop:
         self.seq = 0
         self.t_s = 0.0  # the host's time since its start (the flight model's frames)
         self.fm_failed: str | None = None
+        self._ramp_base = None  # the pilot while the delay test's ramp replaces it
         self.frames_sent = 0
         self.late_frames = 0
         self._stamp_ns = 0
@@ -106,6 +107,19 @@ class HostLoop:
                     self.fm.fail_engine(side, feather=action == "feather")
             elif kind == "retrim":
                 self.retrim()
+            elif kind == "trim_stick":  # the stick back to the trim (between delay tests)
+                trim = self.fm.trim_command
+                self.virtual_stick.set(pitch=trim.pitch, roll=trim.roll, yaw=trim.yaw, throttle=trim.throttle)
+            elif kind == "pilot_ramp":  # the pilot-style delay test: full aft from the trim, from a wall-clock moment
+                from motionbridge.latency import RampInput
+
+                if self._ramp_base is None:
+                    self._ramp_base = self.pilot
+                t0 = self.t_s + (int(value["start_ns"]) - time.perf_counter_ns()) * 1e-9
+                self.pilot = RampInput(self._ramp_base, self.fm.trim_command, t0, float(value["ramp_s"]))
+            elif kind == "pilot_ramp_end":
+                if self._ramp_base is not None:
+                    self.pilot, self._ramp_base = self._ramp_base, None
             elif kind == "script_start":
                 if self.script is not None:
                     self.script.start(self.t_s)

@@ -24,7 +24,6 @@ from motionbridge.io.motion_hold import LOST, HeldMotion, HoldParams
 from motionbridge.io.motion_input import FLAG_FM_FAILED
 from motionbridge.snapshot import AircraftView
 
-HOST_COMMANDS = ("stick", "engine", "retrim", "script_start")
 
 
 class LinkedSource:
@@ -50,14 +49,15 @@ class LinkedSource:
         self.lost_reported = False
 
     # ------------------------------------------------------------------ every tick
-    def poll(self, now_ns: int) -> None:
-        """Take what arrived (never blocks)."""
+    def poll(self, now_ns: int):
+        """Take what arrived (never blocks); the newest frame that arrived, or None."""
         m = self.receiver.poll(now_ns)
         if m is not None:
             self.hold.update(m, now_ns)
             if not self.hold.host_lost:
                 self.input_ns = m.input_stamp_ns or now_ns
                 self.frame_t_s = m.t_s
+        return m
 
     def block(self, now_ns: int) -> np.ndarray:
         """The cueing input (4, 3) now, with standard gravity (the cueing removes G0): a reused buffer."""

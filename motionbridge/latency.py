@@ -176,11 +176,9 @@ class LatencyProbe:
         self._t_ref = self._t_meas = self._t_fm = None
         self._wall_seen = None
         self._trace = ([], [], [], [])
-        self._pilot_before = b.pilot
         if style == "pilot":
-            hold = b.fm.trim_command if b.fm.trim_command is not None else PilotCommand()
-            b.pilot = RampInput(b.pilot, hold, self._t_in, self.ramp_s)
-            self._q0 = float(b.motion.omega_B_radps[1])
+            b.start_pilot_ramp(self._t_in, self.ramp_s)
+            self._q0 = b.pitch_rate_radps()
         else:
             step, t_in = self.step, self._t_in
 
@@ -201,13 +199,13 @@ class LatencyProbe:
             self._wall_in = time.perf_counter_ns()
         tr = self._trace
         tr[0].append(t - self._t_in)
-        tr[1].append(float(b.pilot.read(t).pitch) if self._style == "pilot" else
+        tr[1].append(b.stick_pitch(t) if self._style == "pilot" else
                      (self.step if t >= self._t_in else 0.0))
         tr[2].append(math.degrees(pitch_ref))
         tr[3].append(math.degrees(pitch_meas))
         if self._t_fm is None and t >= self._t_in:
             if self._style == "pilot":
-                if abs(float(b.motion.omega_B_radps[1]) - self._q0) > 1e-9 and b.frame_t_s >= self._t_in:
+                if abs(b.pitch_rate_radps() - self._q0) > 1e-9 and b.frame_t_s >= self._t_in:
                     self._t_fm = b.frame_t_s
             else:
                 self._t_fm = self._t_in
@@ -224,7 +222,8 @@ class LatencyProbe:
             self._finish(b, t)
 
     def _finish(self, b, t: float) -> None:
-        b.pilot = self._pilot_before
+        if self._style == "pilot":
+            b.end_pilot_ramp()
         b.cueing_injection = None
         if self._t_meas is None:
             delay = float("inf")
@@ -245,7 +244,8 @@ class LatencyProbe:
 
     def _abort(self, b) -> None:
         if self.phase == "watch":
-            b.pilot = self._pilot_before
+            if self._style == "pilot":
+                b.end_pilot_ramp()
             b.cueing_injection = None
         b.cueing_freeze = False
         self._prepared = False

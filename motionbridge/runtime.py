@@ -222,9 +222,10 @@ class Bridge:
         self.command_sources: list = []  # callables() -> [Command]: e.g. the dashboard's process
         from motionbridge.latency import LatencyProbe
 
-        # the pilot style moves this process's stick and re-trims its flight model: with a linked source
-        # the regulatory style (a step injected at the cueing input) runs here
-        self.latency_probe = LatencyProbe(runs=3) if source is None else LatencyProbe(runs=3, styles=("regulatory",))
+        # the pilot style moves the pilot's stick: this process's, or the host's; a source without a host
+        # (FlightGear: its pilot flies it) has the regulatory style only (a step injected at the cueing input)
+        pilot_here = source is None or source.host is not None
+        self.latency_probe = LatencyProbe(runs=3, styles=("pilot", "regulatory") if pilot_here else ("regulatory",))
         self.hooks.append(self.latency_probe)
         self._ref_delay: list = []
         from motionbridge.io.plant_node import NodeParams
@@ -328,17 +329,51 @@ class Bridge:
         """The linked source's frames that arrived; its faults (a lost host, a failed flight model)."""
         now = self._source_now_ns = self.clock_ns()
         src = self.source
-        src.poll(now)
+        if src.poll(now) is not None:
+            self._frame_t = t  # the bridge time of the newest frame
         self._input_ns = src.input_ns or self._input_ns
-        self._frame_t = t
         f = src.fault(now)
         if f is not None and f[0] not in self.supervisor.faults:
             self.supervisor.fault(f[0], f[1], t)
 
+    # ------------------------------------------------------------------ the pilot, for the delay test
+    def start_pilot_ramp(self, t_in: float, ramp_s: float) -> None:
+        """The stick pulled from its trim to full aft in ``ramp_s`` from bridge time ``t_in`` (the
+        pilot-style delay test): this process's pilot, or the host's (told the wall-clock moment)."""
+        if self.source is None:
+            from motionbridge.latency import RampInput
+
+            self._pilot_before_ramp = self.pilot
+            self.pilot = RampInput(self.pilot, self.fm.trim_command, t_in, ramp_s)
+        else:
+            start_ns = self.clock_ns() + int(round((t_in - self.t_s) * 1e9))
+            self.source.command("pilot_ramp", {"start_ns": start_ns, "ramp_s": ramp_s})
+
+    def end_pilot_ramp(self) -> None:
+        if self.source is None:
+            self.pilot = self._pilot_before_ramp
+        else:
+            self.source.command("pilot_ramp_end")
+
+    def pitch_rate_radps(self) -> float:
+        """The aircraft's pitch rate in the newest flight-model frame."""
+        if self.source is None:
+            return float(self.motion.omega_B_radps[1])
+        m = self.source.hold.frame
+        return 0.0 if m is None else float(m.omega_B_radps[1])
+
+    def stick_pitch(self, t: float) -> float:
+        """The pilot's pitch stick now (the host's latest status with a linked source)."""
+        if self.source is None:
+            return float(self.pilot.read(t).pitch)
+        return float(self.source.aircraft().stick[0])
+
     def retrim(self) -> None:
-        """Start the flight model again from its trimmed initial condition (between delay tests)."""
+        """Start the flight model again from its trimmed initial condition (between delay tests). With a
+        linked source the host's stick returns to its trim instead (a re-trim would stop the host's frames
+        for the trim's few hundred ms: a lost host); the settle time lets the aircraft come back."""
         if self.source is not None:
-            self.source.command("retrim")
+            self.source.command("trim_stick")
             return
         self.fm = FlightModel(self.fm.params)
         self.motion = self.fm.start(self.fm.start_name)

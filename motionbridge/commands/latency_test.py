@@ -24,28 +24,45 @@ def register(sub) -> None:
     p.add_argument("--config", metavar="FILE", help="run configuration (TOML) over the defaults")
     p.add_argument("--runs", type=int, default=3, help="runs of each style (default 3)")
     p.add_argument("--live", action="store_true", help="also run through the real-time loop (wall clock)")
+    p.add_argument("--host-link", action="store_true",
+                   help="also run through the live system: the host process (JSBSim, the stick), the motion link, "
+                        "the motion computer (wall clock)")
     p.add_argument("--report", metavar="DIR", help="write plots (like the paper's Figure 15) and the JSON here")
     p.add_argument("--threshold-deg", type=float, default=0.05, help="first discernible pitch (default 0.05 deg)")
     p.add_argument("--seed", type=int, default=1)
     p.set_defaults(func=run)
 
 
-def measure(cfg, runs: int, live: bool, threshold_deg: float, seed: int, channel: str = "latency") -> LatencyProbe:
+def measure(cfg, runs: int, live: bool, threshold_deg: float, seed: int, channel: str = "latency",
+            host_link: bool = False) -> LatencyProbe:
     from motionbridge.runtime import Bridge
 
-    b = Bridge(cfg, channel=channel, seed=seed)
+    system = None
+    if host_link:  # the live system: the stick moves in the host process, the motion crosses the link
+        from motionbridge.live import LiveSystem
+
+        system = LiveSystem(cfg, source="host", joystick=False, dashboard=None, seed=seed).start()
+        b = system.bridge
+        wait = system.waiter()
+        live_advance = lambda s: b.run_live(s, wait=wait)  # noqa: E731
+    else:
+        b = Bridge(cfg, channel=channel, seed=seed)
+        live_advance = b.run_live
     # sample the flight model's frame phase: successive runs start 1/runs of a frame later
     probe = LatencyProbe(runs=runs, threshold_deg=threshold_deg, phase_step_s=b.fm_dt_s / max(runs, 1))
     b.hooks[b.hooks.index(b.latency_probe)] = probe
     b.latency_probe = probe
     try:
-        advance = b.run_live if live else b.run_offline
-        b.run_offline(0.5)
+        advance = live_advance if live or host_link else b.run_offline
+        if host_link:
+            advance(0.5)
+        else:
+            b.run_offline(0.5)
         b.apply_command(Command("raise", token=b.operator_token), b.t_s)
         for _ in range(300):
             if b.supervisor.state is State.NEUTRAL:
                 break
-            b.run_offline(0.1)
+            (advance if host_link else b.run_offline)(0.1)
         b.apply_command(Command("engage", token=b.operator_token), b.t_s)
         probe.start_request(b.t_s)
         limit = b.t_s + 2 * runs * len(probe.styles) * (probe.settle_s + probe.recover_s + 2.0) + 10.0
@@ -55,7 +72,10 @@ def measure(cfg, runs: int, live: bool, threshold_deg: float, seed: int, channel
             advance(0.5)
         return probe
     finally:
-        b.close()
+        if system is not None:
+            system.close()
+        else:
+            b.close()
 
 
 def _plot(probe: LatencyProbe, path: Path, title: str) -> None:
@@ -121,6 +141,17 @@ def run(args) -> int:
         }
         ok = ok and passes(lr) and all(w <= LIMIT_MS for w in walls) and len(lr) == 2 * args.runs
         results_live = live
+    if args.host_link:
+        hl = measure(cfg, args.runs, True, args.threshold_deg, args.seed, host_link=True)
+        hr = list(hl.results)
+        walls = [r.wall_ms for r in hr if r.wall_ms is not None]
+        data["host_link"] = {
+            "pilot": hl.summary("pilot"), "regulatory": hl.summary("regulatory"),
+            "wall_median_ms": float(np.median(walls)) if walls else None,
+            "wall_max_ms": float(np.max(walls)) if walls else None,
+            "runs": [r.as_dict() for r in hr],
+        }
+        ok = ok and passes(hr) and all(w <= LIMIT_MS for w in walls) and len(hr) == 2 * args.runs
     data["pass"] = bool(ok)
     if args.report:
         out = Path(args.report)
