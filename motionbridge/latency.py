@@ -104,6 +104,7 @@ class LatencyProbe:
         self._t_phase = 0.0
         self._i = 0
         self._prepared = False
+        self.faults: tuple[str, ...] = ()  # the bridge's fault lines when a measurement ended early
 
     # ------------------------------------------------------------------ control
     def start_request(self, t_s: float) -> None:

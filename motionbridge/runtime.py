@@ -89,6 +89,7 @@ class RuntimeParams:
     overrun_episode_max_s: float = 0.5
     overrun_window_s: float = 1.0
     overrun_fraction_max: float = 0.25
+    resync_late_ms: float = 5.0
     fk_fault_ticks: int = 5
     sensor_fault_ticks: int = 3
     extra_reference_delay_ticks: int = 0  # an artificial lag in the chain (latency-test verification)
@@ -101,6 +102,7 @@ class RuntimeParams:
         check_range("overrun_episode_max_s", self.overrun_episode_max_s, 0.005, 60.0)
         check_range("overrun_window_s", self.overrun_window_s, 0.01, 60.0)
         check_range("overrun_fraction_max", self.overrun_fraction_max, 0.001, 1.0)
+        check_range("resync_late_ms", self.resync_late_ms, 1.0, 1e4)
         check_range("fk_fault_ticks", self.fk_fault_ticks, 1, 10000)
         check_range("sensor_fault_ticks", self.sensor_fault_ticks, 1, 10000)
         check_range("extra_reference_delay_ticks", self.extra_reference_delay_ticks, 0, 1000)
@@ -192,6 +194,7 @@ class Bridge:
         self.late_over_1ms = 0  # live ticks that started more than 1 ms / 2 ms late, and the latest start
         self.late_over_2ms = 0
         self.late_max_us = 0.0
+        self.resyncs = 0  # live stalls after which the in-process world resumed on a fresh time base
         self.lateness_log = None  # optional preallocated array: every live tick's lateness (us) at its tick number
         self.lateness_log_n = 0
         self.fm_frames = 0
@@ -565,6 +568,8 @@ class Bridge:
         start = time.perf_counter_ns()
         next_status = start
         prev_began = 0
+        resync_ns = int(self.params.resync_late_ms * 1e6)
+        carry_late_us = 0.0
         n_max = None if duration_s is None else int(round(duration_s / self.dt_s))
         k = 0
         while (n_max is None or k < n_max) and not (stop is not None and stop.is_set()):
@@ -572,6 +577,8 @@ class Bridge:
             wait_until(deadline)  # motionbridge.pacing (the default spins at 1 kHz)
             began = time.perf_counter_ns()
             late_us = (began - deadline) * 1e-3
+            if carry_late_us:
+                late_us, carry_late_us = max(late_us, carry_late_us), 0.0
             if late_us > 1000.0:
                 self.late_over_1ms += 1
                 if late_us > 2000.0:
@@ -603,8 +610,16 @@ class Bridge:
                     continue
             if self.node is not None:
                 # the plant simulated in this process runs on the bridge's ticks: the simulated world
-                # (plant, JSBSim) cannot run while the process is held up, so late ticks run back to
-                # back until the loop is on the wall clock again (each counted late); nothing skipped
+                # (plant, JSBSim) cannot run while the process is held up. A short delay is caught up
+                # (late ticks back to back, each counted late; nothing skipped); after a stall longer
+                # than resync_late_ms the world resumes on a fresh time base, as if it had paused with
+                # the process (racing through tens of ms of back-to-back ticks would hold the CPU at
+                # 100 %, which a real-time task pays for with the kernel's throttling)
+                behind_ns = time.perf_counter_ns() - (start + k * period_ns)
+                if behind_ns > resync_ns:
+                    start += behind_ns
+                    carry_late_us = behind_ns * 1e-3  # the next tick is this late: counted as it was
+                    self.resyncs += 1
                 continue
             # a bridge in front of an external plant (hardware, another process) skips the deadlines
             # it missed (counted as overruns, one episode), never bunching commands up

@@ -275,3 +275,25 @@ def test_lateness_p99_is_over_the_last_seconds_and_cheap_to_read():
         assert b.lateness_p99_us() == 2.0  # the window holds only the recent ticks
     finally:
         b.close()
+
+
+def test_after_a_stall_the_in_process_world_resumes_on_a_fresh_time_base():
+    """A 40 ms stall of the process (a VM's hold-up, the kernel's real-time throttling): with the plant in
+    this process the simulated world paused with it; the loop resumes on a fresh time base instead of
+    racing through 40 back-to-back ticks (counted: one late tick, one resync, no fault)."""
+    import time as _time
+
+    b = _bridge("resync")
+    try:
+        def stall(bb, done=[]):
+            if bb.k == 100 and not done:
+                done.append(1)
+                _time.sleep(0.040)
+        b.hooks.append(stall)
+        b.run_live(0.4)
+        assert b.resyncs >= 1
+        assert b.late_max_us > 30_000.0  # the stalled tick's lateness is recorded as it was
+        assert "overruns" not in b.supervisor.faults
+        assert b.k == 400  # every tick of the duration ran; the bridge's time paused with the stall
+    finally:
+        b.close()

@@ -70,6 +70,7 @@ def measure(cfg, runs: int, live: bool, threshold_deg: float, seed: int, channel
             if b.supervisor.state is not State.ENGAGED:
                 break
             advance(0.5)
+        probe.faults = b.supervisor.fault_lines()
         return probe
     finally:
         if system is not None:
@@ -150,6 +151,7 @@ def run(args) -> int:
             "wall_median_ms": float(np.median(walls)) if walls else None,
             "wall_max_ms": float(np.max(walls)) if walls else None,
             "runs": [r.as_dict() for r in hr],
+            "faults": list(hl.faults),
         }
         ok = ok and passes(hr) and all(w <= LIMIT_MS for w in walls) and len(hr) == 2 * args.runs
     data["pass"] = bool(ok)
