@@ -98,3 +98,27 @@ def test_a_motion_source_beyond_loopback_is_refused_in_one_line(args, words):
     assert r.returncode == 2, r.stderr[-2000:]
     lines = [ln for ln in r.stderr.splitlines() if ln.strip() and "pygame" not in ln.lower()]
     assert len(lines) == 1 and words in lines[0] and "Traceback" not in r.stderr, r.stderr
+
+
+def test_two_processes_over_the_remote_bus_raise_engage_and_park():
+    """The valve node in its own process (``motionbridge plant --bus remote``), the motion computer and the
+    host in theirs (``motionbridge run --bus remote --external-plant``), python-can-remote on 127.0.0.1
+    between them: the platform raises, engages, flies and parks with no fault."""
+    from motionbridge.io.buses import RemoteServer
+
+    srv = RemoteServer(channel="two-process")
+    plant = subprocess.Popen([sys.executable, "-m", "motionbridge", "plant", "--bus", "remote", "--channel", srv.url,
+                              "--duration", "120", "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                             text=True)
+    try:
+        r = _run(["run", "--bus", "remote", "--channel", srv.url, "--external-plant", "--duration", "20", "--engage",
+                  "--no-dashboard", "--json"], timeout=300)
+        assert r.stdout, r.stderr[-3000:]
+        s = json.loads(r.stdout)
+        assert s["final_state"] == "parked" and s["faults"] == [], (s, r.stderr[-3000:])
+        assert max(abs(v) for v in s["platform"]["max_abs_pose"]) > 0.0, "it never flew engaged"
+        assert r.returncode == 0
+    finally:
+        plant.kill()
+        plant.communicate()
+        srv.close()
