@@ -234,7 +234,7 @@ class LatencyProbe:
         t_ref = self._t_ref if self._t_ref is not None else t_fm
         t_meas = self._t_meas if self._t_meas is not None else t
         wall = None
-        if self._wall_in is not None and self._wall_seen is not None and b.lateness_us:
+        if self._wall_in is not None and self._wall_seen is not None and b.tick_log.count:
             wall = (self._wall_seen - self._wall_in) * 1e-6
         tr = self._trace
         self.results.append(RunResult(self._style, delay, wall, (t_fm - self._t_in) * 1e3, (t_ref - t_fm) * 1e3,

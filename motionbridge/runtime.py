@@ -24,7 +24,6 @@ import functools
 import gc
 import math
 import time
-from collections import deque
 from dataclasses import dataclass
 from typing import Literal
 
@@ -110,6 +109,41 @@ class RuntimeParams:
     @property
     def dt_s(self) -> float:
         return 1.0 / self.control_rate_hz
+
+
+class TickLog:
+    """The live ticks' lateness and compute time (us), the newest ``capacity`` of them, in preallocated
+    arrays: the loop writes two numbers a tick and allocates nothing it keeps (the collector stays out
+    of the loop, docs/runtime.md)."""
+
+    def __init__(self, capacity: int = 200_000) -> None:
+        self._late = np.zeros(capacity)
+        self._tick = np.zeros(capacity)
+        self.count = 0  # ticks logged since the last clear (the arrays keep the newest capacity)
+
+    def push(self, late_us: float, tick_us: float) -> None:
+        i = self.count % len(self._late)
+        self._late[i] = late_us
+        self._tick[i] = tick_us
+        self.count += 1
+
+    def _last(self, a: np.ndarray, n: int | None) -> np.ndarray:
+        cap = len(a)
+        m = min(self.count, cap) if n is None else min(n, self.count, cap)
+        end = self.count % cap
+        if m <= end:
+            return a[end - m:end].copy()
+        return np.concatenate((a[cap - (m - end):], a[:end]))
+
+    def lateness_us(self, n: int | None = None) -> np.ndarray:
+        """The newest ``n`` ticks' lateness in order (all kept: None)."""
+        return self._last(self._late, n)
+
+    def tick_us(self, n: int | None = None) -> np.ndarray:
+        return self._last(self._tick, n)
+
+    def clear(self) -> None:
+        self.count = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -206,9 +240,7 @@ class Bridge:
         self._late_k: int | None = None  # the last tick that started late
         self._resync_clock = False  # set by retrim(): the live loop takes a fresh time base
         self._episode_t0 = 0.0
-        self.lateness_us: list[float] = []  # every live tick's (the last 100k to 200k kept)
-        self.tick_us: list[float] = []
-        self._late_recent: deque = deque(maxlen=LATENESS_WINDOW_TICKS)  # for the 1 Hz figure
+        self.tick_log = TickLog()  # every live tick's lateness and compute time (the newest 200k)
         self._late_p99_cache = (-1, 0.0)  # (tick it was computed at, value)
         self._snap_every = max(1, int(round(1.0 / (self.params.snapshot_hz * self.dt_s))))
         self._last_u = np.zeros(7)
@@ -570,6 +602,7 @@ class Bridge:
         prev_began = 0
         resync_ns = int(self.params.resync_late_ms * 1e6)
         carry_late_us = 0.0
+        tick_log = self.tick_log
         n_max = None if duration_s is None else int(round(duration_s / self.dt_s))
         k = 0
         while (n_max is None or k < n_max) and not (stop is not None and stop.is_set()):
@@ -585,8 +618,6 @@ class Bridge:
                     self.late_over_2ms += 1
                 if late_us > self.late_max_us:
                     self.late_max_us = late_us
-            self.lateness_us.append(late_us)
-            self._late_recent.append(late_us)
             log = self.lateness_log
             if log is not None and self.k < len(log):
                 log[self.k] = late_us
@@ -594,10 +625,7 @@ class Bridge:
             self._pace(late_us, (began - prev_began) * 1e-9 if prev_began else 0.0)
             prev_began = began
             self.tick()
-            self.tick_us.append((time.perf_counter_ns() - began) * 1e-3)
-            if len(self.lateness_us) > 200_000:
-                del self.lateness_us[:100_000]
-                del self.tick_us[:100_000]
+            tick_log.push(late_us, (time.perf_counter_ns() - began) * 1e-3)
             if status is not None and began >= next_status:
                 status(self)
                 next_status = began + int(status_period_s * 1e9)
@@ -691,11 +719,11 @@ class Bridge:
         """p99 of the live ticks' lateness over the last ``LATENESS_WINDOW_TICKS`` (5 s), recomputed once
         a second: the status line and every snapshot read it (a percentile over every tick of a long
         run cost a snapshot 2 ms at 50 s: a late tick every 20 ms, an overrun fault)."""
-        if not self._late_recent:
+        if not self.tick_log.count:
             return 0.0
         k, v = self._late_p99_cache
         if k < 0 or self.k - k >= 1000 or self.k < k:
-            v = float(np.percentile(np.fromiter(self._late_recent, dtype=float), 99))
+            v = float(np.percentile(self.tick_log.lateness_us(LATENESS_WINDOW_TICKS), 99))
             self._late_p99_cache = (self.k, v)
         return v
 

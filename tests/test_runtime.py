@@ -266,10 +266,10 @@ def test_lateness_p99_is_over_the_last_seconds_and_cheap_to_read():
     try:
         assert b.lateness_p99_us() == 0.0
         for _ in range(LATENESS_WINDOW_TICKS):
-            b._late_recent.append(5000.0)  # an old stall
+            b.tick_log.push(5000.0, 100.0)  # an old stall
         assert b.lateness_p99_us() == 5000.0
         for _ in range(LATENESS_WINDOW_TICKS):
-            b._late_recent.append(2.0)
+            b.tick_log.push(2.0, 100.0)
         assert b.lateness_p99_us() == 5000.0  # cached: not recomputed within the second
         b.k += 1000
         assert b.lateness_p99_us() == 2.0  # the window holds only the recent ticks
@@ -297,3 +297,17 @@ def test_after_a_stall_the_in_process_world_resumes_on_a_fresh_time_base():
         assert b.k == 400  # every tick of the duration ran; the bridge's time paused with the stall
     finally:
         b.close()
+
+
+def test_the_tick_log_keeps_the_newest_ticks_in_order_in_fixed_arrays():
+    from motionbridge.runtime import TickLog
+
+    log = TickLog(capacity=5)
+    for i in range(7):
+        log.push(float(i), 10.0 * i)
+    assert log.count == 7
+    assert log.lateness_us().tolist() == [2.0, 3.0, 4.0, 5.0, 6.0]  # the newest five, oldest first
+    assert log.lateness_us(3).tolist() == [4.0, 5.0, 6.0]
+    assert log.tick_us(2).tolist() == [50.0, 60.0]
+    log.clear()
+    assert log.count == 0 and log.lateness_us().tolist() == []

@@ -147,13 +147,13 @@ def run(args) -> dict:
         live = getattr(args, "live", None)
         if live:
             b.overruns = 0
-            b.lateness_us.clear()
-            b.tick_us.clear()
+            b.tick_log.clear()
             b.run_live(float(live))
             out["live_seconds"] = float(live)
             out["live_overruns"] = int(b.overruns)
-            out["live_lateness_us_p99"] = float(np.percentile(b.lateness_us, 99)) if b.lateness_us else 0.0
-            out["live_tick_us_p99"] = float(np.percentile(b.tick_us, 99)) if b.tick_us else 0.0
+            log = b.tick_log
+            out["live_lateness_us_p99"] = float(np.percentile(log.lateness_us(), 99)) if log.count else 0.0
+            out["live_tick_us_p99"] = float(np.percentile(log.tick_us(), 99)) if log.count else 0.0
             out["live_state"] = b.supervisor.state.value
         return out
     finally:

@@ -159,7 +159,10 @@ def _drive(system, args, status_line) -> int:
                 if k % int(round(1.0 / bridge.dt_s)) == 0:
                     status(bridge)
         else:
-            bridge.run_live(args.duration, stop=stop, status=status, wait=wait)
+            from motionbridge.realtime import gc_paused
+
+            with gc_paused():  # the collector out of the loop (frozen after start-up, [realtime] freeze_gc)
+                bridge.run_live(args.duration, stop=stop, status=status, wait=wait)
         # shutdown: park first
         stop.clear()
         if not bridge.supervisor.at_rest:

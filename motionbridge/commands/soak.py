@@ -107,6 +107,7 @@ class _Flight:
 def run(args) -> int:
     from motionbridge.bench.load import burners
     from motionbridge.live import LiveSystem
+    from motionbridge.realtime import AllocationMeter, gc_paused
     from motionbridge.runtime import status_line
 
     check_range("--duration", args.duration, 0.5, 86400.0)
@@ -144,7 +145,12 @@ def run(args) -> int:
                 def is_set(self):
                     return flight.phase == "done"
 
-            b.run_live(args.duration + 120.0, stop=_Stop(), status=status, wait=wait)
+            # the collector stays out of the loop (gc.freeze after start-up, [realtime] freeze_gc); what the
+            # loop leaves behind is measured: collections and the interpreter's allocated blocks per tick
+            with gc_paused(), AllocationMeter() as meter:
+                k_meter = b.k
+                b.run_live(args.duration + 120.0, stop=_Stop(), status=status, wait=wait)
+                k_meter = b.k - k_meter
             # the soak's ticks: from the engage to the end of the flight
             k0 = flight.k_engaged if flight.t_engaged is not None else 0
             k1 = b.k if flight.t_done is None else int(round(flight.t_done / b.dt_s))
@@ -169,6 +175,7 @@ def run(args) -> int:
                 "host_link": {k: v for k, v in b.source.summary().items() if k != "kind"},
                 "faults": [f"{k}: {v}" for k, v in b.supervisor.faults.items()],
                 "final_state": final,
+                "gc": {"collections": meter.collections, "blocks_per_tick": meter.blocks_per_tick(k_meter)},
                 "load": args.load,
                 "dashboard": bool(args.dashboard),
             }
