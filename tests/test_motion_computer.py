@@ -202,3 +202,37 @@ def test_the_page_shows_the_source_and_an_unauthenticated_source_in_red():
         assert "data-mb-source-warning" not in loop_html(snap)
     finally:
         b.close()
+
+
+def test_the_hosts_visual_packets_carry_the_aircraft_and_remove_the_platforms_rotation():
+    """The host's frame also feeds a FlightGear visual slave: an FGNetFDM packet on the wire with the
+    aircraft's position and attitude; with the platform's measured pose, the picture's attitude is the
+    aircraft's without the platform's rotation (a world-fixed screen: platform pitched up, picture down)."""
+    from motionbridge.io.fgnet import FgnetVisualSender, unpack_fgnet
+
+    slave = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    slave.bind(("127.0.0.1", 0))
+    slave.settimeout(5.0)
+    receiver = MotionLinkReceiver(("127.0.0.1", 0))
+    host = HostLoop(CFG, MotionLinkSender(receiver.address), joystick=False,
+                    visual=FgnetVisualSender(slave.getsockname()))
+    try:
+        host.frame()
+        rec = unpack_fgnet(slave.recv(2048))
+        st = host.fm.aircraft_state()
+        assert rec.version == 24
+        assert abs(rec.latitude_rad - st.latitude_geod_rad) < 1e-9 and abs(rec.longitude_rad - st.longitude_rad) < 1e-9
+        assert abs(rec.theta_rad - st.euler_rad[1]) < 1e-6 and abs(rec.phi_rad - st.euler_rad[0]) < 1e-6
+        pose = np.array([0.0, 0.0, -1.2, 0.0, np.radians(5.0), 0.0])
+        host.frame(pose)
+        rec2 = unpack_fgnet(slave.recv(2048))
+        st2 = host.fm.aircraft_state()
+        assert rec2.theta_rad == pytest.approx(st2.euler_rad[1] - np.radians(5.0), abs=2e-3)
+        host.visual_remove_platform = False
+        host.frame(pose)
+        rec3 = unpack_fgnet(slave.recv(2048))
+        assert rec3.theta_rad == pytest.approx(host.fm.aircraft_state().euler_rad[1], abs=1e-6)
+    finally:
+        host.close()
+        receiver.close()
+        slave.close()
