@@ -24,13 +24,12 @@ import functools
 import gc
 import math
 import time
-from collections import deque
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 
-from motionbridge.config import check_range, from_table, section
+from motionbridge.config import ConfigError, check_range, from_table, section
 from motionbridge.conventions import G0_MPS2
 from motionbridge.cueing import blend
 from motionbridge.cueing.mca import build_cueing
@@ -71,9 +70,13 @@ OPERATOR_KINDS = {"raise", "engage", "park", "reset"}
 class RuntimeParams:
     """The ``[runtime]`` table. ``fm_interpolation``: "linear" (first-order hold of the flight model's
     output, one frame of delay, no staircase in the cueing's jerk) or "hold" (zero-order hold).
-    Overruns: a tick that starts later than ``overrun_late_us`` after its deadline; late ticks in a row
-    are one episode; more than ``overrun_fault_count`` episodes within ``overrun_window_s``, or one
-    lasting ``overrun_episode_max_s``, is a fault. ``fk_fault_ticks``: forward
+    Overruns (docs/safety.md "Overruns"): a tick that starts later than ``overrun_late_us`` after its
+    deadline is counted; late ticks in a row are one episode. What is a fault is what endangers the
+    valves or the cues: with the valve node outside this process, two ticks' commands more than
+    ``overrun_gap_fault_s`` apart (the node times out at ``can.command_timeout_s``); one episode
+    lasting ``overrun_episode_max_s`` (the loop does not get back on time); more than
+    ``overrun_fraction_max`` of the ticks of the last ``overrun_window_s`` late (sustained lateness).
+    ``fk_fault_ticks``: forward
     kinematics failing this many ticks in a row is a fault. ``snapshot_hz``: dashboard publishing rate.
     """
 
@@ -81,9 +84,11 @@ class RuntimeParams:
     fm_interpolation: Literal["linear", "hold"] = "linear"
     snapshot_hz: float = 50.0
     overrun_late_us: float = 1000.0
-    overrun_fault_count: int = 50
-    overrun_window_s: float = 1.0
+    overrun_gap_fault_s: float = 0.015
     overrun_episode_max_s: float = 0.5
+    overrun_window_s: float = 1.0
+    overrun_fraction_max: float = 0.25
+    resync_late_ms: float = 5.0
     fk_fault_ticks: int = 5
     sensor_fault_ticks: int = 3
     extra_reference_delay_ticks: int = 0  # an artificial lag in the chain (latency-test verification)
@@ -92,9 +97,11 @@ class RuntimeParams:
         check_range("control_rate_hz", self.control_rate_hz, 100.0, 4000.0)
         check_range("snapshot_hz", self.snapshot_hz, 1.0, 200.0)
         check_range("overrun_late_us", self.overrun_late_us, 10.0, 1e6)
-        check_range("overrun_fault_count", self.overrun_fault_count, 1, 100000)
-        check_range("overrun_window_s", self.overrun_window_s, 0.01, 60.0)
+        check_range("overrun_gap_fault_s", self.overrun_gap_fault_s, 0.002, 10.0)
         check_range("overrun_episode_max_s", self.overrun_episode_max_s, 0.005, 60.0)
+        check_range("overrun_window_s", self.overrun_window_s, 0.01, 60.0)
+        check_range("overrun_fraction_max", self.overrun_fraction_max, 0.001, 1.0)
+        check_range("resync_late_ms", self.resync_late_ms, 1.0, 1e4)
         check_range("fk_fault_ticks", self.fk_fault_ticks, 1, 10000)
         check_range("sensor_fault_ticks", self.sensor_fault_ticks, 1, 10000)
         check_range("extra_reference_delay_ticks", self.extra_reference_delay_ticks, 0, 1000)
@@ -102,6 +109,41 @@ class RuntimeParams:
     @property
     def dt_s(self) -> float:
         return 1.0 / self.control_rate_hz
+
+
+class TickLog:
+    """The live ticks' lateness and compute time (us), the newest ``capacity`` of them, in preallocated
+    arrays: the loop writes two numbers a tick and allocates nothing it keeps (the collector stays out
+    of the loop, docs/runtime.md)."""
+
+    def __init__(self, capacity: int = 200_000) -> None:
+        self._late = np.zeros(capacity)
+        self._tick = np.zeros(capacity)
+        self.count = 0  # ticks logged since the last clear (the arrays keep the newest capacity)
+
+    def push(self, late_us: float, tick_us: float) -> None:
+        i = self.count % len(self._late)
+        self._late[i] = late_us
+        self._tick[i] = tick_us
+        self.count += 1
+
+    def _last(self, a: np.ndarray, n: int | None) -> np.ndarray:
+        cap = len(a)
+        m = min(self.count, cap) if n is None else min(n, self.count, cap)
+        end = self.count % cap
+        if m <= end:
+            return a[end - m:end].copy()
+        return np.concatenate((a[cap - (m - end):], a[:end]))
+
+    def lateness_us(self, n: int | None = None) -> np.ndarray:
+        """The newest ``n`` ticks' lateness in order (all kept: None)."""
+        return self._last(self._late, n)
+
+    def tick_us(self, n: int | None = None) -> np.ndarray:
+        return self._last(self._tick, n)
+
+    def clear(self) -> None:
+        self.count = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -121,21 +163,31 @@ class Bridge:
     def __init__(self, cfg, *, bus_kind: str | None = None, channel: str | None = None, start: str | None = None,
                  pilot: PilotInput | None = None, plant_in_process: bool = True, seed: int = 1,
                  recorder=None, operator_token: str | None = None, mismatch_scale: float = 1.0,
-                 ideal_plant: bool = False) -> None:
+                 ideal_plant: bool = False, source=None) -> None:
         self.cfg = cfg
         self.params = from_table(RuntimeParams, section(cfg, "runtime"), "runtime")
         self.dt_s = self.params.dt_s
         self.geom = geometry_from_config(cfg)
-        # flight model and pilot
-        self.fm = FlightModel(flightmodel_params(cfg))
+        # the motion's source: the flight model and the pilot here (offline runs, experiments, tests), or
+        # frames from another process or machine (the motion computer: host_link.LinkedSource)
+        self.source = source
+        self._source_now_ns = 0
+        # the clock the linked source's frames are timed on (arrivals, the hold, host_lost): the wall clock;
+        # a test that ticks offline sets the bridge's simulated time instead
+        self.clock_ns = time.perf_counter_ns
         self._blk_motion = self._blk_motion_prev = (None, None)
         self._blk_buf = np.empty((4, 3))  # the interpolated cueing input (reused every tick)
-        self.motion = self.fm.start(start)
-        self._motion_prev = self.motion
-        self.fm_dt_s = self.fm.params.dt_s
-        self.virtual_stick = VirtualStick(self.fm.trim_command)
-        self.pilot = pilot or self.virtual_stick
         self.fm_failed: str | None = None
+        if source is None:
+            self.fm = FlightModel(flightmodel_params(cfg))
+            self.motion = self.fm.start(start)
+            self._motion_prev = self.motion
+            self.fm_dt_s = self.fm.params.dt_s
+            self.virtual_stick = VirtualStick(self.fm.trim_command)
+            self.pilot = pilot or self.virtual_stick
+        else:  # the motion computer never steps a flight model
+            self.fm = self.motion = self._motion_prev = self.virtual_stick = self.pilot = None
+            self.fm_dt_s = source.hold.params.frame_period_s
         # cueing, supervisor, servo
         self.cueing = build_cueing(cfg, self.geom)
         self.supervisor = Supervisor(self.geom, from_table(SupervisorParams, section(cfg, "supervisor"), "supervisor"))
@@ -173,13 +225,22 @@ class Bridge:
         self._stale_ticks = 0
         self._fk_fail_ticks = 0
         self.overruns = 0
-        self._overrun_times: list[float] = []  # starts of the overrun episodes in the window
+        self.late_over_1ms = 0  # live ticks that started more than 1 ms / 2 ms late, and the latest start
+        self.late_over_2ms = 0
+        self.late_max_us = 0.0
+        self.resyncs = 0  # live stalls after which the in-process world resumed on a fresh time base
+        self.lateness_log = None  # optional preallocated array: every live tick's lateness (us) at its tick number
+        self.lateness_log_n = 0
+        self.fm_frames = 0
+        self.max_abs_pose = np.zeros(6)  # the measured pose's largest excursion from neutral while engaged
+        n_win = max(1, int(round(self.params.overrun_window_s / self.dt_s)))
+        self._late_ring = bytearray(n_win)  # 1 for each late tick of the last overrun_window_s
+        self._late_ring_i = 0
+        self._late_in_window = 0
         self._late_k: int | None = None  # the last tick that started late
         self._resync_clock = False  # set by retrim(): the live loop takes a fresh time base
         self._episode_t0 = 0.0
-        self.lateness_us: list[float] = []  # every live tick's (the last 100k to 200k kept)
-        self.tick_us: list[float] = []
-        self._late_recent: deque = deque(maxlen=LATENESS_WINDOW_TICKS)  # for the 1 Hz figure
+        self.tick_log = TickLog()  # every live tick's lateness and compute time (the newest 200k)
         self._late_p99_cache = (-1, 0.0)  # (tick it was computed at, value)
         self._snap_every = max(1, int(round(1.0 / (self.params.snapshot_hz * self.dt_s))))
         self._last_u = np.zeros(7)
@@ -196,7 +257,10 @@ class Bridge:
         self.command_sources: list = []  # callables() -> [Command]: e.g. the dashboard's process
         from motionbridge.latency import LatencyProbe
 
-        self.latency_probe = LatencyProbe(runs=3)
+        # the pilot style moves the pilot's stick: this process's, or the host's; a source without a host
+        # (FlightGear: its pilot flies it) has the regulatory style only (a step injected at the cueing input)
+        pilot_here = source is None or source.host is not None
+        self.latency_probe = LatencyProbe(runs=3, styles=("pilot", "regulatory") if pilot_here else ("regulatory",))
         self.hooks.append(self.latency_probe)
         self._ref_delay: list = []
         from motionbridge.io.plant_node import NodeParams
@@ -204,6 +268,10 @@ class Bridge:
 
         ctl = self.servo.controller
         node_params = NodeParams.from_config(cfg) if "can" in cfg else NodeParams()
+        self._node_timeout_s = node_params.command_timeout_s
+        if self.params.overrun_gap_fault_s >= node_params.command_timeout_s:
+            raise ConfigError(f"runtime.overrun_gap_fault_s ({self.params.overrun_gap_fault_s} s) must be below the "
+                              f"valve node's command timeout can.command_timeout_s ({node_params.command_timeout_s} s)")
         self.monitors = Monitors.from_config(cfg, self.dt_s, self.supervisor, self.geom,
                                              valve_cylinders(ctl.outer, ctl.middle), node_params,
                                              functools.partial(_node_descent_path_s, node_params))
@@ -233,6 +301,8 @@ class Bridge:
                 return f"intensity must be in [0, 1], got {cmd.value!r}"
             self.intensity = v
             return None
+        if cmd.kind in ("stick", "engine") and self.source is not None:  # the aircraft is the host's
+            return self.source.command(cmd.kind, cmd.value)
         if cmd.kind == "stick":
             try:
                 self.virtual_stick.set(**dict(cmd.value))
@@ -286,11 +356,60 @@ class Bridge:
                 self.supervisor.fault("flight_model", str(exc), t)
                 return
             self._motion_prev, self.motion = self.motion, motion
+            self.fm_frames += 1
             self._frame_t = self._fm_next_t
             self._fm_next_t += self.fm_dt_s
 
+    def _poll_source(self, t: float) -> None:
+        """The linked source's frames that arrived; its faults (a lost host, a failed flight model)."""
+        now = self._source_now_ns = self.clock_ns()
+        src = self.source
+        if src.poll(now) is not None:
+            self._frame_t = t  # the bridge time of the newest frame
+        self._input_ns = src.input_ns or self._input_ns
+        f = src.fault(now)
+        if f is not None and f[0] not in self.supervisor.faults:
+            self.supervisor.fault(f[0], f[1], t)
+
+    # ------------------------------------------------------------------ the pilot, for the delay test
+    def start_pilot_ramp(self, t_in: float, ramp_s: float) -> None:
+        """The stick pulled from its trim to full aft in ``ramp_s`` from bridge time ``t_in`` (the
+        pilot-style delay test): this process's pilot, or the host's (told the wall-clock moment)."""
+        if self.source is None:
+            from motionbridge.latency import RampInput
+
+            self._pilot_before_ramp = self.pilot
+            self.pilot = RampInput(self.pilot, self.fm.trim_command, t_in, ramp_s)
+        else:
+            start_ns = self.clock_ns() + int(round((t_in - self.t_s) * 1e9))
+            self.source.command("pilot_ramp", {"start_ns": start_ns, "ramp_s": ramp_s})
+
+    def end_pilot_ramp(self) -> None:
+        if self.source is None:
+            self.pilot = self._pilot_before_ramp
+        else:
+            self.source.command("pilot_ramp_end")
+
+    def pitch_rate_radps(self) -> float:
+        """The aircraft's pitch rate in the newest flight-model frame."""
+        if self.source is None:
+            return float(self.motion.omega_B_radps[1])
+        m = self.source.hold.frame
+        return 0.0 if m is None else float(m.omega_B_radps[1])
+
+    def stick_pitch(self, t: float) -> float:
+        """The pilot's pitch stick now (the host's latest status with a linked source)."""
+        if self.source is None:
+            return float(self.pilot.read(t).pitch)
+        return float(self.source.aircraft().stick[0])
+
     def retrim(self) -> None:
-        """Start the flight model again from its trimmed initial condition (between delay tests)."""
+        """Start the flight model again from its trimmed initial condition (between delay tests). With a
+        linked source the host's stick returns to its trim instead (a re-trim would stop the host's frames
+        for the trim's few hundred ms: a lost host); the settle time lets the aircraft come back."""
+        if self.source is not None:
+            self.source.command("trim_stick")
+            return
         self.fm = FlightModel(self.fm.params)
         self.motion = self.fm.start(self.fm.start_name)
         self._motion_prev = self.motion
@@ -318,16 +437,17 @@ class Bridge:
         """This tick's cueing input as a (4, 3) block (rows f, omega, omega_d1, euler; see
         :meth:`MotionCueing.step_block`): the flight-model frames interpolated, then the tests' and the
         operator's modifications. It may be a reused buffer or a frame's cached block: read, never kept."""
-        m1, m0 = self.motion, self._motion_prev
-        b1 = self._motion_block(m1)
-        if self.params.fm_interpolation == "linear" and m1 is not m0:
-            # first-order hold, one frame late: at t, the value of time t - dt_fm, between the last
-            # two frames (m0 at frame_t - dt_fm, m1 at frame_t)
-            a = min(max((t - self._frame_t) / self.fm_dt_s, 0.0), 1.0)
-            blk = self._blk_buf
-            blend(self._motion_block(m0), b1, a, blk)  # = (1 - a) * b0 + a * b1
+        if self.source is not None:  # held or extrapolated from the newest frame: no frame of delay
+            blk = self.source.block(self._source_now_ns)
         else:
-            blk = b1
+            m1, m0 = self.motion, self._motion_prev
+            blk = self._motion_block(m1)
+            if self.params.fm_interpolation == "linear" and m1 is not m0:
+                # first-order hold, one frame late: at t, the value of time t - dt_fm, between the last
+                # two frames (m0 at frame_t - dt_fm, m1 at frame_t)
+                a = min(max((t - self._frame_t) / self.fm_dt_s, 0.0), 1.0)
+                b1, blk = blk, self._blk_buf
+                blend(self._motion_block(m0), b1, a, blk)  # = (1 - a) * b0 + a * b1
         if self.cueing_freeze:  # the regulatory delay test: the aircraft's own motion excluded
             blk = np.zeros((4, 3))
             blk[0, 2] = -G0_MPS2
@@ -351,7 +471,10 @@ class Bridge:
         t = self.t_s
         self._apply_commands(t)
         t_fm = clock()
-        self._flight_model(t)
+        if self.source is None:
+            self._flight_model(t)
+        else:
+            self._poll_source(t)
         fm_ns = clock() - t_fm
         supervisor, cueing = self.supervisor, self.cueing
         # cueing: fade follows the supervisor's wish
@@ -397,6 +520,9 @@ class Bridge:
             out = self.servo.step(st, p1, p2, sup.x, sup.x_d1, sup.x_d2, sup.x_d3)
             if sup.state is State.PRESSURISING and out.fk_ok:
                 supervisor.found_at(out.pose_meas)
+            elif sup.state is State.ENGAGED:
+                excursion = np.abs(out.pose_meas - self.geom.neutral_pose)
+                np.maximum(self.max_abs_pose, excursion, out=self.max_abs_pose)
             self._last_out = out
             if out.fk_ok:
                 self._fk_fail_ticks = 0
@@ -473,6 +599,10 @@ class Bridge:
         self.settle_memory()
         start = time.perf_counter_ns()
         next_status = start
+        prev_began = 0
+        resync_ns = int(self.params.resync_late_ms * 1e6)
+        carry_late_us = 0.0
+        tick_log = self.tick_log
         n_max = None if duration_s is None else int(round(duration_s / self.dt_s))
         k = 0
         while (n_max is None or k < n_max) and not (stop is not None and stop.is_set()):
@@ -480,15 +610,22 @@ class Bridge:
             wait_until(deadline)  # motionbridge.pacing (the default spins at 1 kHz)
             began = time.perf_counter_ns()
             late_us = (began - deadline) * 1e-3
-            self.lateness_us.append(late_us)
-            self._late_recent.append(late_us)
-            if late_us > self.params.overrun_late_us:
-                self._overrun(late_us)
+            if carry_late_us:
+                late_us, carry_late_us = max(late_us, carry_late_us), 0.0
+            if late_us > 1000.0:
+                self.late_over_1ms += 1
+                if late_us > 2000.0:
+                    self.late_over_2ms += 1
+                if late_us > self.late_max_us:
+                    self.late_max_us = late_us
+            log = self.lateness_log
+            if log is not None and self.k < len(log):
+                log[self.k] = late_us
+                self.lateness_log_n = self.k + 1
+            self._pace(late_us, (began - prev_began) * 1e-9 if prev_began else 0.0)
+            prev_began = began
             self.tick()
-            self.tick_us.append((time.perf_counter_ns() - began) * 1e-3)
-            if len(self.lateness_us) > 200_000:
-                del self.lateness_us[:100_000]
-                del self.tick_us[:100_000]
+            tick_log.push(late_us, (time.perf_counter_ns() - began) * 1e-3)
             if status is not None and began >= next_status:
                 status(self)
                 next_status = began + int(status_period_s * 1e9)
@@ -501,8 +638,16 @@ class Bridge:
                     continue
             if self.node is not None:
                 # the plant simulated in this process runs on the bridge's ticks: the simulated world
-                # (plant, JSBSim) cannot run while the process is held up, so late ticks run back to
-                # back until the loop is on the wall clock again (each counted late); nothing skipped
+                # (plant, JSBSim) cannot run while the process is held up. A short delay is caught up
+                # (late ticks back to back, each counted late; nothing skipped); after a stall longer
+                # than resync_late_ms the world resumes on a fresh time base, as if it had paused with
+                # the process (racing through tens of ms of back-to-back ticks would hold the CPU at
+                # 100 %, which a real-time task pays for with the kernel's throttling)
+                behind_ns = time.perf_counter_ns() - (start + k * period_ns)
+                if behind_ns > resync_ns:
+                    start += behind_ns
+                    carry_late_us = behind_ns * 1e-3  # the next tick is this late: counted as it was
+                    self.resyncs += 1
                 continue
             # a bridge in front of an external plant (hardware, another process) skips the deadlines
             # it missed (counted as overruns, one episode), never bunching commands up
@@ -516,26 +661,40 @@ class Bridge:
 
     def report_overrun(self, late_us: float) -> None:
         """Count a tick that started ``late_us`` late, as the live loop does (the overrun fault scenario)."""
-        self._overrun(late_us)
+        self._pace(late_us, 0.0)
+
+    def _pace(self, late_us: float, gap_s: float) -> None:
+        """Judge this tick's start: ``late_us`` behind its deadline, ``gap_s`` after the previous tick's
+        start (0: not measured). The rules are :class:`RuntimeParams`' (docs/safety.md "Overruns")."""
+        p = self.params
+        late = late_us > p.overrun_late_us
+        ring, i = self._late_ring, self._late_ring_i
+        self._late_in_window += late - ring[i]
+        ring[i] = late
+        self._late_ring_i = i + 1 if i + 1 < len(ring) else 0
+        if late:
+            self._overrun(late_us)
+        if self.node is None and gap_s > p.overrun_gap_fault_s:
+            # a valve node outside this process saw no command for this long (it holds, then descends, at
+            # its command timeout): the loop stalled
+            self.supervisor.fault("overruns", f"commands {gap_s * 1e3:.1f} ms apart (limit "
+                                  f"{p.overrun_gap_fault_s * 1e3:.0f} ms; the valve node times out at "
+                                  f"{self._node_timeout_s * 1e3:.0f} ms)", self.t_s)
+        elif self._late_in_window > p.overrun_fraction_max * len(ring) and self.k >= len(ring):
+            self.supervisor.fault("overruns", f"{self._late_in_window} of the last {len(ring)} ticks late "
+                                  f"(> {p.overrun_fraction_max:.0%}): the loop does not hold its rate", self.t_s)
 
     def _overrun(self, late_us: float) -> None:
-        """A tick that started late (``late_us`` after its deadline). Late ticks in a row are ONE
-        episode; the fault ("sustained overrun") is more than ``overrun_fault_count`` episodes within
-        ``overrun_window_s``, or one episode lasting more than ``overrun_episode_max_s`` (the loop did
-        not get back on time). An isolated stall of the host (measured on this 2-core VM: 10-40 ms a
-        few times in 5 s, even for a bare spin loop, docs/performance.md) is one short episode."""
+        """A tick that started late. Late ticks in a row are ONE episode; one lasting more than
+        ``overrun_episode_max_s`` is a fault (the loop did not get back on time). An isolated stall of
+        the machine (this 2-core VM holds a process for 10-76 ms now and then) is one short episode."""
         self.overruns += 1
         t = self.t_s
         p = self.params
         if self._late_k is None or self.k > self._late_k + 1:  # a new episode
             self._episode_t0 = t
-            self._overrun_times.append(t)
         self._late_k = self.k
-        w = p.overrun_window_s
-        self._overrun_times = [x for x in self._overrun_times if x > t - w]
-        if len(self._overrun_times) > p.overrun_fault_count:
-            self.supervisor.fault("overruns", f"{len(self._overrun_times)} overrun episodes within {w:g} s", t)
-        elif t - self._episode_t0 >= p.overrun_episode_max_s - 1e-9:
+        if t - self._episode_t0 >= p.overrun_episode_max_s - 1e-9:
             self.supervisor.fault("overruns", f"ticks late for {(t - self._episode_t0) * 1e3:.0f} ms in a row "
                                   f"(> {p.overrun_episode_max_s * 1e3:.0f} ms)", t)
 
@@ -547,6 +706,8 @@ class Bridge:
             self.port.close()
             if self.node is not None:
                 self.node.bus.shutdown()
+            if self.source is not None:
+                self.source.close()
 
     # ------------------------------------------------------------------ views
     @property
@@ -558,11 +719,11 @@ class Bridge:
         """p99 of the live ticks' lateness over the last ``LATENESS_WINDOW_TICKS`` (5 s), recomputed once
         a second: the status line and every snapshot read it (a percentile over every tick of a long
         run cost a snapshot 2 ms at 50 s: a late tick every 20 ms, an overrun fault)."""
-        if not self._late_recent:
+        if not self.tick_log.count:
             return 0.0
         k, v = self._late_p99_cache
         if k < 0 or self.k - k >= 1000 or self.k < k:
-            v = float(np.percentile(np.fromiter(self._late_recent, dtype=float), 99))
+            v = float(np.percentile(self.tick_log.lateness_us(LATENESS_WINDOW_TICKS), 99))
             self._late_p99_cache = (self.k, v)
         return v
 
@@ -570,12 +731,17 @@ class Bridge:
         """The dashboard's view now (every ``1 / snapshot_hz``)."""
         s, out, sup, m = self._sensors, self._last_out, self._last_sup, self.motion
         z7 = _ZERO7
-        cmd = self.pilot.read(self.t_s) if self.pilot is not None else PilotCommand()
-        aircraft = AircraftView(
-            ias_mps=m.ias_mps, altitude_m=m.altitude_m, euler_rad=np.asarray(m.euler_rad), load_factor=m.load_factor,
-            stick=np.array([cmd.pitch, cmd.roll, cmd.yaw]), throttle=cmd.throttle,
-            f_pilot_B_mps2=np.asarray(m.f_pilot_B_mps2), omega_B_radps=np.asarray(m.omega_B_radps),
-            flight_events=tuple(f"{e.t_s:.1f} s {e.message}" for e in self.fm.events[-6:]))
+        if self.source is not None:
+            aircraft = self.source.aircraft()
+            joystick = self.source.joystick_connected
+        else:
+            cmd = self.pilot.read(self.t_s) if self.pilot is not None else PilotCommand()
+            aircraft = AircraftView(
+                ias_mps=m.ias_mps, altitude_m=m.altitude_m, euler_rad=np.asarray(m.euler_rad),
+                load_factor=m.load_factor, stick=np.array([cmd.pitch, cmd.roll, cmd.yaw]), throttle=cmd.throttle,
+                f_pilot_B_mps2=np.asarray(m.f_pilot_B_mps2), omega_B_radps=np.asarray(m.omega_B_radps),
+                flight_events=tuple(f"{e.t_s:.1f} s {e.message}" for e in self.fm.events[-6:]))
+            joystick = getattr(self.pilot, "connected", False)
         snap = Snapshot(
             t_s=self.t_s, wall_ns=time.perf_counter_ns(), state=self.supervisor.state.value,
             faults=self.supervisor.fault_lines(), events=self.supervisor.events(),
@@ -593,9 +759,23 @@ class Bridge:
             valve_u=self._last_u.copy(), p_supply_pa=s.p_supply_pa if s is not None else float("nan"),
             overruns=self.overruns, lateness_p99_us=self.lateness_p99_us(),
             bus_load_percent=self.bus_load_percent(), bad_frames=self.port.checker.drops.dropped,
-            delay=self.delay, joystick_connected=getattr(self.pilot, "connected", False),
+            delay=self.delay, joystick_connected=joystick, **self._source_view(),
         )
         return snap
+
+    def _source_view(self) -> dict:
+        """The snapshot's line about the motion's source, and a warning the page shows in red."""
+        if self.source is None:
+            return {"source": "JSBSim in this process", "source_warning": ""}
+        c = self.source.summary()
+        line = (f"{c['kind']}: {c['frames']} frames, {c['lost']} lost, {c['bad']} bad, "
+                f"longest gap {c['max_gap_ms']:.0f} ms")
+        warn = []
+        if self.source.unauthenticated:
+            warn.append("UNAUTHENTICATED source beyond loopback (--allow-unauthenticated-source)")
+        if "host_lost" in self.supervisor.faults:
+            warn.append(f"host lost: {self.supervisor.faults['host_lost']}")
+        return {"source": line, "source_warning": "; ".join(warn)}
 
     def bus_load_percent(self) -> float:
         if not hasattr(self, "_bus_load"):
@@ -606,7 +786,8 @@ class Bridge:
         return self._bus_load
 
     def _telemetry_row(self, t: float, ref, sup) -> dict:
-        s, out, m = self._sensors, self._last_out, self.motion
+        s, out = self._sensors, self._last_out
+        m = self.motion if self.source is None else self.source.aircraft()
         z7 = np.zeros(7)
         row = {
             "t_s": t, "state": sup.state.value, "fade": self.cueing.fade_gain,
@@ -621,7 +802,8 @@ class Bridge:
             "force_ref_n": out.forces.force_n if out is not None else z7,
             "u": self._last_u, "overruns": self.overruns,
             "compute_us": (self.last_timing.compute_ns * 1e-3) if self.last_timing else 0.0,
-            "stick_pitch": self.pilot.read(t).pitch if self.pilot is not None else 0.0,
+            "stick_pitch": (self.pilot.read(t).pitch if self.pilot is not None else
+                            float(m.stick[0]) if self.source is not None else 0.0),
             "flight_event": self._new_flight_event(),
         }
         if self.node is not None:
@@ -631,6 +813,13 @@ class Bridge:
 
     def _new_flight_event(self) -> str:
         """The latest flight event (FlightModel.events) if one began since the last telemetry row, else ""."""
+        if self.source is not None:
+            status = self.source.host.status if self.source.host is not None else None
+            if status is None:
+                return ""
+            seen = getattr(self, "_events_seen", (None, 0))
+            self._events_seen = (None, status.event_count)
+            return status.last_event if status.event_count > seen[1] else ""
         n, seen = self.fm.event_count, getattr(self, "_events_seen", (None, 0))
         self._events_seen = (self.fm, n)
         return self.fm.last_event.message if n > (seen[1] if seen[0] is self.fm else 0) else ""
