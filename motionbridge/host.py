@@ -186,8 +186,8 @@ class HostLoop:
                 close()
 
 
-def _child(cfg, link, key, start, script, joystick, visual_addr, visual_remove_platform, cmd_q, status_q, pose,
-           ready, stop, error_q) -> None:
+def _child(cfg, link, key, start, script, joystick, visual_addr, visual_remove_platform, realtime, cmd_q, status_q,
+           pose, ready, stop, error_q) -> None:
     """The host process: :class:`HostLoop` on absolute deadlines of the flight model's period."""
     sys.stdout = sys.stderr  # the parent's standard output is its own (``run --json`` prints one object there)
     try:
@@ -200,6 +200,11 @@ def _child(cfg, link, key, start, script, joystick, visual_addr, visual_remove_p
             visual = FgnetVisualSender(visual_addr)
         loop = HostLoop(cfg, MotionLinkSender(link, key=key), start=start, script=script, joystick=joystick,
                         visual=visual, visual_remove_platform=visual_remove_platform)
+        if realtime:  # a priority below the motion computer's ([host_realtime]); refusals are one line each
+            from motionbridge.realtime import apply_realtime, settings_from_config
+
+            for line in apply_realtime(settings_from_config(cfg, "host_realtime")).warnings:
+                print(f"motionbridge host: {line}", file=sys.stderr, flush=True)
         status_q.put(loop.status())
     except Exception as exc:  # reported to the parent as one line
         error_q.put(f"{type(exc).__name__}: {exc}")
@@ -250,7 +255,7 @@ class HostProcess:
 
     def __init__(self, cfg, link: tuple[str, int], *, key: bytes | None = None, start: str | None = None,
                  script: str | None = None, joystick: bool = True, visual: tuple[str, int] | None = None,
-                 visual_remove_platform: bool = True):
+                 visual_remove_platform: bool = True, realtime: bool = False):
         ctx = mp.get_context("spawn")
         self._cmd_q = ctx.Queue(maxsize=256)
         self._status_q = ctx.Queue(maxsize=8)
@@ -262,7 +267,7 @@ class HostProcess:
         np.frombuffer(self.pose, dtype=np.float64)[:] = np.nan
         self._proc = ctx.Process(target=_child, name="motionbridge-host", daemon=True,
                                  args=(cfg, link, key, start, script, joystick, visual, visual_remove_platform,
-                                       self._cmd_q, self._status_q, self.pose, self._ready, self._stop,
+                                       realtime, self._cmd_q, self._status_q, self.pose, self._ready, self._stop,
                                        self._error_q))
         self.status: HostStatus | None = None
         self.commands_dropped = 0

@@ -140,7 +140,8 @@ class LiveSystem:
         try:
             self.host = HostProcess(self.cfg, receiver.address, key=self.key, start=self.start_name,
                                     script=self.script, joystick=self.joystick, visual=visual,
-                                    visual_remove_platform=self.settings.visual_remove_platform)
+                                    visual_remove_platform=self.settings.visual_remove_platform,
+                                    realtime=self.use_realtime)
             self.host.start()
         except BaseException:
             receiver.close()

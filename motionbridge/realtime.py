@@ -78,9 +78,10 @@ class RealtimeSettings:
         check_range("sleep_min_us", self.sleep_min_us, self.sleep_margin_us, 100_000.0)
 
 
-def settings_from_config(cfg: Mapping[str, Any]) -> RealtimeSettings:
-    """The ``[realtime]`` table of a loaded configuration; a bad value is a ``ConfigError`` (one line)."""
-    return from_table(RealtimeSettings, section(cfg, "realtime"), "realtime")
+def settings_from_config(cfg: Mapping[str, Any], table: str = "realtime") -> RealtimeSettings:
+    """The ``[realtime]`` table (or ``[host_realtime]``, the host process's) of a loaded configuration; a
+    bad value is a ``ConfigError`` (one line)."""
+    return from_table(RealtimeSettings, section(cfg, table), table)
 
 
 @dataclass(frozen=True)
