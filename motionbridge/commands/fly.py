@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,10 @@ def register(sub) -> None:
     p.add_argument("--record", metavar="FILE", help="write the pilot input actually flown (replayable CSV)")
     p.add_argument("--duration", type=float, metavar="SECONDS", default=None,
                    help="fly this long (default: to the script's last row, at least 1 s)")
+    p.add_argument("--fgnet-out", metavar="HOST:PORT",
+                   help="JSBSim's own FGNetFDM output (an output directive of type FLIGHTGEAR, UDP, 60 Hz) to this "
+                        "address: a source for 'motionbridge run --source fgnet'")
+    p.add_argument("--realtime", action="store_true", help="fly at the wall clock's pace (with --fgnet-out: live)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--config", metavar="FILE", help="run configuration (TOML) over the defaults")
     p.set_defaults(func=run)
@@ -74,7 +79,7 @@ def script_expectations(path: Path) -> dict:
 
 
 def fly(cfg, script: str, start: str | None = None, record: str | None = None,
-        duration_s: float | None = None) -> dict:
+        duration_s: float | None = None, fgnet_out: str | None = None, realtime: bool = False) -> dict:
     """Fly ``script`` and return the summary dict (see docs/flightmodel.md)."""
     from motionbridge.flightmodel import (FlightModel, FlightModelError, InputRecorder, RecordingInput,
                                           ScriptedInput, flightmodel_params)
@@ -89,8 +94,22 @@ def fly(cfg, script: str, start: str | None = None, record: str | None = None,
     script_in = ScriptedInput.from_csv(path, defaults=_placeholder())
     if duration_s is not None and not (duration_s > 0):
         raise UserError(f"--duration must be positive, got {duration_s!r}")
-    fm = FlightModel(params)
+    directive = None
+    if fgnet_out:  # JSBSim's own C++ encoder (FGOutputFG), not ours: docs/fgnet.md
+        import tempfile
+
+        from motionbridge.io.fgnet import parse_address
+
+        host, port = parse_address(fgnet_out, 5500)
+        directive = Path(tempfile.mkdtemp(prefix="motionbridge-fgout-")) / "fgout.xml"
+        directive.write_text('<?xml version="1.0"?>\n'
+                             f'<output name="{host}" type="FLIGHTGEAR" port="{port}" protocol="UDP" rate="60"/>\n')
+    fm = FlightModel(params, output_directive=directive)
+    if directive is not None:
+        fm.fdm.disable_output()  # no packets while it trims
     start_motion = fm.start(start)
+    if directive is not None:
+        fm.fdm.enable_output()
     pilot = script_in.with_defaults(fm.trim_command)
     recorder = InputRecorder(record) if record else None
     source = RecordingInput(pilot, recorder) if recorder else pilot
@@ -105,9 +124,14 @@ def fly(cfg, script: str, start: str | None = None, record: str | None = None,
     expect = script_expectations(path)
     f_lo = start_motion.f_pilot_B_mps2.copy()
     f_hi = start_motion.f_pilot_B_mps2.copy()
+    t_wall0 = time.perf_counter()
     try:
         for k in range(n):
             t_rel = (k + 1) / params.rate_hz
+            if realtime:
+                ahead = t_wall0 + t_rel - time.perf_counter()
+                if ahead > 0:
+                    time.sleep(ahead)
             m = fm.step(source.read(t_rel))
             nz.append(m.load_factor)
             pitch.append(m.euler_rad[1])
@@ -158,6 +182,6 @@ def _placeholder():
 
 def run(args) -> int:
     cfg = load_config(args.config)
-    result = fly(cfg, args.script, args.start, args.record, args.duration)
+    result = fly(cfg, args.script, args.start, args.record, args.duration, args.fgnet_out, args.realtime)
     emit(result, args.json)
     return 0 if result["ok"] else 1

@@ -27,6 +27,9 @@ def register(sub) -> None:
     p.add_argument("--host-link", action="store_true",
                    help="also run through the live system: the host process (JSBSim, the stick), the motion link, "
                         "the motion computer (wall clock)")
+    p.add_argument("--fgnet-listen", metavar="HOST:PORT",
+                   help="also run the regulatory style through the live motion computer fed by FGNetFDM on this "
+                        "address (e.g. from 'motionbridge fly --fgnet-out HOST:PORT --realtime')")
     p.add_argument("--report", metavar="DIR", help="write plots (like the paper's Figure 15) and the JSON here")
     p.add_argument("--threshold-deg", type=float, default=0.05, help="first discernible pitch (default 0.05 deg)")
     p.add_argument("--seed", type=int, default=1)
@@ -34,14 +37,17 @@ def register(sub) -> None:
 
 
 def measure(cfg, runs: int, live: bool, threshold_deg: float, seed: int, channel: str = "latency",
-            host_link: bool = False) -> LatencyProbe:
+            host_link: bool = False, fgnet_listen: str | None = None) -> LatencyProbe:
     from motionbridge.runtime import Bridge
 
     system = None
+    if fgnet_listen:
+        host_link = True  # (the same live system, its motion from FGNetFDM: the regulatory style only)
     if host_link:  # the live system: the stick moves in the host process, the motion crosses the link
         from motionbridge.live import LiveSystem
 
-        system = LiveSystem(cfg, source="host", joystick=False, dashboard=None, seed=seed).start()
+        system = LiveSystem(cfg, source="fgnet" if fgnet_listen else "host", listen=fgnet_listen, joystick=False,
+                            dashboard=None, seed=seed).start()
         b = system.bridge
         wait = system.waiter()
         live_advance = lambda s: b.run_live(s, wait=wait)  # noqa: E731
@@ -49,7 +55,8 @@ def measure(cfg, runs: int, live: bool, threshold_deg: float, seed: int, channel
         b = Bridge(cfg, channel=channel, seed=seed)
         live_advance = b.run_live
     # sample the flight model's frame phase: successive runs start 1/runs of a frame later
-    probe = LatencyProbe(runs=runs, threshold_deg=threshold_deg, phase_step_s=b.fm_dt_s / max(runs, 1))
+    probe = LatencyProbe(runs=runs, threshold_deg=threshold_deg, phase_step_s=b.fm_dt_s / max(runs, 1),
+                         styles=b.latency_probe.styles)
     b.hooks[b.hooks.index(b.latency_probe)] = probe
     b.latency_probe = probe
     try:
@@ -154,6 +161,17 @@ def run(args) -> int:
             "faults": list(hl.faults),
         }
         ok = ok and passes(hr) and all(w <= LIMIT_MS for w in walls) and len(hr) == 2 * args.runs
+    if args.fgnet_listen:
+        fl = measure(cfg, args.runs, True, args.threshold_deg, args.seed, fgnet_listen=args.fgnet_listen)
+        fr = list(fl.results)
+        walls = [r.wall_ms for r in fr if r.wall_ms is not None]
+        data["fgnet"] = {
+            "regulatory": fl.summary("regulatory"),
+            "wall_median_ms": float(np.median(walls)) if walls else None,
+            "wall_max_ms": float(np.max(walls)) if walls else None,
+            "runs": [r.as_dict() for r in fr], "faults": list(fl.faults),
+        }
+        ok = ok and passes(fr) and all(w <= LIMIT_MS for w in walls) and len(fr) == args.runs
     data["pass"] = bool(ok)
     if args.report:
         out = Path(args.report)
