@@ -34,6 +34,7 @@ from motionbridge.flightmodel.params import flightmodel_params, pilot_input_para
 from motionbridge.flightmodel.pilot_input import PilotSelector, ScriptedInput, VirtualStick
 from motionbridge.flightmodel.scripted import DelayedScript, resolve_script
 from motionbridge.io.motion_input import FLAG_FM_FAILED, FLAG_ON_GROUND, MotionInput
+from motionbridge.latency import RampInput  # (imported here: an import in a frame would stall the host)
 from motionbridge.snapshot import AircraftView
 
 STATUS_PERIOD_S = 0.05  # the aircraft's state to the motion computer (the dashboard draws at 20-50 Hz)
@@ -111,8 +112,6 @@ class HostLoop:
                 trim = self.fm.trim_command
                 self.virtual_stick.set(pitch=trim.pitch, roll=trim.roll, yaw=trim.yaw, throttle=trim.throttle)
             elif kind == "pilot_ramp":  # the pilot-style delay test: full aft from the trim, from a wall-clock moment
-                from motionbridge.latency import RampInput
-
                 if self._ramp_base is None:
                     self._ramp_base = self.pilot
                 t0 = self.t_s + (int(value["start_ns"]) - time.perf_counter_ns()) * 1e-9
