@@ -13,7 +13,7 @@ from motionbridge.conventions import FPM_TO_MPS, FT_TO_M, G0_MPS2, KT_TO_MPS
 from motionbridge.flightmodel import FlightModel, FlightModelError, PilotCommand, ScriptedInput, flightmodel_params
 from motionbridge.flightmodel.motion import gravity_direction_B, local_gravity_mps2
 from motionbridge.flightmodel.params import AirStart
-from motionbridge.flightmodel.performance import touchdown, vmc
+from motionbridge.flightmodel.performance import oleo_load_factor, touchdown, vmc
 
 P = flightmodel_params(load_config())
 
@@ -112,18 +112,44 @@ def test_level_flight_gives_zero_sustained_cue(cruise_60s):
     assert excursion(flat.f_pilot_B_mps2) > 1e-5
 
 
-@pytest.mark.parametrize("planned_fpm, max_sink_fpm, max_g", [(190, 200, 1.45), (350, 320, 1.85), (600, 575, 3.8)])
-def test_touchdowns_load_the_cockpit_like_an_oleo(planned_fpm, max_sink_fpm, max_g):
-    """A light twin's oleo: about 1.2-1.5 g at 150-300 fpm (FACTS.md); at the CS-23.473 limit descent
-    velocity (575 fpm at 1785 kg) no more than the limit load factor. The linear gear gave 2.5 g at
-    170 fpm (3.25 g at 137 fpm and 5.4 g at 295 fpm in this manoeuvre). Near 300 fpm the model gives
-    1.5-1.8 g, above the recalled band's top: the wing sheds lift as the nose comes down on the mains
-    and the 0.35 m of travel cannot absorb it more gently (aircraft/DA42/README.md)."""
-    r = touchdown(P, planned_fpm * FPM_TO_MPS)
-    assert 0.5 * planned_fpm < r.sink_rate_mps / FPM_TO_MPS < max_sink_fpm
-    assert 1.05 < r.peak_load_factor < max_g, r
-    assert r.peak_f_pilot_mps2 < max_g * G0_MPS2 * 1.1
+# The oleo's target (aircraft/DA42/README.md "Landing gear"): 0.30 m of wheel travel before the air
+# spring passes twice the static load, efficiency 0.8, n = 1 + v^2 / (2 g eta s).
+OLEO_STROKE_M, OLEO_EFFICIENCY = 0.30, 0.8
+
+
+@pytest.mark.parametrize("fpm", [120, 170, 284, 400, 570])
+def test_touchdowns_load_the_cockpit_like_an_oleo(fpm):
+    """Flared touchdowns at stated sink rates: the peak load factor at the CG and at the pilot's seat
+    within 0.15 g (pilot 0.2 g) of the oleo's energy figure, 1.2-1.5 g in FACTS.md's band (170-284
+    fpm), below the 3.8 g limit at the CS-23.473 limit descent velocity, no bounce. The blow-off
+    damper before gave 1.69 g at 282 fpm and 4.5 g (bottomed) at 569 fpm; the linear gear before it
+    2.5 g at 170 fpm."""
+    r = touchdown(P, fpm * FPM_TO_MPS)
+    assert abs(r.sink_rate_mps / FPM_TO_MPS - fpm) < 6.0, r.sink_rate_mps / FPM_TO_MPS
+    target = oleo_load_factor(r.sink_rate_mps, OLEO_STROKE_M, OLEO_EFFICIENCY)
+    assert abs(r.peak_load_factor - target) < 0.15, (r.peak_load_factor, target)
+    assert abs(r.peak_load_factor_pilot - target) < 0.2, (r.peak_load_factor_pilot, target)
+    if 170 <= fpm <= 284:
+        assert 1.2 <= r.peak_load_factor <= 1.5, r.peak_load_factor
+    assert r.peak_load_factor < 3.8 and r.peak_f_pilot_mps2 < 3.8 * G0_MPS2
+    assert not r.bounced
+    assert max(r.max_compression_m) < 0.35          # the main legs never bottom
     assert "crash" not in r.events
+
+
+def test_the_gear_sits_at_a_sane_static_deflection():
+    """At rest at the default loading the main legs use about 70 % of their 0.35 m travel (reserve for
+    the hard landing above), the nose leg 70 % of its 0.22 m, and the CG sits at the published ride
+    height (0.89 m: wheels about 0.97 m below the CG datum line) with the nose level."""
+    fm = FlightModel(P)
+    fm.start("runway")
+    m = fm.run_for(5.0, replace(fm.trim_command, throttle=0.0))
+    nose, left, right = (float(fm.fdm[f"gear/unit[{i}]/compression-ft"]) * FT_TO_M for i in range(3))
+    assert 0.22 < left < 0.28 and abs(left - right) < 1e-3, (left, right)
+    assert 0.12 < nose < 0.17, nose
+    assert 0.85 < m.height_agl_m < 0.93, m.height_agl_m
+    assert abs(m.euler_rad[1]) < math.radians(2.0), m.euler_rad[1]
+    assert abs(m.climb_rate_mps) < 0.01                # settled: no oscillation left after 5 s
 
 
 def test_a_throttle_per_engine_and_an_engine_failure_from_a_script(tmp_path):

@@ -81,22 +81,30 @@
   </mass_balance>
 
   <ground_reactions>
-    <!-- wheelbase 1.735 m, track 2.95 m (AFM 1.4); at rest the wheels are about 0.97 m below the CG
-         (the published ground attitude): the locations below are the fully extended wheels, that much
-         plus the static compression of each strut (main 0.18 m, nose 0.08 m lower than at rest at
-         the default loading; the struts sink 0.225 m and 0.133 m under it).
+    <!-- wheelbase 1.735 m, track 2.95 m (AFM 1.4); at rest the CG is 0.89 m above the ground at the
+         default loading (the published ground attitude): the locations below are the fully extended
+         wheels, that much lower than at rest (the struts sink 0.255 m main, 0.154 m nose under it).
 
-         Oleo struts (README "Landing gear"): JSBSim's <strut_force> function, force = - (air spring
-         table of compression + damper table of compression speed x tyre ramp), in lbf, ft and ft/s.
-         Main gear, per leg: progressive air spring 0 at full extension, 1500 N at 0.12 m, 7000 N
-         (the static load of one main leg at 1785 kg) at 0.25 m, 14 kN at 0.31 m, bottoming beyond
-         0.35 m (tyre and trailing-link wheel travel together); compression damping of a metered
-         orifice with a blow-off valve: 2000 N at 0.5 m/s, then only +800 N per m/s more (the relief
-         valve opens: no damping spike at first contact), rebound damping 15 kN/(m/s) (no bounce);
-         the damper works through the tyre, so it takes the first 3 cm of travel to build up.
-         Nose gear: 2000 N at 0.10 m, 3500 N (its static load) at 0.15 m, bottoming beyond 0.22 m.
-         The previous linear gear (9000 lbf/ft, 1800 lbf/(ft/s)) put damping x sink rate on the wheels
-         at the instant of contact: 2.5 g at 170 fpm. -->
+         Oleo struts (README "Landing gear", where the target figures are derived): JSBSim's
+         <strut_force> function, force = - (air spring table of compression + damper table of
+         compression speed x metering table of compression), in lbf, ft and ft/s; JSBSim keeps the
+         result a push (FGLGear clamps a strut force above zero), so rebound damping slows the
+         extension but never pulls the wheel down.
+         Main gear, per leg (wheel travel of the trailing link, tyre included):
+         - air spring, progressive: 300 N at 0.03 m (tyre), 1.1 kN at 0.12 m, 2.6 kN at 0.20 m,
+           4 kN at 0.24 m, 7 kN (one leg's static load at 1785 kg) at 0.27 m, 14 kN at 0.31 m,
+           30 kN at 0.35 m, bottoming beyond;
+         - damper: an orifice, F = 1300 N/(m/s)^2 v^2 + 300 N/(m/s) v in compression, 15 kN/(m/s) in
+           rebound (no bounce); the metering pin narrows the orifice with the stroke, factor
+           1 / (1 - x / 0.36 m) (1.09 at 0.03 m, 2 at 0.18 m, 6 at 0.30 m and beyond), so that
+           the force stays nearly level while the sink rate is absorbed (an efficiency near 0.8);
+           the damper works through the tyre, so it is 0 at contact and builds over the first 3 cm.
+         Nose gear: air spring 400 N at 0.03 m, 2 kN at 0.10 m, 3.5 kN (its static load) at 0.15 m,
+         7 kN at 0.19 m, bottoming beyond 0.22 m; damper 500 v^2 + 400 v in compression, 8 kN/(m/s)
+         in rebound, metering 1 / (1 - x / 0.24 m) capped at 8 (0.21 m).
+         Before: a blow-off damper (2 kN at 0.5 m/s, +0.8 kN per m/s) gave too much force at low
+         sink rates and too little at high ones (1.69 g at 282 fpm, bottoming with 4.5 g at 569 fpm);
+         the linear gear before it (9000 lbf/ft, 1800 lbf/(ft/s)) gave 2.5 g at 170 fpm. -->
     <contact type="BOGEY" name="NOSE">
       <location unit="IN"> <x> 63.7 </x> <y> 0 </y> <z> -41 </z> </location>
       <static_friction> 0.8 </static_friction>
@@ -110,39 +118,50 @@
               <table>
                 <independentVar>gear/unit[0]/compression-ft</independentVar>
                 <tableData>
-                0.0000        0.0
-                0.0984       89.9
-                0.3281      449.6
-                0.4921      786.8
-                0.6234     1573.7
-                0.7218     4496.2
-                0.8530    33721.3
+                   0.0000         0.0
+                   0.0984        89.9
+                   0.3281       449.6
+                   0.4921       786.8
+                   0.6234      1573.7
+                   0.7218      4496.2
+                   0.8530     33721.3
                 </tableData>
               </table>
               <product>
                 <table>
                   <independentVar>gear/unit[0]/compression-velocity-fps</independentVar>
                   <tableData>
-              -13.1234   -16186.2
-               -6.5617    -5395.4
-               -3.2808    -2023.3
-               -1.6404     -843.0
-               -0.3281     -141.6
-                0.0000        0.0
-                0.3281        3.4
-                1.6404       84.3
-                3.2808      337.2
-                6.5617     1348.9
-                9.8425     3034.9
-               13.1234     5395.4
-               19.6850    12139.7
+                 -13.1234     -7193.9
+                  -6.5617     -3596.9
+                  -3.2808     -1798.5
+                  -1.6404      -899.2
+                  -0.6562      -359.7
+                   0.0000         0.0
+                   0.3281        10.1
+                   0.8202        29.5
+                   1.6404        73.1
+                   3.2808       202.3
+                   4.9213       387.8
+                   6.5617       629.5
+                   8.2021       927.3
+                   9.8425      1281.4
+                  13.1234      2158.2
+                  19.6850      4586.1
+                  26.2467      7913.3
                   </tableData>
                 </table>
                 <table>
                   <independentVar>gear/unit[0]/compression-ft</independentVar>
                   <tableData>
-                    0.0 0.0
-                    0.0984 1.0
+                   0.0000         0.0
+                   0.0984         1.1
+                   0.1969         1.3
+                   0.2953         1.6
+                   0.3937         2.0
+                   0.4921         2.7
+                   0.5906         4.0
+                   0.6890         8.0
+                   3.2808         8.0
                   </tableData>
                 </table>
               </product>
@@ -155,7 +174,7 @@
       <retractable>1</retractable>
     </contact>
     <contact type="BOGEY" name="LEFT_MAIN">
-      <location unit="IN"> <x> 132.0 </x> <y> -58.1 </y> <z> -45 </z> </location>
+      <location unit="IN"> <x> 132.0 </x> <y> -58.1 </y> <z> -46.6 </z> </location>
       <static_friction> 0.8 </static_friction>
       <dynamic_friction> 0.5 </dynamic_friction>
       <rolling_friction> 0.02 </rolling_friction>
@@ -167,34 +186,55 @@
               <table>
                 <independentVar>gear/unit[1]/compression-ft</independentVar>
                 <tableData>
-                0.0000        0.0
-                0.0984       67.4
-                0.3937      337.2
-                0.8202     1573.7
-                1.0171     3147.3
-                1.1483     6744.3
-                1.3123    33721.3
+                   0.0000         0.0
+                   0.0984        67.4
+                   0.3937       247.3
+                   0.6562       584.5
+                   0.7874       899.2
+                   0.8858      1573.7
+                   1.0171      3147.3
+                   1.1483      6744.3
+                   1.3123     33721.3
                 </tableData>
               </table>
               <product>
                 <table>
                   <independentVar>gear/unit[1]/compression-velocity-fps</independentVar>
                   <tableData>
-               -9.8425   -10116.4
-               -3.2808    -3372.1
-               -0.9843    -1011.6
-                0.0000        0.0
-                1.6404      449.6
-                4.9213      629.5
-                9.8425      899.2
-               19.6850     1461.3
+                 -13.1234    -13488.5
+                  -6.5617     -6744.3
+                  -3.2808     -3372.1
+                  -1.6404     -1686.1
+                  -0.6562      -674.4
+                   0.0000         0.0
+                   0.3281         9.7
+                   0.8202        35.1
+                   1.6404       106.8
+                   3.2808       359.7
+                   4.9213       758.7
+                   6.5617      1303.9
+                   8.2021      1995.2
+                   9.8425      2832.6
+                  13.1234      4945.8
+                  19.6850     10925.7
+                  26.2467     19243.7
                   </tableData>
                 </table>
                 <table>
                   <independentVar>gear/unit[1]/compression-ft</independentVar>
                   <tableData>
-                    0.0 0.0
-                    0.0984 1.0
+                   0.0000         0.0
+                   0.0984         1.1
+                   0.1969         1.2
+                   0.2953         1.3
+                   0.3937         1.5
+                   0.4921         1.7
+                   0.5906         2.0
+                   0.6890         2.4
+                   0.7874         3.0
+                   0.8858         4.0
+                   0.9843         6.0
+                   3.2808         6.0
                   </tableData>
                 </table>
               </product>
@@ -207,7 +247,7 @@
       <retractable>1</retractable>
     </contact>
     <contact type="BOGEY" name="RIGHT_MAIN">
-      <location unit="IN"> <x> 132.0 </x> <y> 58.1 </y> <z> -45 </z> </location>
+      <location unit="IN"> <x> 132.0 </x> <y> 58.1 </y> <z> -46.6 </z> </location>
       <static_friction> 0.8 </static_friction>
       <dynamic_friction> 0.5 </dynamic_friction>
       <rolling_friction> 0.02 </rolling_friction>
@@ -219,34 +259,55 @@
               <table>
                 <independentVar>gear/unit[2]/compression-ft</independentVar>
                 <tableData>
-                0.0000        0.0
-                0.0984       67.4
-                0.3937      337.2
-                0.8202     1573.7
-                1.0171     3147.3
-                1.1483     6744.3
-                1.3123    33721.3
+                   0.0000         0.0
+                   0.0984        67.4
+                   0.3937       247.3
+                   0.6562       584.5
+                   0.7874       899.2
+                   0.8858      1573.7
+                   1.0171      3147.3
+                   1.1483      6744.3
+                   1.3123     33721.3
                 </tableData>
               </table>
               <product>
                 <table>
                   <independentVar>gear/unit[2]/compression-velocity-fps</independentVar>
                   <tableData>
-               -9.8425   -10116.4
-               -3.2808    -3372.1
-               -0.9843    -1011.6
-                0.0000        0.0
-                1.6404      449.6
-                4.9213      629.5
-                9.8425      899.2
-               19.6850     1461.3
+                 -13.1234    -13488.5
+                  -6.5617     -6744.3
+                  -3.2808     -3372.1
+                  -1.6404     -1686.1
+                  -0.6562      -674.4
+                   0.0000         0.0
+                   0.3281         9.7
+                   0.8202        35.1
+                   1.6404       106.8
+                   3.2808       359.7
+                   4.9213       758.7
+                   6.5617      1303.9
+                   8.2021      1995.2
+                   9.8425      2832.6
+                  13.1234      4945.8
+                  19.6850     10925.7
+                  26.2467     19243.7
                   </tableData>
                 </table>
                 <table>
                   <independentVar>gear/unit[2]/compression-ft</independentVar>
                   <tableData>
-                    0.0 0.0
-                    0.0984 1.0
+                   0.0000         0.0
+                   0.0984         1.1
+                   0.1969         1.2
+                   0.2953         1.3
+                   0.3937         1.5
+                   0.4921         1.7
+                   0.5906         2.0
+                   0.6890         2.4
+                   0.7874         3.0
+                   0.8858         4.0
+                   0.9843         6.0
+                   3.2808         6.0
                   </tableData>
                 </table>
               </product>

@@ -20,6 +20,7 @@ import math
 import numpy as np
 from dataclasses import dataclass, replace
 
+from motionbridge.conventions import FT_TO_M, G0_MPS2
 from motionbridge.flightmodel.errors import TrimError
 from motionbridge.flightmodel.model import FlightModel
 from motionbridge.flightmodel.params import AirStart, FlightModelParams
@@ -158,10 +159,18 @@ class TouchdownResult:
     peak_f_pilot_z_mps2: float    # most negative body-z specific force at the pilot (upward push)
     mass_kg: float
     events: tuple = ()            # the flight events of the run (kinds)
+    bounced: bool = False         # every wheel off the ground again after the first contact
+    max_compression_m: tuple = () # largest compression of each gear leg (JSBSim's order) in the 3 s
+
+    @property
+    def peak_load_factor_pilot(self) -> float:
+        """Peak normal load factor at the pilot's seat (-f_z / g0)."""
+        return -self.peak_f_pilot_z_mps2 / G0_MPS2
 
 
 def touchdown(params: FlightModelParams, sink_rate_mps: float, ias_mps: float = 31.0, flaps: int = 2,
-              payload_kg=(), fuel_kg=(), height_m: float = 31.0, max_time_s: float = 90.0) -> TouchdownResult:
+              payload_kg=(), fuel_kg=(), height_m: float = 31.0, max_time_s: float = 90.0,
+              sink_tolerance_mps: float | None = 0.02, attempts: int = 4) -> TouchdownResult:
     """A touchdown at a stated sink rate, flown as a test pilot flies it.
 
     Trimmed on the glide that gives ``sink_rate_mps`` at ``ias_mps`` (flaps, gear down) ``height_m``
@@ -169,7 +178,25 @@ def touchdown(params: FlightModelParams, sink_rate_mps: float, ias_mps: float = 
     the ground effect's flare) and the power lever holds the airspeed, down to the first wheel
     contact; from then the power is at idle and the stick holds the touchdown attitude (the back
     pressure that keeps the nose wheel off). The peaks are taken over 3 s on the wheels (the impact
-    and the rebound)."""
+    and the rebound).
+
+    The ground effect still eases the sink rate in the last metres, so the aimed rate is corrected
+    and the approach flown again (up to ``attempts`` times) until the rate at contact is within
+    ``sink_tolerance_mps`` of the stated one (``None``: fly once, as aimed)."""
+    aim = sink_rate_mps
+    best = None
+    for _ in range(1 if sink_tolerance_mps is None else max(1, attempts)):
+        r = _touchdown_once(params, aim, ias_mps, flaps, payload_kg, fuel_kg, height_m, max_time_s)
+        if best is None or abs(r.sink_rate_mps - sink_rate_mps) < abs(best.sink_rate_mps - sink_rate_mps):
+            best = r
+        if sink_tolerance_mps is None or abs(r.sink_rate_mps - sink_rate_mps) <= sink_tolerance_mps:
+            break
+        aim = aim * sink_rate_mps / max(r.sink_rate_mps, 0.05)
+    return best
+
+
+def _touchdown_once(params: FlightModelParams, sink_rate_mps: float, ias_mps: float, flaps: int,
+                    payload_kg, fuel_kg, height_m: float, max_time_s: float) -> TouchdownResult:
     # trimmed on the glide (at most the one idle power holds: steeper, the stick makes the rest)
     gamma = -math.asin(min(1.8, sink_rate_mps) / ias_mps)
     fm = _model(params, payload_kg, fuel_kg, AirStart(altitude_m=height_m, ias_mps=ias_mps, gamma_rad=gamma,
@@ -182,6 +209,9 @@ def touchdown(params: FlightModelParams, sink_rate_mps: float, ias_mps: float = 
     contact_at = None
     sink = ias = 0.0
     nz, f_abs, f_z = [], [], []
+    legs = [i for i, (_, is_wheel, _) in enumerate(fm._contact_points(fm.fdm.get_property_manager())) if is_wheel]
+    comp = {i: 0.0 for i in legs}
+    bounced = False
     for _ in range(int(max_time_s / dt)):
         if contact_at is None:
             e = m.climb_rate_mps + sink_rate_mps          # > 0: sinking slower than wanted
@@ -204,13 +234,25 @@ def touchdown(params: FlightModelParams, sink_rate_mps: float, ias_mps: float = 
             f = m.f_pilot_B_mps2
             f_abs.append(float(math.sqrt(f @ f)))
             f_z.append(float(f[2]))
+            for i in legs:
+                comp[i] = max(comp[i], float(fm.fdm[f"gear/unit[{i}]/compression-ft"]) * FT_TO_M)
+            bounced = bounced or not m.on_ground
             if m.t_s - contact_at > 3.0:
                 break
     if contact_at is None:
         raise RuntimeError(f"no touchdown within {max_time_s:g} s")
     return TouchdownResult(sink_rate_mps=sink, ias_mps=ias, peak_load_factor=max(nz), peak_f_pilot_mps2=max(f_abs),
                            peak_f_pilot_z_mps2=min(f_z), mass_kg=fm.mass_kg,
-                           events=tuple(e.kind for e in fm.events))
+                           events=tuple(e.kind for e in fm.events), bounced=bounced,
+                           max_compression_m=tuple(comp[i] for i in legs))
+
+
+def oleo_load_factor(sink_rate_mps: float, stroke_m: float, efficiency: float) -> float:
+    """Touchdown load factor of an oleo from the energy balance, the wing still carrying the weight:
+    the gear stops the sink rate v over the stroke s at a mean force eta times its peak, so
+    n = 1 + v^2 / (2 g eta s) (Currey, *Aircraft Landing Gear Design: Principles and Practices*,
+    ch. 5, the shock-absorber sizing equation)."""
+    return 1.0 + sink_rate_mps ** 2 / (2.0 * G0_MPS2 * efficiency * stroke_m)
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ from motionbridge.config import load_config
 from motionbridge.conventions import FPM_TO_MPS, FT_TO_M, G0_MPS2, KT_TO_MPS
 from motionbridge.flightmodel import FlightModel, flightmodel_params
 from motionbridge.flightmodel.motion import gravity_direction_B, standard_gravity_correction_B_mps2
-from motionbridge.flightmodel.performance import touchdown, vmc
+from motionbridge.flightmodel.performance import oleo_load_factor, touchdown, vmc
 
 P = flightmodel_params(load_config())
 
@@ -52,10 +52,13 @@ def gravity() -> None:
 
 
 def touchdowns() -> None:
-    for fpm in (190, 350, 600):
+    for fpm in (120, 170, 284, 400, 570):
         r = touchdown(P, fpm * FPM_TO_MPS)
+        target = oleo_load_factor(r.sink_rate_mps, 0.30, 0.8)
         print(f"touchdown: {r.sink_rate_mps / FPM_TO_MPS:.0f} fpm at {r.ias_mps / KT_TO_MPS:.0f} KIAS, {r.mass_kg:.0f} kg: "
-              f"peak {r.peak_load_factor:.2f} g at the CG, |f| {r.peak_f_pilot_mps2:.1f} m/s^2 at the pilot")
+              f"peak n {r.peak_load_factor:.2f} at the CG, {r.peak_load_factor_pilot:.2f} at the pilot "
+              f"(target {target:.2f}: s 0.30 m, eta 0.8), |f| {r.peak_f_pilot_mps2:.1f} m/s^2 at the pilot, "
+              f"stroke {' / '.join(f'{c:.3f}' for c in r.max_compression_m)} m, bounce {'yes' if r.bounced else 'no'}")
 
 
 def vmcs() -> None:
