@@ -41,7 +41,7 @@ class RunwayStart:
 
     ``pitch_trim_norm`` is JSBSim's ``fcs/pitch-trim-cmd-norm`` (-1 full nose up): the DA42's
     before-take-off checklist sets the trim to T/O, the setting that flies the initial climb at V_Y
-    (85 KIAS) hands off; tests/test_flightmodel_takeoff.py checks that the value is that trim."""
+    (85 KIAS) hands off; tests/test_flightmodel_cues.py (rotation) checks that the value is that trim."""
 
     elevation_m: float = 0.0
     heading_rad: float = 0.0

@@ -154,6 +154,7 @@ def vmca() -> None:
     live one, the heading held by the rudder while the stick slows the aircraft by 1 kt every 10 s in
     steps (each speed held 6 s); V_MCA is the lowest speed at which the heading stays within 10 deg
     with the pedal not saturated for the whole step. Light: one pilot, 30 kg of fuel a side."""
+    res = {}
     for side in ("left", "right"):
         p = replace(P, payload_kg=(80, 0, 0, 0, 0, 0), fuel_kg=(30, 30),
                     cruise=AirStart(altitude_m=1000.0, ias_mps=46.0))
@@ -201,16 +202,29 @@ def vmca() -> None:
                 stalled = True
                 break
         v = lowest / KT_TO_MPS if lowest else float("nan")
+        res[side] = v
         note = " (stalled first: V_MCA below the stall)" if stalled else ""
-        verdict(61.0 <= v <= 75.0 or stalled,
-                f"V_MCA {side} engine windmilling, 5 deg bank, {fm.mass_kg:.0f} kg: {v:.1f} KIAS{note} "
-                f"(target 68 KIAS published, +-10 %)")
+        if side == "left":
+            verdict(61.0 <= v <= 75.0 or stalled,
+                    f"V_MCA left (critical: co-rotating propellers) engine windmilling, 5 deg bank, {fm.mass_kg:.0f} kg: "
+                    f"{v:.1f} KIAS{note}, {100 * (v / 68.0 - 1):+.1f} % (target 68 KIAS published, +-10 %)")
+        else:
+            verdict(v < res["left"],
+                    f"V_MC right engine windmilling: {v:.1f} KIAS{note} (target: below the critical engine's "
+                    f"{res['left']:.1f} KIAS)")
 
 
 def takeoff() -> None:
-    """Runway start (T/O trim), full power, at 70 KIAS 0.25 of aft stick and then hold 8 deg nose up;
-    lift-off speed, ground roll, the climb at about V_Y with the gear up."""
-    fm = FlightModel(P)
+    """Runway start (T/O trim), full power, at 70 KIAS 0.3 of aft stick (moderate) and then hold 8 deg nose up;
+    lift-off speed, ground roll, the climb with the gear up; at the default mass and at 1785 kg."""
+    _takeoff("default")
+    _takeoff("mtom")
+
+
+def _takeoff(mass: str) -> None:
+    payload = dict(default=(), mtom=(90, 90, 90, 90, 0, 14))[mass]
+    fuel = dict(default=(), mtom=(79, 79))[mass]
+    fm = FlightModel(replace(P, payload_kg=payload, fuel_kg=fuel))
     m = fm.start("runway")
     c = replace(fm.trim_command, throttle=1.0)
     x = 0.0
@@ -225,7 +239,7 @@ def takeoff() -> None:
         if rotate_at is None:
             cmd = replace(c, pitch=0.0)
         elif liftoff is None:
-            cmd = replace(c, pitch=0.25)
+            cmd = replace(c, pitch=0.3)
         else:
             e = math.radians(8.0) - m.euler_rad[1]
             e_i = clip(e_i + 0.5 * e * DT)
@@ -242,10 +256,12 @@ def takeoff() -> None:
             climb.append((m.climb_rate_mps, m.ias_mps))
     cr = np.mean([c_[0] for c_ in climb[-int(10 / DT):]]) / FPM_TO_MPS
     v = np.mean([c_[1] for c_ in climb[-int(10 / DT):]]) / KT_TO_MPS
-    verdict(liftoff is not None and 68 <= liftoff / KT_TO_MPS <= 82 and 250 < x < 520 and cr > 900,
-            f"takeoff: 0.25 aft stick from 70 KIAS lifts off at {liftoff / KT_TO_MPS:.1f} KIAS after a {x:.0f} m "
+    roll_ok = (350 * 0.8 <= x <= 420 * 1.2) if mass == "mtom" else (250 < x < 420)
+    verdict(liftoff is not None and 68 <= liftoff / KT_TO_MPS <= 82 and roll_ok and cr > 900,
+            f"takeoff: 0.3 aft stick from 70 KIAS lifts off at {liftoff / KT_TO_MPS:.1f} KIAS after a {x:.0f} m "
             f"ground roll ({fm.mass_kg:.0f} kg), then {cr:.0f} fpm at {v:.0f} KIAS, 8 deg nose up, gear up "
-            f"(targets: lift-off 68-82 KIAS with moderate back pressure, roll 350-420 m at MTOM, climb > 900 fpm)")
+            f"(targets: lift-off 68-82 KIAS with moderate back pressure, ground roll 350-420 m +-20 % at MTOM "
+            f"(less when lighter), climb > 900 fpm)")
 
 
 def _touchdown(sink_fpm: float, mass: str):
