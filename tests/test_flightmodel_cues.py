@@ -121,7 +121,8 @@ OLEO_STROKE_M, OLEO_EFFICIENCY = 0.30, 0.8
 def test_touchdowns_load_the_cockpit_like_an_oleo(fpm):
     """Flared touchdowns at stated sink rates: the peak load factor at the CG and at the pilot's seat
     within 0.15 g (pilot 0.2 g) of the oleo's energy figure, 1.2-1.5 g in FACTS.md's band (170-284
-    fpm), below the 3.8 g limit at the CS-23.473 limit descent velocity, no bounce. The blow-off
+    fpm), below the 3.8 g limit at the CS-23.473 limit descent velocity, no bounce, no bottoming and
+    no force step at contact. The blow-off
     damper before gave 1.69 g at 282 fpm and 4.5 g (bottomed) at 569 fpm; the linear gear before it
     2.5 g at 170 fpm."""
     r = touchdown(P, fpm * FPM_TO_MPS)
@@ -134,6 +135,11 @@ def test_touchdowns_load_the_cockpit_like_an_oleo(fpm):
     assert r.peak_load_factor < 3.8 and r.peak_f_pilot_mps2 < 3.8 * G0_MPS2
     assert not r.bounced
     assert max(r.max_compression_m) < 0.35          # the main legs never bottom
+    # the push builds up through the tyre: no step at the instant of contact. A square-law damper's
+    # onset grows as v^2; the blow-off damper before stepped 0.79 m/s^2 in one frame at 171 fpm and
+    # 7.65 at 569 fpm (this gear: 0.38 and 4.4)
+    v = r.sink_rate_mps
+    assert r.max_f_pilot_z_step_mps2 < 1.6 * (v / 1.45) ** 2 + 0.05, (r.max_f_pilot_z_step_mps2, v)
     assert "crash" not in r.events
 
 

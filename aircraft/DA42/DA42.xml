@@ -94,14 +94,15 @@
          - air spring, progressive: 300 N at 0.03 m (tyre), 1.1 kN at 0.12 m, 2.6 kN at 0.20 m,
            4 kN at 0.24 m, 7 kN (one leg's static load at 1785 kg) at 0.27 m, 14 kN at 0.31 m,
            30 kN at 0.35 m, bottoming beyond;
-         - damper: an orifice, F = 1300 N/(m/s)^2 v^2 + 300 N/(m/s) v in compression, 15 kN/(m/s) in
+         - damper: an orifice, F = 1150 N/(m/s)^2 v^2 + 250 N/(m/s) v in compression, 15 kN/(m/s) in
            rebound (no bounce); the metering pin narrows the orifice with the stroke, factor
-           1 / (1 - x / 0.36 m) (1.09 at 0.03 m, 2 at 0.18 m, 6 at 0.30 m and beyond), so that
-           the force stays nearly level while the sink rate is absorbed (an efficiency near 0.8);
-           the damper works through the tyre, so it is 0 at contact and builds over the first 3 cm.
+           1 / (1 - x / 0.36 m) (1.16 at 0.05 m, 2.25 at 0.20 m, 5.1 at 0.29 m and beyond), so
+           that the force stays nearly level while the sink rate is absorbed (an efficiency near
+           0.8); the damper works through the tyre, so it is 0 at contact and builds over the first
+           5 cm (the tyre's deflection at the peak load): no force step at the instant of contact.
          Nose gear: air spring 400 N at 0.03 m, 2 kN at 0.10 m, 3.5 kN (its static load) at 0.15 m,
          7 kN at 0.19 m, bottoming beyond 0.22 m; damper 500 v^2 + 400 v in compression, 8 kN/(m/s)
-         in rebound, metering 1 / (1 - x / 0.24 m) capped at 8 (0.21 m).
+         in rebound, metering 1 / (1 - x / 0.24 m) from the 5 cm tyre ramp, capped at 6 (0.20 m).
          Before: a blow-off damper (2 kN at 0.5 m/s, +0.8 kN per m/s) gave too much force at low
          sink rates and too little at high ones (1.69 g at 282 fpm, bottoming with 4.5 g at 569 fpm);
          the linear gear before it (9000 lbf/ft, 1800 lbf/(ft/s)) gave 2.5 g at 170 fpm. -->
@@ -154,14 +155,13 @@
                   <independentVar>gear/unit[0]/compression-ft</independentVar>
                   <tableData>
                    0.0000         0.0
-                   0.0984         1.1
-                   0.1969         1.3
-                   0.2953         1.6
-                   0.3937         2.0
-                   0.4921         2.7
-                   0.5906         4.0
-                   0.6890         8.0
-                   3.2808         8.0
+                   0.1640         1.3
+                   0.2625         1.5
+                   0.3609         1.8
+                   0.4593         2.4
+                   0.5577         3.4
+                   0.6562         6.0
+                   3.2808         6.0
                   </tableData>
                 </table>
               </product>
@@ -207,34 +207,33 @@
                   -1.6404     -1686.1
                   -0.6562      -674.4
                    0.0000         0.0
-                   0.3281         9.7
-                   0.8202        35.1
-                   1.6404       106.8
-                   3.2808       359.7
-                   4.9213       758.7
-                   6.5617      1303.9
-                   8.2021      1995.2
-                   9.8425      2832.6
-                  13.1234      4945.8
-                  19.6850     10925.7
-                  26.2467     19243.7
+                   0.3281         8.2
+                   0.8202        30.2
+                   1.6404        92.7
+                   3.2808       314.7
+                   4.9213       666.0
+                   6.5617      1146.5
+                   8.2021      1756.3
+                   9.8425      2495.4
+                  13.1234      4361.3
+                  19.6850      9644.3
+                  26.2467     16995.6
                   </tableData>
                 </table>
                 <table>
                   <independentVar>gear/unit[1]/compression-ft</independentVar>
                   <tableData>
                    0.0000         0.0
-                   0.0984         1.1
-                   0.1969         1.2
-                   0.2953         1.3
-                   0.3937         1.5
-                   0.4921         1.7
-                   0.5906         2.0
-                   0.6890         2.4
-                   0.7874         3.0
-                   0.8858         4.0
-                   0.9843         6.0
-                   3.2808         6.0
+                   0.1640         1.2
+                   0.2625         1.3
+                   0.3609         1.4
+                   0.4593         1.6
+                   0.5577         1.9
+                   0.6562         2.2
+                   0.7546         2.8
+                   0.8530         3.6
+                   0.9514         5.1
+                   3.2808         5.1
                   </tableData>
                 </table>
               </product>
@@ -280,34 +279,33 @@
                   -1.6404     -1686.1
                   -0.6562      -674.4
                    0.0000         0.0
-                   0.3281         9.7
-                   0.8202        35.1
-                   1.6404       106.8
-                   3.2808       359.7
-                   4.9213       758.7
-                   6.5617      1303.9
-                   8.2021      1995.2
-                   9.8425      2832.6
-                  13.1234      4945.8
-                  19.6850     10925.7
-                  26.2467     19243.7
+                   0.3281         8.2
+                   0.8202        30.2
+                   1.6404        92.7
+                   3.2808       314.7
+                   4.9213       666.0
+                   6.5617      1146.5
+                   8.2021      1756.3
+                   9.8425      2495.4
+                  13.1234      4361.3
+                  19.6850      9644.3
+                  26.2467     16995.6
                   </tableData>
                 </table>
                 <table>
                   <independentVar>gear/unit[2]/compression-ft</independentVar>
                   <tableData>
                    0.0000         0.0
-                   0.0984         1.1
-                   0.1969         1.2
-                   0.2953         1.3
-                   0.3937         1.5
-                   0.4921         1.7
-                   0.5906         2.0
-                   0.6890         2.4
-                   0.7874         3.0
-                   0.8858         4.0
-                   0.9843         6.0
-                   3.2808         6.0
+                   0.1640         1.2
+                   0.2625         1.3
+                   0.3609         1.4
+                   0.4593         1.6
+                   0.5577         1.9
+                   0.6562         2.2
+                   0.7546         2.8
+                   0.8530         3.6
+                   0.9514         5.1
+                   3.2808         5.1
                   </tableData>
                 </table>
               </product>

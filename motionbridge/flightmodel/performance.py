@@ -161,6 +161,7 @@ class TouchdownResult:
     events: tuple = ()            # the flight events of the run (kinds)
     bounced: bool = False         # every wheel off the ground again after the first contact
     max_compression_m: tuple = () # largest compression of each gear leg (JSBSim's order) in the 3 s
+    max_f_pilot_z_step_mps2: float = 0.0  # largest change of body-z f at the pilot from one frame to the next
 
     @property
     def peak_load_factor_pilot(self) -> float:
@@ -244,7 +245,8 @@ def _touchdown_once(params: FlightModelParams, sink_rate_mps: float, ias_mps: fl
     return TouchdownResult(sink_rate_mps=sink, ias_mps=ias, peak_load_factor=max(nz), peak_f_pilot_mps2=max(f_abs),
                            peak_f_pilot_z_mps2=min(f_z), mass_kg=fm.mass_kg,
                            events=tuple(e.kind for e in fm.events), bounced=bounced,
-                           max_compression_m=tuple(comp[i] for i in legs))
+                           max_compression_m=tuple(comp[i] for i in legs),
+                           max_f_pilot_z_step_mps2=float(np.max(np.abs(np.diff(f_z)))) if len(f_z) > 1 else 0.0)
 
 
 def oleo_load_factor(sink_rate_mps: float, stroke_m: float, efficiency: float) -> float:
