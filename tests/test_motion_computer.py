@@ -236,3 +236,21 @@ def test_the_hosts_visual_packets_carry_the_aircraft_and_remove_the_platforms_ro
         host.close()
         receiver.close()
         slave.close()
+
+
+def test_fly_fgnet_out_sends_jsbsims_own_packets_to_a_source():
+    import subprocess
+    import sys
+    import time
+
+    src = FgnetSource(("127.0.0.1", 0), rate_hz=60.0)
+    try:
+        r = subprocess.run([sys.executable, "-m", "motionbridge", "fly", "--script", "pitch_doublet", "--duration", "1",
+                            "--fgnet-out", f"127.0.0.1:{src.port}"], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr[-2000:]
+        src.poll(time.perf_counter_ns())  # drains every datagram waiting
+        st = src.status()
+        # one second of JSBSim at 120 Hz with rate="60": 60 packets (the trim sent none), all valid
+        assert st.frames == 60 and st.bad == 0, st
+    finally:
+        src.close()
