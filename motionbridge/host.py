@@ -281,6 +281,10 @@ class HostProcess:
                 raise UserError(f"the host did not start (exit code {self._proc.exitcode})")
             if time.monotonic() > t_end:
                 raise UserError(f"the host did not start within {timeout_s:.0f} s")
+        try:  # its first status (put before it said ready; the queue's feeder thread may still be on it)
+            self.status = self._status_q.get(timeout=10.0)
+        except queue.Empty:
+            raise UserError("the host started but sent no status within 10 s") from None
         self.poll_status()
 
     @property

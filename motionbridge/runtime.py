@@ -64,6 +64,7 @@ _CODES = {
     State.PARKING: SupervisorCode.PARKING, State.FAULT_DESCENT: SupervisorCode.DESCENT, State.ESTOP: SupervisorCode.ESTOP,
 }
 OPERATOR_KINDS = {"raise", "engage", "park", "reset"}
+_AT_REST = (State.OFF, State.PRESSURISING, State.PARKED)  # the platform does not move: a lost host is a warning
 
 
 @dataclass(frozen=True)
@@ -293,6 +294,10 @@ class Bridge:
             reason = f"'{cmd.kind}' refused: operator token missing or wrong"
             self.supervisor.refused.append((t, cmd.kind, reason))
             return reason
+        if cmd.kind in ("raise", "engage") and self.source is not None and self.source.hold.host_lost:
+            reason = f"'{cmd.kind}' refused: no motion from the {self.source.kind} source (host lost)"
+            self.supervisor.refused.append((t, cmd.kind, reason))
+            return reason
         if cmd.kind in ("raise", "engage", "park", "estop", "reset"):
             return self.supervisor.command(cmd.kind, t)
         if cmd.kind == "intensity":
@@ -368,8 +373,19 @@ class Bridge:
             self._frame_t = t  # the bridge time of the newest frame
         self._input_ns = src.input_ns or self._input_ns
         f = src.fault(now)
-        if f is not None and f[0] not in self.supervisor.faults:
-            self.supervisor.fault(f[0], f[1], t)
+        if f is None:
+            return
+        sup = self.supervisor
+        if f[0] == "host_lost" and sup.state in _AT_REST:
+            # nothing moves: a warning, not a latched fault; when frames come back the hold takes them
+            # again (raise and engage are refused meanwhile)
+            if src.hold.pending is not None:
+                src.hold.rearm()
+                sup.warn("host_lost", None)
+            else:
+                sup.warn("host_lost", f[1])
+        elif f[0] not in sup.faults:
+            sup.fault(f[0], f[1], t)
 
     # ------------------------------------------------------------------ the pilot, for the delay test
     def start_pilot_ramp(self, t_in: float, ramp_s: float) -> None:

@@ -254,3 +254,20 @@ def test_fly_fgnet_out_sends_jsbsims_own_packets_to_a_source():
         assert st.frames == 60 and st.bad == 0, st
     finally:
         src.close()
+
+
+def test_a_lost_host_at_rest_is_a_warning_and_raise_waits_for_it(host_link):
+    """Parked, nothing moves: no frames for a while is a warning (no latched fault); raise is refused
+    until frames come back, then the hold takes them again by itself."""
+    b, host, frames = host_link
+    b.run_offline(0.2)
+    frames.sending = False
+    b.run_offline(0.1)
+    assert "host_lost" in b.supervisor.warnings and "host_lost" not in b.supervisor.faults
+    assert b.supervisor.state is State.PARKED or b.supervisor.state is State.PRESSURISING
+    assert "host lost" in b.apply_command(Command("raise"), b.t_s)
+    frames.sending = True
+    frames.next_t = b.t_s
+    b.run_offline(0.1)
+    assert "host_lost" not in b.supervisor.warnings and not b.supervisor.faults
+    _raise_and_engage(b)
