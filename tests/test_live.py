@@ -106,7 +106,7 @@ def test_two_processes_over_the_remote_bus_raise_engage_and_park():
     between them: the platform raises, engages, flies and parks with no fault."""
     from motionbridge.io.buses import RemoteServer
 
-    srv = RemoteServer(channel="two-process")
+    srv = RemoteServer(channel="two-process", fifo_priority=65)  # (root here: the relay as a lab would run it)
     plant = subprocess.Popen([sys.executable, "-m", "motionbridge", "plant", "--bus", "remote", "--channel", srv.url,
                               "--duration", "120", "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                              text=True)

@@ -26,6 +26,8 @@ def register(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="no status line every second")
     p.add_argument("--json", action="store_true", help="print the final summary as JSON")
     p.add_argument("--config", metavar="FILE", help="run configuration (TOML) over the defaults")
+    p.add_argument("--no-realtime", action="store_true",
+                   help="leave the node at normal priority ([node_realtime] ignored)")
     p.set_defaults(func=run)
 
 
@@ -69,7 +71,16 @@ def run(args) -> int:
         if not args.quiet:
             print(f"motionbridge plant: valve node on {bus_cfg.kind} {bus_cfg.channel!r}, tick {params.tick_s * 1e3:g} ms"
                   + (f", {args.duration:g} s" if args.duration else ", Ctrl-C to stop"), file=sys.stderr, flush=True)
-        summary = node.run(args.duration, status=None if args.quiet else _status)
+        wait = None
+        if not args.no_realtime:  # the valve node stands in for hardware: real-time, below the motion computer
+            from motionbridge.pacing import make_waiter
+            from motionbridge.realtime import apply_realtime, settings_from_config
+
+            rt = settings_from_config(cfg, "node_realtime")
+            for line in apply_realtime(rt).warnings:
+                print(f"motionbridge plant: {line}", file=sys.stderr, flush=True)
+            wait = make_waiter(rt.wait, int(rt.sleep_margin_us * 1e3), int(rt.sleep_min_us * 1e3))
+        summary = node.run(args.duration, status=None if args.quiet else _status, wait=wait)
     finally:
         bus.shutdown()
     emit(summary.as_dict(), args.json)

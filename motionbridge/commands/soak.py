@@ -65,10 +65,13 @@ def _browser(url: str, avoid_cpu: int, ready, stop, error_q) -> None:
 class _Flight:
     """A bridge hook: raise, engage, fly doublets on the host's stick for ``duration_s``, then stop."""
 
-    def __init__(self, system, duration_s: float):
+    def __init__(self, system, duration_s: float, browser_ready=None, browser_timeout_s: float = 90.0):
         self.system = system
         self.duration_s = duration_s
-        self.phase = "raise"
+        self.browser_ready = browser_ready  # the page must show the loop's state before the platform moves
+        self.browser_timeout_s = browser_timeout_s
+        self.browser_failed = False
+        self.phase = "browser" if browser_ready is not None else "raise"
         self.t_engaged = None
         self.t_done = None
         self.k_engaged = 0
@@ -77,6 +80,14 @@ class _Flight:
 
     def __call__(self, b) -> None:
         st = b.supervisor.state
+        if self.phase == "browser":
+            if b.k % 100 == 0:  # (ten times a second)
+                if self.browser_ready.is_set():
+                    self.phase = "raise"
+                elif b.t_s > self.browser_timeout_s:
+                    self.browser_failed = True
+                    self.phase, self.t_done = "done", b.t_s
+            return
         if b.supervisor.faults and self.phase != "done":
             self.phase = "done"
             self.t_done = b.t_s
@@ -118,7 +129,7 @@ def run(args) -> int:
                         dashboard=("127.0.0.1", args.port) if args.dashboard else None)
     out = sys.stderr if args.json else sys.stdout
     browser = None
-    stop_browser = None
+    stop_browser = ready = err = None
     with burners(args.load, args.duration + 300.0):
         try:
             system.start()
@@ -128,15 +139,10 @@ def run(args) -> int:
                 ready, stop_browser, err = ctx.Event(), ctx.Event(), ctx.Queue()
                 browser = ctx.Process(target=_browser, daemon=True, name="motionbridge-soak-browser",
                                       args=(f"http://127.0.0.1:{args.port}", system.rt_settings.cpu, ready, stop_browser, err))
-                browser.start()
-                t_end = time.monotonic() + 90.0
-                while not ready.wait(0.2):
-                    if not err.empty() or not browser.is_alive() or time.monotonic() > t_end:
-                        raise UserError(f"soak: the browser did not open the dashboard: "
-                                        f"{err.get() if not err.empty() else 'timeout'}")
-            n_max = int(round((args.duration + 120.0) / b.dt_s))
+                browser.start()  # it opens the page while the loop runs (the page shows the loop's snapshots)
+            n_max = int(round((args.duration + 210.0) / b.dt_s))
             b.lateness_log = np.zeros(n_max, dtype=np.float32)
-            flight = _Flight(system, args.duration)
+            flight = _Flight(system, args.duration, browser_ready=ready if args.dashboard else None)
             b.hooks.append(flight)
             status = lambda bb: print(status_line(bb), file=out, flush=True)  # noqa: E731
             wait = system.waiter()
@@ -149,8 +155,11 @@ def run(args) -> int:
             # loop leaves behind is measured: collections and the interpreter's allocated blocks per tick
             with gc_paused(), AllocationMeter() as meter:
                 k_meter = b.k
-                b.run_live(args.duration + 120.0, stop=_Stop(), status=status, wait=wait)
+                b.run_live(args.duration + 210.0, stop=_Stop(), status=status, wait=wait)
                 k_meter = b.k - k_meter
+            if flight.browser_failed:
+                raise UserError(f"soak: the browser did not open the dashboard within {flight.browser_timeout_s:.0f} s: "
+                                f"{err.get() if not err.empty() else 'timeout'}")
             # the soak's ticks: from the engage to the end of the flight
             k0 = flight.k_engaged if flight.t_engaged is not None else 0
             k1 = b.k if flight.t_done is None else int(round(flight.t_done / b.dt_s))

@@ -145,12 +145,16 @@ class RemoteServer:
     127.0.0.1. :meth:`close` terminates it (then kills it if it does not exit in 5 s).
     """
 
-    def __init__(self, port: int | None = None, channel: str = "motionbridge", startup_timeout_s: float = 10.0):
+    def __init__(self, port: int | None = None, channel: str = "motionbridge", startup_timeout_s: float = 10.0,
+                 fifo_priority: int | None = None):
         self.port = int(port) if port is not None else free_port()
         self.channel = channel
         self.url = f"ws://127.0.0.1:{self.port}/"
+        # ``fifo_priority``: the relay and all its threads at SCHED_FIFO (chrt(1)); every frame of both sides
+        # passes through it, so a relay starved by other work is a stale bus
+        prefix = ["chrt", "-f", str(int(fifo_priority))] if fifo_priority is not None else []
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "can_remote", "-i", "virtual", "-c", channel, "-H", "127.0.0.1",
+            [*prefix, sys.executable, "-m", "can_remote", "-i", "virtual", "-c", channel, "-H", "127.0.0.1",
              "-p", str(self.port), "--fd"],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         deadline = time.monotonic() + startup_timeout_s

@@ -627,13 +627,14 @@ class PlantNode:
 
     # ------------------------------------------------------------------ paced
     def run(self, duration_s: float | None, status: Callable[["PlantNode"], None] | None = None,
-            status_period_s: float = 1.0, should_stop: Callable[[], bool] | None = None) -> NodeRunSummary:
+            status_period_s: float = 1.0, should_stop: Callable[[], bool] | None = None, wait=None) -> NodeRunSummary:
         """Tick on absolute deadlines (``perf_counter_ns``) for ``duration_s`` wall seconds (None: until
         ``should_stop()`` is true or KeyboardInterrupt). Late ticks run back to back to catch up (the
         plant's time stays the wall clock's); a tick started more than one tick late is an overrun.
         ``status(node)`` is called every ``status_period_s``."""
         if duration_s is not None:
             check_range("duration_s", duration_s, 0.0, 1e7, lo_open=True)
+        wait = wait if wait is not None else wait_until
         clock = time.perf_counter_ns
         period_ns = int(round(self.params.tick_s * 1e9))
         n_total = None if duration_s is None else int(round(duration_s / self.params.tick_s))
@@ -645,7 +646,7 @@ class PlantNode:
         try:
             while n_total is None or k < n_total:
                 deadline = t0 + k * period_ns
-                wait_until(deadline)  # motionbridge.pacing: spins at 1 kHz (sleep overshoots here)
+                wait(deadline)  # motionbridge.pacing (``[realtime] wait`` from the command; default: spin)
                 lateness = clock() - deadline
                 late.append(lateness)
                 if lateness > period_ns:
