@@ -282,8 +282,7 @@ def _control_tick_entry(law, s_meas, p1, p2, s_d, s_d1, s_d2, s_d3, f_ref, f_ref
 
 
 # ====================================================================== state and step
-@dataclass(frozen=True, eq=False)
-class ControllerState:
+class ControllerState(NamedTuple):
     """What the controller carries from tick to tick."""
 
     theta_n: np.ndarray  # (6,) I&I friction/disturbance estimator states (eq 41)
@@ -297,8 +296,7 @@ def initial_state() -> ControllerState:
     return ControllerState(np.zeros(6), 0.0, np.zeros(7), np.zeros(7), False)
 
 
-@dataclass(frozen=True, eq=False)
-class ControlOutput:
+class ControlOutput(NamedTuple):
     """One tick's valve commands, the next state, and what the dashboard and tests look at."""
 
     u: np.ndarray  # (7,) valve commands in [-1, 1]; +1 fills chamber 2 (extends)

@@ -26,7 +26,7 @@ number is at most ``cond_max`` (:func:`motionbridge.platform.linalg.factor_guard
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -42,8 +42,7 @@ SOURCE_MEASURED, SOURCE_REFERENCE, SOURCE_LEAST_SQUARES = range(3)
 SOURCES = ("measured", "reference", "least-squares")
 
 
-@dataclass(frozen=True, eq=False)
-class ForceDistribution:
+class ForceDistribution(NamedTuple):
     """Seven axial forces (N, index 6 = middle) and how they were obtained."""
 
     force_n: np.ndarray  # (7,)
@@ -157,8 +156,7 @@ def force_distribution(geom: PlatformGeometry, pose_meas, x_ref, x_ref_d1, x_ref
     return distribution_from(f, cond, source)
 
 
-@dataclass(frozen=True, eq=False)
-class ForceReference:
+class ForceReference(NamedTuple):
     """The seven force references and their time derivatives (the force controller's eq 47 needs
     the middle one's rate; the position controllers use the outer ones as load feed-forward)."""
 

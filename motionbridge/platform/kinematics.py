@@ -343,11 +343,6 @@ def solve_forward_kinematics(legs: LegJoints, lengths_m, x0, tol_m, max_iter, co
 # entry points from Python: numba types a NamedTuple argument in Python (~100 us a call, measured), a plain
 # tuple in C, so Python hands over tuple(legs) and the kernel names the fields again
 @njit(cache=True, error_model="numpy")
-def _leg_references_entry(legs, x, x_d1, x_d2, x_d3):
-    return leg_references(LegJoints(*legs), x, x_d1, x_d2, x_d3)
-
-
-@njit(cache=True, error_model="numpy")
 def _outer_leg_jacobian_entry(legs, x):
     return outer_leg_jacobian(LegJoints(*legs), x)
 
@@ -373,14 +368,13 @@ def check_reference(x, x_d1, x_d2, x_d3) -> tuple[np.ndarray, np.ndarray, np.nda
     return a, _vector(x_d1, "x_d1"), _vector(x_d2, "x_d2"), _vector(x_d3, "x_d3")
 
 
-@dataclass(frozen=True, eq=False)
-class CylinderReferences:
+class CylinderReferences(NamedTuple):
     """Cylinder references for one tick (eqs 55-57): joint-to-joint length and three derivatives.
 
     Arrays have 7 entries: the six outer cylinders, then the middle one (which is force-controlled:
     its length is what the pose implies, for supervision and the force controller's q, q').
     ``stroke_m`` is length minus retracted length; ``within_strokes`` flags each cylinder's stroke
-    against its ends less the geometry's margin.
+    against its ends less the geometry's margin. (A NamedTuple: one is built every tick.)
     """
 
     length_m: np.ndarray
@@ -395,18 +389,24 @@ class CylinderReferences:
         return bool(np.all(self.within_strokes))
 
 
+@njit(cache=True, error_model="numpy")
 def references_from_lengths(legs: LegJoints, q) -> CylinderReferences:
-    """The :class:`CylinderReferences` of :func:`leg_references`' (4, 7) array."""
+    """The :class:`CylinderReferences` of the (4, 7) array of :func:`leg_references` (its rows, not copies)."""
     stroke = q[0] - legs.retracted_length_m
     within = (stroke >= legs.stroke_lo_m) & (stroke <= legs.stroke_hi_m)
     return CylinderReferences(q[0], q[1], q[2], q[3], stroke, within)
 
 
+@njit(cache=True, error_model="numpy")
+def _cylinder_references_entry(legs, x, x_d1, x_d2, x_d3):
+    legs = LegJoints(*legs)
+    return references_from_lengths(legs, leg_references(legs, x, x_d1, x_d2, x_d3))
+
+
 def cylinder_references(geom: PlatformGeometry, x, x_d1, x_d2, x_d3) -> CylinderReferences:
     """q, q', q'', q''' of all seven cylinders for a C3 pose trajectory sample (eqs 55-57)."""
     x, v1, v2, v3 = check_reference(x, x_d1, x_d2, x_d3)
-    legs = leg_joints(geom)
-    return references_from_lengths(legs, _leg_references_entry(tuple(legs), x, v1, v2, v3))
+    return _cylinder_references_entry(tuple(leg_joints(geom)), x, v1, v2, v3)
 
 
 @dataclass(frozen=True, eq=False)

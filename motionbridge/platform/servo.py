@@ -61,20 +61,12 @@ class TickResult(NamedTuple):
     fk_status: int  # kinematics.FK_*
     fk_iterations: int
     pose: np.ndarray  # (6,) the pose estimate after the tick (forward kinematics, or the previous one)
-    lengths: np.ndarray  # (4, 7) cylinder lengths and three derivatives (eqs 55-57)
+    references: CylinderReferences  # eqs 55-57
     force: np.ndarray  # (7,) eq 70
     force_d1: np.ndarray  # (7,)
     force_cond: float
     force_source: int  # forces.SOURCE_*
-    u: np.ndarray  # (7,)
-    saturated: np.ndarray  # (7,) bool
-    force_meas: np.ndarray  # (7,) eq 43
-    force_target: np.ndarray  # (7,)
-    friction: np.ndarray  # (6,)
-    theta: np.ndarray  # (6,) the controller's next state
-    integral: float
-    s_hat: np.ndarray  # (7,)
-    v_hat: np.ndarray  # (7,)
+    control: ControlOutput  # the controller's tick, its next state included
 
 
 @njit(cache=True, error_model="numpy")
@@ -83,25 +75,27 @@ def servo_tick(p: ServoParams, stroke, p1, p2, x, x_d1, x_d2, x_d3, pose_prev, t
     """One platform tick: measured strokes -> forward kinematics of the outer lengths from ``pose_prev``
     -> pose estimate (the previous one if it fails); the reference -> cylinder references and the force
     distribution with rates at the estimate; the controller's tick. The arguments are not written."""
-    lengths = np.zeros((4, 7))
-    force = np.zeros(7)
     if not (pose_ok(x) and rates_ok(x_d1) and rates_ok(x_d2) and rates_ok(x_d3)):
-        return TickResult(False, 0, 0, pose_prev.copy(), lengths, force, force, 0.0, 0, force, np.zeros(7, np.bool_),
-                          force, force, theta.copy(), theta.copy(), integral, s_hat.copy(), v_hat.copy())
+        z = np.zeros(7)
+        no = np.zeros(7, np.bool_)
+        refs = CylinderReferences(z, z, z, z, z, no)
+        control = ControlOutput(z, ControllerState(theta.copy(), integral, s_hat.copy(), v_hat.copy(), True), z, z,
+                                z[:6], z, no)
+        return TickResult(False, 0, 0, pose_prev.copy(), refs, z, z, 0.0, 0, control)
     st = p.settings
     status, iterations, _, _, pose = solve_forward_kinematics(p.legs, stroke[:6] + p.legs.retracted_length_m[:6],
                                                               pose_prev, st.fk_tol_m, st.fk_max_iter, st.fk_cond_max)
     if status != FK_OK:
         pose = pose_prev.copy()
-    lengths = leg_references(p.legs, x, x_d1, x_d2, x_d3)
-    stroke_ref = lengths[0] - p.legs.retracted_length_m
+    refs = references_from_lengths(p.legs, leg_references(p.legs, x, x_d1, x_d2, x_d3))
     force, force_d1, cond, source = distribute_with_rate(p.legs, p.body, pose, x, x_d1, x_d2, x_d3,
                                                          st.force_rate_h_s, st.cond_max)
     u, sat, force_meas, target, friction, theta_next, integral_next, s_hat_next, v_hat_next = control_tick(
-        p.law, stroke, p1, p2, stroke_ref, lengths[1], lengths[2], lengths[3], force, force_d1, theta, integral,
-        s_hat, v_hat, initialised)
-    return TickResult(True, status, iterations, pose, lengths, force, force_d1, cond, source, u, sat, force_meas,
-                      target, friction, theta_next, integral_next, s_hat_next, v_hat_next)
+        p.law, stroke, p1, p2, refs.stroke_m, refs.length_d1, refs.length_d2, refs.length_d3, force, force_d1, theta,
+        integral, s_hat, v_hat, initialised)
+    control = ControlOutput(u, ControllerState(theta_next, integral_next, s_hat_next, v_hat_next, True), force_meas,
+                            target, friction, stroke - refs.stroke_m, sat)
+    return TickResult(True, status, iterations, pose, refs, force, force_d1, cond, source, control)
 
 
 @njit(cache=True, error_model="numpy")
@@ -174,10 +168,7 @@ class PlatformServo:
             self.pose_meas = r.pose
         else:
             self.fk_failures += 1
-        state = ControllerState(r.theta, r.integral, r.s_hat, r.v_hat, True)
-        self.state = state
-        refs = references_from_lengths(self.params.legs, r.lengths)
+        control = r.control
+        self.state = control.state
         forces = ForceReference(r.force, r.force_d1, distribution_from(r.force, r.force_cond, r.force_source))
-        control = ControlOutput(r.u, state, r.force_meas, r.force_target, r.friction, stroke - refs.stroke_m,
-                                r.saturated)
-        return ServoOutput(r.u, r.pose.copy(), fk_ok, int(r.fk_iterations), refs, forces, control)
+        return ServoOutput(control.u, r.pose.copy(), fk_ok, r.fk_iterations, r.references, forces, control)
