@@ -434,11 +434,11 @@ class Supervisor:
         use_cueing = st is State.ENGAGED or (st is State.PARKING and self._pending == "park")
         shared = False
         if use_cueing and cueing_ref is not None:
-            if type(cueing_ref) is PoseReference:  # its rows are read-only and its own: shared as they are
-                ref = (cueing_ref.x, cueing_ref.x_d1, cueing_ref.x_d2, cueing_ref.x_d3)
-                shared = True
+            ref = tuple(cueing_ref)
+            if type(cueing_ref) is PoseReference and not any(a.flags.writeable for a in ref):
+                shared = True  # the cueing's: read-only rows, shared as they are
             else:
-                ref = tuple(np.asarray(a, dtype=float) for a in cueing_ref)
+                ref = tuple(np.asarray(a, dtype=float) for a in ref)
         elif self._move is not None:
             ref = self._move.sample(t_s)
         else:

@@ -243,9 +243,9 @@ def test_configuration_selects_the_algorithm_and_names_bad_fields(tmp_path):
 
 
 def test_pose_reference_is_frozen_and_validated():
-    r = PoseReference(np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(6))
+    r = PoseReference.checked(np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(6))
     with pytest.raises(ValueError):
         r.x[0] = 1.0
     with pytest.raises(ValueError, match="x_d2"):
-        PoseReference(np.zeros(6), np.zeros(6), np.full(6, np.nan), np.zeros(6))
+        PoseReference.checked(np.zeros(6), np.zeros(6), np.full(6, np.nan), np.zeros(6))
     assert CueingInput.level().f_pilot_B_mps2[2] == -G0_MPS2

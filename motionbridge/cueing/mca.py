@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -144,13 +145,14 @@ class CueingInput:
         return cls(np.array([0.0, 0.0, -G0_MPS2]), np.zeros(3), np.zeros(3), np.zeros(3))
 
 
-@dataclass(frozen=True, eq=False)
-class PoseReference:
+class PoseReference(NamedTuple):
     """The platform pose reference for one tick: pose of C in B and its first three derivatives.
 
     Each (6,) = (x, y, z, phi, theta, psi), SI, z down, absolute (neutral pose plus the cueing
     offset); derivatives are of the Euler angles (not body rates). ``x_d3`` is the jerk applied from
-    this tick to the next (the I&I controller's feed-forward).
+    this tick to the next (the I&I controller's feed-forward). Built by :meth:`checked` from
+    anything array-like (read-only (6,) float rows, refused unless finite); the cueing's tick builds it
+    from its own checked (4, 6) output (a NamedTuple: one is built every tick).
     """
 
     x: np.ndarray
@@ -158,22 +160,27 @@ class PoseReference:
     x_d2: np.ndarray
     x_d3: np.ndarray
 
-    def __post_init__(self) -> None:
-        # one read-only (4, 6) copy whose rows are the fields, checked at once (the 1 kHz path); the
-        # message names the first bad field
+    @classmethod
+    def checked(cls, x, x_d1, x_d2, x_d3) -> "PoseReference":
+        """The reference of four 6-vectors: one read-only (4, 6) copy whose rows are the fields; a
+        ValueError names the first field that is not 6 finite numbers."""
         names = ("x", "x_d1", "x_d2", "x_d3")
         try:
-            block = np.array([self.x, self.x_d1, self.x_d2, self.x_d3], dtype=float)
+            block = np.array([x, x_d1, x_d2, x_d3], dtype=float)
         except (ValueError, TypeError):
             block = None
         if block is None or block.shape != (4, 6) or not all_finite(block):
-            for name in names:
-                a = np.asarray(getattr(self, name), dtype=float)
+            for name, v in zip(names, (x, x_d1, x_d2, x_d3)):
+                a = np.asarray(v, dtype=float)
                 if a.shape != (6,) or not np.isfinite(a).all():
                     raise ValueError(f"PoseReference.{name} must be 6 finite numbers, got {a.tolist()}")
+        return cls.of_block(block)
+
+    @classmethod
+    def of_block(cls, block: np.ndarray) -> "PoseReference":
+        """The reference whose fields are the rows of a finite (4, 6) float array (made read-only here)."""
         block.setflags(write=False)
-        for i, name in enumerate(names):
-            object.__setattr__(self, name, block[i])
+        return cls(block[0], block[1], block[2], block[3])
 
 
 @dataclass
@@ -540,7 +547,7 @@ class MotionCueing:
         self.fade = Fade(1.0 if engaged else 0.0)
         self._tick = 0
         self._rejected = 0
-        self._last = PoseReference(self.neutral, np.zeros(6), np.zeros(6), np.zeros(6))
+        self._last = PoseReference.checked(self.neutral, np.zeros(6), np.zeros(6), np.zeros(6))
 
     @property
     def counters(self) -> CueingCounters:
@@ -611,7 +618,7 @@ class MotionCueing:
         status, out = cueing_tick(block, self.record, self.state, self.fade.record, self.t_s, self.dt_s)
         if status != OK:
             self._failure(status, block, out)
-        ref = PoseReference(out[0], out[1], out[2], out[3])
+        ref = PoseReference.of_block(out)  # (finite: the tick's status says so)
         self._tick += 1
         self._last = ref
         return ref
@@ -624,7 +631,7 @@ class MotionCueing:
             except ValueError as exc:
                 raise self._reject(exc) from None
         if status == BAD_OUTPUT:  # PoseReference refuses it, naming the row
-            PoseReference(out[0], out[1], out[2], out[3])
+            PoseReference.checked(out[0], out[1], out[2], out[3])
             raise ValueError(f"the cueing produced a non-finite reference: {out.tolist()}")
         theta = float(self.neutral[4] + self.state[0].ref[0, 4])
         raise self._reject(f"Euler-rate transform is singular at pitch {theta!r} rad (|theta| = 90 deg)")
