@@ -28,6 +28,8 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -66,13 +68,18 @@ def q_matrix_at(legs: LegJoints, pose):
     R = np.empty((3, 3))
     rotation_B_C_into(pose[3], pose[4], pose[5], R)
     Q = np.zeros((7, 7))
-    n = np.empty((7, 3))
+    r = np.empty(3)  # R c_i
+    n = np.empty((7, 3))  # the unit vectors n_i
     for i in range(7):
-        r = mat3_vec(R, legs.top_C_m[i])
-        leg = pose[:3] + r - legs.base_B_m[i]
-        n[i] = leg / np.sqrt(dot3(leg, leg))
-        Q[:3, i] = n[i]
-        Q[3:6, i] = cross3(r, n[i])
+        c, b = legs.top_C_m[i], legs.base_B_m[i]
+        for k in range(3):
+            r[k] = R[k, 0] * c[0] + R[k, 1] * c[1] + R[k, 2] * c[2]
+            n[i, k] = pose[k] + r[k] - b[k]
+        n[i] /= math.sqrt(dot3(n[i], n[i]))
+        Q[0, i], Q[1, i], Q[2, i] = n[i, 0], n[i, 1], n[i, 2]
+        Q[3, i] = r[1] * n[i, 2] - r[2] * n[i, 1]  # r x n_i
+        Q[4, i] = r[2] * n[i, 0] - r[0] * n[i, 2]
+        Q[5, i] = r[0] * n[i, 1] - r[1] * n[i, 0]
     for i in range(6):
         Q[6, i] = dot3(n[i], n[6])
     return Q

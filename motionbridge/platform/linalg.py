@@ -139,8 +139,12 @@ def factor_guarded(A, cond_max):
         e[:] = 0.0
         e[j] = 1.0
         col = lu_solve(LU, piv, e)
-        inv_f2 += np.sum(col * col)
-    bound = math.sqrt(np.sum(A * A)) * math.sqrt(inv_f2)
+        for v in col:
+            inv_f2 += v * v
+    a_f2 = 0.0
+    for v in A.flat:
+        a_f2 += v * v
+    bound = math.sqrt(a_f2) * math.sqrt(inv_f2)
     if not math.isfinite(bound):
         return LU, piv, np.inf
     if bound <= cond_max:
