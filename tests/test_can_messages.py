@@ -246,9 +246,9 @@ def test_encode_rejects_command_out_of_range(u):
 
 def test_bad_values_rejected_at_construction_and_encode():
     with pytest.raises(ValueError, match="finite"):
-        ValveCommand(np.array([math.nan] + [0.0] * 6))
+        ValveCommand.checked(np.array([math.nan] + [0.0] * 6))
     with pytest.raises(ValueError, match="7 entries"):
-        ValveCommand(np.zeros(6))
+        ValveCommand.checked(np.zeros(6))
     with pytest.raises(ValueError, match="counter"):
         CODEC.encode(ValveCommand(np.zeros(7)), 256)
     with pytest.raises(OutOfRange):

@@ -128,29 +128,29 @@ def isolation_bits(mask: int) -> np.ndarray:
     return a
 
 
-@dataclass(eq=False, slots=True)
-class ValveCommand:
+class ValveCommand(NamedTuple):
     """Bridge -> valve node, every tick: ``u`` (7) spool commands in [-1, 1] (+1 extends), ``mode``;
     ``isolate`` (7 bool): valves whose supply shut-off the node must latch (``VC_Isolate``, sent
     with the command stream in any mode); ``iso_reset``: clear the latched isolations (the node obeys
-    only at rest, ``VC_IsoReset``). The arrays are read-only copies. (A plain slotted dataclass, not a
-    frozen one: one is built every tick and a frozen dataclass' ``__init__`` costs several times more;
-    treat it as immutable.)"""
+    only at rest, ``VC_IsoReset``). A NamedTuple (one is decoded every tick, from values the frame's
+    checks passed); :meth:`checked` builds one of anything array-like, with read-only copies. The
+    encoder checks what it encodes either way."""
 
     u: np.ndarray
     mode: ValveMode = ValveMode.ENABLE
-    isolate: np.ndarray = field(default_factory=lambda: _NO_ISOLATION)
+    isolate: np.ndarray = _NO_ISOLATION
     iso_reset: bool = False
 
-    def __post_init__(self) -> None:
-        u = _vec7("u", self.u)
+    @classmethod
+    def checked(cls, u, mode: ValveMode | int = ValveMode.ENABLE, isolate=_NO_ISOLATION,
+                iso_reset: bool = False) -> "ValveCommand":
+        """The command of these values: ``u`` 7 finite numbers, ``mode`` a ValveMode, ``isolate`` 7
+        booleans (read-only copies); ValueError otherwise."""
+        u = _vec7("u", u)
         if not np.isfinite(u).all():
             raise ValueError(f"u must be finite, got {u.tolist()}")
-        self.u = u
-        if type(self.mode) is not ValveMode:
-            self.mode = ValveMode(self.mode)
-        self.isolate = self.isolate if self.isolate is _NO_ISOLATION else _vec7("isolate", self.isolate, dtype=bool)
-        self.iso_reset = bool(self.iso_reset)
+        isolate = isolate if isolate is _NO_ISOLATION else _vec7("isolate", isolate, dtype=bool)
+        return cls(u, ValveMode(mode), isolate, bool(iso_reset))
 
 
 @dataclass(eq=False, slots=True)
@@ -590,7 +590,9 @@ class Codec:
                            bool(raws.item(s.supply_low_at)), raws.item(s.node_tick_at), f[4 * n:])
         if layout is self.vc:
             s = self.vc_signals
-            return ValveCommand(raws[s.u_at] * s.u_scale, _member(ValveMode, _VALVE_MODES, raws.item(s.mode_at)),
+            u = raws[s.u_at] * s.u_scale  # (finite: raw integers the range check passed)
+            u.setflags(write=False)
+            return ValveCommand(u, _member(ValveMode, _VALVE_MODES, raws.item(s.mode_at)),
                                 isolation_bits(raws.item(s.isolate_at)), bool(raws.item(s.reset_at)))
         r = raws.tolist()
         if layout is self.es:

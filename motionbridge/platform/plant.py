@@ -257,7 +257,7 @@ def leg_kinematics(geom: PlatformGeometry, pos_B, vel_B, R_B_C, omega_C) -> LegK
 
 
 # ====================================================================== outputs
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False, slots=True)
 class SensorReadings:
     """What the plant's sensors report after a step (all a controller may see).
 
@@ -266,7 +266,8 @@ class SensorReadings:
     the sensors' range; ``p_supply_pa``: the valve manifold's pressure sensor. Flags:
     ``p1_clipped``/``p2_clipped`` (7) a reading at the end of its range; ``supply_low`` the supply
     below ``[plant.supply] supply_low_gauge_pa``; ``command_saturated`` (7) a command outside
-    [-1, 1] was clipped by the valve electronics.
+    [-1, 1] was clipped by the valve electronics. (A plain slotted dataclass, built every tick: treat
+    it as immutable.)
     """
 
     t_s: float
