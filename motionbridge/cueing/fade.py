@@ -82,17 +82,19 @@ def faded(g: np.ndarray, d: np.ndarray) -> np.ndarray:
 
 class Fade:
     """The fade gain as a function of simulated time (ticks are counted by the caller); ``plan`` is the
-    current :data:`FADE_PLAN` record (rewritten by :meth:`start`)."""
+    current :data:`FADE_PLAN` record (rewritten by :meth:`start`, which also keeps its target, start
+    and duration as floats: the 1 kHz loop reads them every tick)."""
 
     def __init__(self, value: float = 0.0) -> None:
         self.record = np.zeros(1, dtype=FADE_PLAN)  # (1,): what compiled callers take
         self.plan = self.record[0]
         self.plan.coef[0] = value
         self.plan.target = value
+        self._target, self._t0_s, self._duration_s = float(value), 0.0, 0.0
 
     @property
     def target(self) -> float:
-        return float(self.plan.target)
+        return self._target
 
     def state(self, t_s: float) -> np.ndarray:
         """(g, g', g'', g''') at simulated time ``t_s``."""
@@ -105,6 +107,7 @@ class Fade:
         now = self.state(t_s)
         self.plan.coef[:] = _hermite7(now, np.array([target, 0.0, 0.0, 0.0]), duration_s)
         self.plan.t0_s, self.plan.duration_s, self.plan.target = t_s, duration_s, target
+        self._target, self._t0_s, self._duration_s = float(target), float(t_s), float(duration_s)
 
     def done(self, t_s: float) -> bool:
-        return t_s - self.plan.t0_s >= self.plan.duration_s
+        return t_s - self._t0_s >= self._duration_s
