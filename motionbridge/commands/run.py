@@ -134,8 +134,10 @@ def _drive(system, args, status_line) -> int:
         def __call__(self, b):
             st = b.supervisor.state
             if st is State.PARKED and not self.raised and not b.supervisor.faults:
-                self.raised = True
-                b.commands.post(Command("raise", token=token, client="run"))
+                # the start-up raise, once the motion source is there (a lost host refuses it: retried)
+                if b.source is None or not b.source.hold.host_lost:
+                    self.raised = True
+                    b.commands.post(Command("raise", token=token, client="run"))
             if args.engage and st is State.NEUTRAL and not self.engaged:
                 self.engaged = True
                 b.commands.post(Command("engage", token=token, client="run"))
