@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 from motionbridge.config import check_range, from_table, require, section
 from motionbridge.errors import UserError
-from motionbridge.io.fgnet import parse_address
+from motionbridge.io.net import parse_address
 
 SOURCE_KINDS = ("host", "fgnet", "inprocess")
 

@@ -149,29 +149,18 @@ def run(args) -> int:
         }
         ok = ok and passes(lr) and all(w <= LIMIT_MS for w in walls) and len(lr) == 2 * args.runs
         results_live = live
-    if args.host_link:
-        hl = measure(cfg, args.runs, True, args.threshold_deg, args.seed, host_link=True)
-        hr = list(hl.results)
-        walls = [r.wall_ms for r in hr if r.wall_ms is not None]
-        data["host_link"] = {
-            "pilot": hl.summary("pilot"), "regulatory": hl.summary("regulatory"),
-            "wall_median_ms": float(np.median(walls)) if walls else None,
-            "wall_max_ms": float(np.max(walls)) if walls else None,
-            "runs": [r.as_dict() for r in hr],
-            "faults": list(hl.faults),
-        }
-        ok = ok and passes(hr) and all(w <= LIMIT_MS for w in walls) and len(hr) == 2 * args.runs
-    if args.fgnet_listen:
-        fl = measure(cfg, args.runs, True, args.threshold_deg, args.seed, fgnet_listen=args.fgnet_listen)
-        fr = list(fl.results)
-        walls = [r.wall_ms for r in fr if r.wall_ms is not None]
-        data["fgnet"] = {
-            "regulatory": fl.summary("regulatory"),
-            "wall_median_ms": float(np.median(walls)) if walls else None,
-            "wall_max_ms": float(np.max(walls)) if walls else None,
-            "runs": [r.as_dict() for r in fr], "faults": list(fl.faults),
-        }
-        ok = ok and passes(fr) and all(w <= LIMIT_MS for w in walls) and len(fr) == args.runs
+    for key, wanted, kw in (("host_link", args.host_link, {"host_link": True}),
+                            ("fgnet", args.fgnet_listen, {"fgnet_listen": args.fgnet_listen})):
+        if not wanted:
+            continue  # through the live system: the host process (both styles) or an FGNetFDM source (regulatory)
+        probe_live = measure(cfg, args.runs, True, args.threshold_deg, args.seed, **kw)
+        rs = list(probe_live.results)
+        walls = [r.wall_ms for r in rs if r.wall_ms is not None]
+        data[key] = {**{style: probe_live.summary(style) for style in probe_live.styles},
+                     "wall_median_ms": float(np.median(walls)) if walls else None,
+                     "wall_max_ms": float(np.max(walls)) if walls else None,
+                     "runs": [r.as_dict() for r in rs], "faults": list(probe_live.faults)}
+        ok = ok and passes(rs) and all(w <= LIMIT_MS for w in walls) and len(rs) == args.runs * len(probe_live.styles)
     data["pass"] = bool(ok)
     if args.report:
         out = Path(args.report)

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import collections
 import hmac
-import ipaddress
 import threading
 import time
 from dataclasses import dataclass
@@ -37,6 +36,7 @@ import viser
 from motionbridge.conventions import RAD_TO_DEG
 from motionbridge.dashboard import panels
 from motionbridge.dashboard import scene_math as sm
+from motionbridge.io.net import is_loopback
 from motionbridge.snapshot import Command, CommandQueue, Snapshot, SnapshotBox
 
 WEB_DIR = Path(__file__).resolve().parents[2] / "web"
@@ -110,15 +110,6 @@ class _ClientControls:
         self.last_joystick = None
 
 
-def _is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
 class Dashboard:
     """The operator page, served by Viser on ``host:port`` (``port=0`` picks a free port).
 
@@ -142,7 +133,7 @@ class Dashboard:
             raise ValueError(f"port must be an integer in [0, 65535], got {port!r}")
         if operator_token is not None and (not isinstance(operator_token, str) or len(operator_token) < 8):
             raise ValueError("operator_token must be a string of at least 8 characters")
-        if not _is_loopback(host) and operator_token is None:
+        if not is_loopback(host) and operator_token is None:
             raise ValueError(f"binding the dashboard to {host!r} (not loopback) needs an operator token")
         self.snapshots, self.commands, self.geom = snapshots, commands, geometry
         self.host, self._port, self._token = host, port, operator_token

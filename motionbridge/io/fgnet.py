@@ -41,6 +41,7 @@ import numpy as np
 from motionbridge.conventions import FT_TO_M, KT_TO_MPS, RAD_TO_DEG, E_body, R_from_euler, euler_from_R
 from motionbridge.errors import UserError
 from motionbridge.flightmodel.aircraft_state import LB_TO_KG, AircraftState
+from motionbridge.io.net import is_loopback as is_loopback_host, parse_address  # noqa: F401 (re-exported)
 from motionbridge.io.motion_input import FLAG_ON_GROUND, MotionInput, input_problem
 
 FG_NET_FDM_VERSION = 24                        # net_fdm.hxx
@@ -293,17 +294,6 @@ class SlopeFilter:
 
 
 # ---------------------------------------------------------------- authentication rule
-def is_loopback_host(host: str) -> bool:
-    """True if ``host`` (a numeric address or "localhost") is a loopback address. An unspecified
-    address (0.0.0.0, ::) listens on every interface: not loopback."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False     # a name other than localhost: it may resolve anywhere
-
-
 def check_listen_address(host: str, allow_unauthenticated: bool) -> bool:
     """The rule for an unauthenticated protocol (FGNetFDM): loopback is fine; any other address is
     refused with :class:`UnauthenticatedSourceError` unless ``allow_unauthenticated``. Returns True
@@ -315,29 +305,6 @@ def check_listen_address(host: str, allow_unauthenticated: bool) -> bool:
             f"FGNetFDM has no authentication: refusing to listen on {host} (not loopback); "
             "pass --allow-unauthenticated-source to accept motion from anyone who can reach it")
     return True
-
-
-def parse_address(addr, default_port: int) -> tuple[str, int]:
-    """("host", port) from "host:port", "[v6]:port", "host", a bare IPv6 address, or a (host, port) pair."""
-    if isinstance(addr, tuple):
-        return str(addr[0]), int(addr[1])
-    text = str(addr)
-    if text.startswith("["):
-        host, _, rest = text[1:].partition("]")
-        port = rest[1:] if rest.startswith(":") else ""
-    elif text.count(":") == 1:
-        host, _, port = text.partition(":")
-    else:
-        host, port = text, ""           # a name, an IPv4 address or a bare IPv6 address
-    if not port:
-        return host, default_port
-    try:
-        p = int(port)
-    except ValueError:
-        raise UserError(f"address {addr!r}: port {port!r} is not a number") from None
-    if not 0 <= p <= 65535:
-        raise UserError(f"address {addr!r}: port {p} out of 0..65535")
-    return host, p
 
 
 # ---------------------------------------------------------------- the receiver

@@ -35,6 +35,7 @@ import numpy as np
 
 from motionbridge.errors import UserError
 from motionbridge.io.motion_input import MotionInput, input_problem
+from motionbridge.io.net import is_loopback
 
 MAGIC = b"MBMI"            # motionbridge motion input
 VERSION = 1
@@ -87,16 +88,6 @@ def read_key(path: str | Path) -> bytes:
         raise LinkRefused(f"motion link: cannot read the key file {path}: {exc.strerror}") from None
     check_key(key)
     return key
-
-
-def is_loopback(host: str) -> bool:
-    """True if ``host`` (an IPv4/IPv6 literal or ``localhost``) is a loopback address."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 def check_listen(host: str, key: bytes | None) -> None:
