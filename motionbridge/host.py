@@ -18,7 +18,6 @@ from the eye point.
 
 from __future__ import annotations
 
-import math
 import multiprocessing as mp
 import queue
 import sys

@@ -17,7 +17,6 @@ import time
 
 from motionbridge.config import load_config
 from motionbridge.errors import UserError
-from motionbridge.flightmodel.pilot_input import PilotCommand, PilotInput, PilotSelector, ScriptedInput  # noqa: F401
 from motionbridge.flightmodel.scripted import DelayedScript, resolve_script  # noqa: F401 (also for tests)
 from motionbridge.live import SOURCE_KINDS, LiveSystem
 from motionbridge.snapshot import Command

@@ -12,7 +12,6 @@ settings obtained, the host link's counters, the faults and the final state. Exi
 from __future__ import annotations
 
 import multiprocessing as mp
-import os
 import sys
 import time
 
