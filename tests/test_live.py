@@ -20,7 +20,9 @@ from motionbridge.host import HostProcess
 from motionbridge.io.motion_link import MotionLinkReceiver
 
 CFG = load_config()
-TIMING_FAULTS = {"overruns", "sensors_stale", "host_lost"}  # what a stalled machine causes (docs/safety.md)
+# what a stalled shared machine causes (docs/safety.md), as seen here: a late loop, a stalled relay or node
+# (sensor frames stale, then lost: the node's own descent, with its supply low at the end), a stalled host
+TIMING_FAULTS = {"overruns", "sensors_stale", "sensors_lost", "supply_low", "host_lost"}
 
 
 def _run(args, timeout=240):

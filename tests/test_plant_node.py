@@ -280,7 +280,8 @@ def test_plant_command_runs_and_reports(capsys):
 
     from motionbridge.cli import main
 
-    assert main(["plant", "--duration", "0.2", "--quiet", "--json", "--channel", "test-plant-cli"]) == 0
+    # (--no-realtime: in this process, the test run itself would become a real-time task)
+    assert main(["plant", "--duration", "0.2", "--quiet", "--json", "--channel", "test-plant-cli", "--no-realtime"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["ticks"] == 200 and out["state"] == "INIT" and out["frames_sent"] == 220
 
