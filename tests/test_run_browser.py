@@ -31,8 +31,11 @@ def running(tmp_path):
     cfg.write_text("[runtime]\noverrun_fraction_max = 1.0\noverrun_episode_max_s = 60.0\n[can.bridge]\n"
                    "sensor_timeout_s = 0.05\n")
     port = _free_port()
+    # the page and the loop: the flight model in the loop's process (--source inprocess); the host process
+    # and its link are tests/test_live.py's and test_motion_computer.py's (a software-rendering browser on
+    # these two cores stalls the host's frames past the lost-host window now and then: docs/runtime.md)
     proc = subprocess.Popen([sys.executable, "-m", "motionbridge", "run", "--port", str(port), "--channel", "rb",
-                             "--config", str(cfg), "--duration", "400"],
+                             "--config", str(cfg), "--duration", "400", "--source", "inprocess"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines: list[str] = []
     threading.Thread(target=lambda: [lines.append(l) for l in proc.stdout], daemon=True).start()
