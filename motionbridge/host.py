@@ -5,9 +5,10 @@ A real simulator centre splits the work this way: a host computer runs the fligh
 rate and sends motion data to a separate motion computer that runs the 1 kHz servo loop with real-time
 priority (docs/runtime.md). :class:`HostLoop` is one frame of that host (it knows nothing of processes
 and is tested as is); :class:`HostProcess` runs it in a child process, paced on absolute deadlines,
-with two small queues to the motion computer: operator commands in (the virtual stick, engine failures,
+with two channels to the motion computer (:class:`~motionbridge.io.channel.Channel`: no helper thread
+in either process, nothing that blocks): operator commands in (the virtual stick, engine failures,
 re-trim, the script's start), the aircraft's state out (what the dashboard shows of the aircraft, a few
-times a second). Each frame's message carries the pilot input's ``perf_counter_ns`` stamp
+times a second, and a start-up error as one line). Each frame's message carries the pilot input's ``perf_counter_ns`` stamp
 (CLOCK_MONOTONIC, one clock for every process of the machine): the motion computer measures the
 transport delay from the stick, across the link.
 
@@ -19,7 +20,6 @@ from the eye point.
 from __future__ import annotations
 
 import multiprocessing as mp
-import queue
 import sys
 import time
 from dataclasses import dataclass
@@ -32,6 +32,7 @@ from motionbridge.flightmodel.model import FlightModel
 from motionbridge.flightmodel.params import flightmodel_params, pilot_input_params
 from motionbridge.flightmodel.pilot_input import PilotSelector, ScriptedInput, VirtualStick
 from motionbridge.flightmodel.scripted import DelayedScript, resolve_script
+from motionbridge.io.channel import Channel
 from motionbridge.io.motion_input import FLAG_FM_FAILED, FLAG_ON_GROUND, MotionInput
 from motionbridge.latency import RampInput  # (imported here: an import in a frame would stall the host)
 from motionbridge.snapshot import AircraftView
@@ -184,8 +185,8 @@ class HostLoop:
                 close()
 
 
-def _child(cfg, link, key, start, script, joystick, visual_addr, visual_remove_platform, realtime, cmd_q, status_q,
-           pose, ready, stop, error_q) -> None:
+def _child(cfg, link, key, start, script, joystick, visual_addr, visual_remove_platform, realtime, commands, status,
+           pose, stop) -> None:
     """The host process: :class:`HostLoop` on absolute deadlines of the flight model's period."""
     sys.stdout = sys.stderr  # the parent's standard output is its own (``run --json`` prints one object there)
     try:
@@ -203,11 +204,10 @@ def _child(cfg, link, key, start, script, joystick, visual_addr, visual_remove_p
 
             for line in apply_realtime(settings_from_config(cfg, "host_realtime")).warnings:
                 print(f"motionbridge host: {line}", file=sys.stderr, flush=True)
-        status_q.put(loop.status())
     except Exception as exc:  # reported to the parent as one line
-        error_q.put(f"{type(exc).__name__}: {exc}")
+        status.send(("error", f"{type(exc).__name__}: {exc}"))
         return
-    ready.set()
+    status.send(("status", loop.status()))  # the first status says the host is ready
     period_ns = int(round(loop.dt_s * 1e9))
     status_every = max(1, int(round(STATUS_PERIOD_S / loop.dt_s)))
     clock = time.perf_counter_ns
@@ -226,11 +226,8 @@ def _child(cfg, link, key, start, script, joystick, visual_addr, visual_remove_p
                 if now - deadline > 10 * period_ns:  # a long stall: resume on a fresh time base, do not race
                     t0, k = now, 0
                     deadline = now
-            while True:
-                try:
-                    kind, value = cmd_q.get_nowait()
-                except queue.Empty:
-                    break
+            while (cmd := commands.recv()) is not None:
+                kind, value = cmd
                 reason = loop.command(kind, value)
                 if reason is not None:
                     print(f"motionbridge host: {reason}", file=sys.stderr, flush=True)
@@ -238,10 +235,7 @@ def _child(cfg, link, key, start, script, joystick, visual_addr, visual_remove_p
             loop.frame(None if p is None or not np.all(np.isfinite(p)) else p.copy())
             k += 1
             if k % status_every == 0:
-                try:
-                    status_q.put_nowait(loop.status())
-                except queue.Full:
-                    pass
+                status.send(("status", loop.status()))  # dropped when the motion computer is behind
     except KeyboardInterrupt:
         pass
     finally:
@@ -255,35 +249,33 @@ class HostProcess:
                  script: str | None = None, joystick: bool = True, visual: tuple[str, int] | None = None,
                  visual_remove_platform: bool = True, realtime: bool = False):
         ctx = mp.get_context("spawn")
-        self._cmd_q = ctx.Queue(maxsize=256)
-        self._status_q = ctx.Queue(maxsize=8)
-        self._error_q = ctx.Queue()
-        self._ready = ctx.Event()
+        self._commands = Channel("host commands")
+        self._status = Channel("host status")
         self._stop = ctx.Event()
         # the platform's measured pose for the visual's eye point (written by the motion computer)
         self.pose = ctx.RawArray("d", 6)
         np.frombuffer(self.pose, dtype=np.float64)[:] = np.nan
         self._proc = ctx.Process(target=_child, name="motionbridge-host", daemon=True,
                                  args=(cfg, link, key, start, script, joystick, visual, visual_remove_platform,
-                                       realtime, self._cmd_q, self._status_q, self.pose, self._ready, self._stop,
-                                       self._error_q))
+                                       realtime, self._commands, self._status, self.pose, self._stop))
         self.status: HostStatus | None = None
         self.commands_dropped = 0
 
     def start(self, timeout_s: float = 60.0) -> None:
         self._proc.start()
         t_end = time.monotonic() + timeout_s
-        while not self._ready.wait(0.1):
-            if not self._error_q.empty():
-                raise UserError(f"the host did not start: {self._error_q.get()}")
+        while True:  # its first message: its status (ready) or the error it could not start with
+            msg = self._status.wait(0.1)
+            if msg is not None:
+                kind, value = msg
+                if kind == "error":
+                    raise UserError(f"the host did not start: {value}")
+                self.status = value
+                break
             if not self._proc.is_alive():
                 raise UserError(f"the host did not start (exit code {self._proc.exitcode})")
             if time.monotonic() > t_end:
                 raise UserError(f"the host did not start within {timeout_s:.0f} s")
-        try:  # its first status (put before it said ready; the queue's feeder thread may still be on it)
-            self.status = self._status_q.get(timeout=10.0)
-        except queue.Empty:
-            raise UserError("the host started but sent no status within 10 s") from None
         self.poll_status()
 
     @property
@@ -295,21 +287,19 @@ class HostProcess:
         return self._proc.is_alive()
 
     def send(self, kind: str, value=None) -> str | None:
-        """Forward an operator's command to the host (never blocks: a full queue drops and counts it)."""
-        try:
-            self._cmd_q.put_nowait((kind, value))
-        except queue.Full:
+        """Forward an operator's command to the host (never blocks: a full channel drops and counts it)."""
+        if not self._commands.send((kind, value)):
             self.commands_dropped += 1
-            return f"{kind}: the host is not taking commands (queue full)"
+            return f"{kind}: the host is not taking commands (its channel is full)"
         return None
 
     def poll_status(self) -> HostStatus | None:
         """The newest status the host sent (never blocks)."""
-        while True:
-            try:
-                self.status = self._status_q.get_nowait()
-            except queue.Empty:
-                return self.status
+        while (msg := self._status.recv()) is not None:
+            kind, value = msg
+            if kind == "status":
+                self.status = value
+        return self.status
 
     def set_platform_pose(self, pose) -> None:
         np.frombuffer(self.pose, dtype=np.float64)[:] = pose
@@ -320,3 +310,5 @@ class HostProcess:
         if self._proc.is_alive():
             self._proc.terminate()
             self._proc.join(2.0)
+        self._commands.close()
+        self._status.close()

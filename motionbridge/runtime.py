@@ -613,6 +613,8 @@ class Bridge:
         wait_until = wait if wait is not None else wait_until_default
         period_ns = int(round(self.dt_s * 1e9))
         self.settle_memory()
+        if self.source is not None:  # the set-up above was no gap of the host's frames
+            self.source.restart_gap_clock()
         start = time.perf_counter_ns()
         next_status = start
         prev_began = 0

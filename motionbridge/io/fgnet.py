@@ -421,6 +421,7 @@ class FgnetSource:
         self._last_arrival_ns = 0
         self._first_arrival_ns = 0
         self._anchor_ns = 0.0
+        self._gap_open = False  # the next good packet ends a gap measured since the previous one
         self.closed = False
 
     @property
@@ -431,6 +432,11 @@ class FgnetSource:
     def max_gap_ms(self) -> float:
         """The largest time between two good packets' arrivals (ms)."""
         return self.max_gap_ns / 1e6
+
+    def restart_gap_clock(self) -> None:
+        """The next good packet starts a new gap measurement (``max_gap_ms`` keeps the largest so far):
+        the caller was not polling (start-up, the collection before a live loop)."""
+        self._gap_open = False
 
     def fileno(self) -> int:
         """The socket's descriptor (for a caller that waits with select/poll before polling)."""
@@ -511,13 +517,15 @@ class FgnetSource:
         self.filter.push(t_s, omega)
         if self._k >= 0:
             self.lost += k - self._k - 1
-            self.max_gap_ns = max(self.max_gap_ns, gap_ns)
+            if self._gap_open:
+                self.max_gap_ns = max(self.max_gap_ns, gap_ns)
         else:
             self._first_arrival_ns = self._anchor_ns = now_ns
         # the anchor (arrival time of frame 0 on the nominal clock) follows the arrivals' mean phase
         self._anchor_ns += ANCHOR_GAIN * (now_ns - (self._anchor_ns + k * self._period_ns))
         self._k = k
         self._last_arrival_ns = now_ns
+        self._gap_open = True
         self.frames += 1
         self.newest = m
         return m

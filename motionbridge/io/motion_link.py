@@ -277,6 +277,7 @@ class MotionLinkReceiver:
         self.max_gap_ms = 0.0
         self.last_problem = ""
         self._last_seq: int | None = None
+        self._gap_open = False  # the next accepted frame ends a gap measured since the previous one
 
     def _drop(self, reason: str, line: str) -> None:
         self.bad += 1
@@ -320,7 +321,7 @@ class MotionLinkReceiver:
                 continue
             if last is not None:
                 self.lost += m.seq - last - 1
-            if self.frames:
+            if self._gap_open:
                 gap_ms = (now_ns - self.latest_arrival_ns) * 1e-6
                 if gap_ms > self.max_gap_ms:
                     self.max_gap_ms = gap_ms
@@ -328,7 +329,14 @@ class MotionLinkReceiver:
             self.frames += 1
             self.latest = newest = m
             self.latest_arrival_ns = now_ns
+            self._gap_open = True
         return newest
+
+    def restart_gap_clock(self) -> None:
+        """The next accepted frame starts a new gap measurement (``max_gap_ms`` keeps the largest so
+        far): the caller was not polling (start-up, the collection before a live loop), which is no gap of
+        the host's."""
+        self._gap_open = False
 
     def reset_sequence(self) -> None:
         """Accept the next valid frame whatever its sequence (a host restarted on purpose; an operator's act)."""
