@@ -59,9 +59,10 @@ class LinkedSource:
                 self.frame_t_s = m.t_s
         return m
 
-    def restart_gap_clock(self) -> None:
-        """Before a live loop: the time the caller was not polling is not a gap of the source's."""
-        self.receiver.restart_gap_clock()
+    def restart_gap_clock(self, forget: bool = False) -> None:
+        """Before a live loop: the time the caller was not polling is not a gap of the source's
+        (``forget``: neither were the gaps so far, the start-up's)."""
+        self.receiver.restart_gap_clock(forget)
 
     def block(self, now_ns: int) -> np.ndarray:
         """The cueing input (4, 3) now, with standard gravity (the cueing removes G0): a reused buffer."""

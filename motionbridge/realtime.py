@@ -116,6 +116,23 @@ class ProcessState:
 _libc_handle = None
 
 
+def steal_ms(cpu: int) -> float | None:
+    """The time the hypervisor has taken CPU ``cpu`` away from this machine since boot (ms), from
+    ``/proc/stat`` (its ``steal`` column, in USER_HZ ticks); None where there is no such figure. A
+    virtual machine's real-time loop is late while its CPU is stolen: the soak reports it beside the
+    lateness, as the part no setting of this machine can remove."""
+    try:
+        with open("/proc/stat") as f:
+            for line in f:
+                if line.startswith(f"cpu{cpu} "):
+                    fields = line.split()
+                    if len(fields) > 8:
+                        return int(fields[8]) * 1000.0 / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError):
+        return None
+    return None
+
+
 def _libc():
     global _libc_handle
     if _libc_handle is None:

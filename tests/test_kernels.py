@@ -262,3 +262,23 @@ def test_the_servo_runs_without_the_jit():
     plain, jit = (json.loads(r.stdout.strip().splitlines()[-1]) for r in runs)
     np.testing.assert_allclose(plain["pose"], jit["pose"], atol=1e-12)
     np.testing.assert_allclose(plain["u"], jit["u"], rtol=1e-9, atol=1e-12)
+
+
+def test_read_only_references_take_the_same_compiled_tick():
+    """A record's read-only arrays (the cueing's checked reference) and fresh ones reach the same
+    specialisation of the compiled tick: a second one would be loaded from numba's cache at its first
+    call, ~100 ms inside the live loop (measured: the first engaged tick of a live run)."""
+    from motionbridge.platform import servo as servo_module
+
+    servo = PlatformServo(GEOM, CONTROLLER)
+    walk = _sensor_walk(3, 5)
+    stroke, p1, p2, x, v1, v2, v3 = next(walk)[0]
+    servo.step(stroke, p1, p2, x, v1, v2, v3)
+    n = len(servo_module._servo_tick_entry.signatures)
+    frozen = []
+    for a in (x, v1, v2, v3):
+        a = np.array(a, dtype=float)
+        a.setflags(write=False)
+        frozen.append(a)
+    servo.step(stroke, p1, p2, *frozen)
+    assert len(servo_module._servo_tick_entry.signatures) == n

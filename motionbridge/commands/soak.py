@@ -19,6 +19,7 @@ import numpy as np
 
 from motionbridge.config import check_range, load_config
 from motionbridge.errors import UserError
+from motionbridge.realtime import steal_ms
 from motionbridge.snapshot import Command
 from motionbridge.supervisor import State
 
@@ -76,6 +77,7 @@ class _Flight:
         self.k_engaged = 0
         self._last_step = -1
         self.trim = None
+        self.steal_ms = [None, None]  # the motion computer's CPU stolen by the hypervisor: at engage, at the end
 
     def __call__(self, b) -> None:
         st = b.supervisor.state
@@ -99,6 +101,7 @@ class _Flight:
             self.phase = "engaging"
         elif self.phase == "engaging" and st is State.ENGAGED:
             self.phase, self.t_engaged, self.k_engaged = "flying", b.t_s, b.k
+            self.steal_ms[0] = steal_ms(self.system.rt_settings.cpu)
             host = self.system.host
             self.trim = host.status.trim_pitch if host is not None and host.status is not None else 0.0
         elif self.phase == "flying":
@@ -112,13 +115,14 @@ class _Flight:
             if t_rel >= self.duration_s:
                 b.apply_command(Command("stick", {"pitch": self.trim, "roll": 0.0}), b.t_s)
                 self.phase, self.t_done = "done", b.t_s
+                self.steal_ms[1] = steal_ms(self.system.rt_settings.cpu)
 
 
 def run(args) -> int:
     from motionbridge.bench.load import burners
     from motionbridge.live import LiveSystem
     from motionbridge.realtime import AllocationMeter, gc_paused
-    from motionbridge.runtime import status_line
+    from motionbridge.runtime import TickLog, status_line
 
     check_range("--duration", args.duration, 0.5, 86400.0)
     if args.load < 0:
@@ -141,6 +145,8 @@ def run(args) -> int:
                 browser.start()  # it opens the page while the loop runs (the page shows the loop's snapshots)
             n_max = int(round((args.duration + 210.0) / b.dt_s))
             b.lateness_log = np.zeros(n_max, dtype=np.float32)
+            b.tick_log = TickLog(n_max)  # every tick's compute time as well (the loop's own share of lateness)
+            k_logged = b.k  # the tick number of the log's first entry
             flight = _Flight(system, args.duration, browser_ready=ready if args.dashboard else None)
             b.hooks.append(flight)
             status = lambda bb: print(status_line(bb), file=out, flush=True)  # noqa: E731
@@ -163,6 +169,8 @@ def run(args) -> int:
             k0 = flight.k_engaged if flight.t_engaged is not None else 0
             k1 = b.k if flight.t_done is None else int(round(flight.t_done / b.dt_s))
             late = b.lateness_log[k0:min(k1, b.lateness_log_n)].astype(float)
+            tick_us = b.tick_log.tick_us()[max(0, k0 - k_logged):max(0, k1 - k_logged)]
+            stolen = flight.steal_ms
             # park
             if b.supervisor.state in (State.RAISING, State.NEUTRAL, State.ENGAGED):
                 b.apply_command(Command("park", client="soak"), b.t_s)
@@ -179,6 +187,12 @@ def run(args) -> int:
                 "late_over_2ms": int(np.sum(late > 2000.0)),
                 "late_p99_us": float(np.percentile(late, 99)) if len(late) else float("nan"),
                 "late_max_ms": float(np.max(late) * 1e-3) if len(late) else float("nan"),
+                # the tick's own compute time (its lateness comes from the wait and the machine)
+                "tick_us": {"p50": float(np.percentile(tick_us, 50)) if len(tick_us) else float("nan"),
+                            "p99": float(np.percentile(tick_us, 99)) if len(tick_us) else float("nan"),
+                            "over_1ms": int(np.sum(tick_us > 1000.0))},
+                # CPU time the hypervisor took from the motion computer's CPU during the soak (None: no figure)
+                "machine": {"cpu_steal_ms": None if None in stolen else float(stolen[1] - stolen[0])},
                 "realtime": {k: rt[k] for k in ("policy", "priority", "cpu", "memory_locked")},
                 "host_link": {k: v for k, v in b.source.summary().items() if k != "kind"},
                 "faults": [f"{k}: {v}" for k, v in b.supervisor.faults.items()],

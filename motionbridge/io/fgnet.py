@@ -433,10 +433,12 @@ class FgnetSource:
         """The largest time between two good packets' arrivals (ms)."""
         return self.max_gap_ns / 1e6
 
-    def restart_gap_clock(self) -> None:
+    def restart_gap_clock(self, forget: bool = False) -> None:
         """The next good packet starts a new gap measurement (``max_gap_ms`` keeps the largest so far):
         the caller was not polling (start-up, the collection before a live loop)."""
         self._gap_open = False
+        if forget:  # (the gaps so far were the start-up's, not the source's)
+            self.max_gap_ns = 0
 
     def fileno(self) -> int:
         """The socket's descriptor (for a caller that waits with select/poll before polling)."""

@@ -332,11 +332,13 @@ class MotionLinkReceiver:
             self._gap_open = True
         return newest
 
-    def restart_gap_clock(self) -> None:
+    def restart_gap_clock(self, forget: bool = False) -> None:
         """The next accepted frame starts a new gap measurement (``max_gap_ms`` keeps the largest so
         far): the caller was not polling (start-up, the collection before a live loop), which is no gap of
         the host's."""
         self._gap_open = False
+        if forget:  # (the gaps so far were the start-up's, not the source's)
+            self.max_gap_ms = 0.0
 
     def reset_sequence(self) -> None:
         """Accept the next valid frame whatever its sequence (a host restarted on purpose; an operator's act)."""

@@ -119,13 +119,12 @@ class ServoOutput(NamedTuple):
     control: ControlOutput
 
 
-_NOT_A_VECTOR = np.full(1, np.nan)  # what the tick sees of an argument that is not 1-d: refused
-_NOT_A_VECTOR.setflags(write=False)
-
-
 def _vector(v) -> np.ndarray:
-    a = np.ascontiguousarray(v, dtype=np.float64)
-    return a if a.ndim == 1 else _NOT_A_VECTOR
+    """A reference vector as the compiled tick takes it: a writable C-contiguous float64 copy (one type
+    for every caller: a read-only record would be another specialisation of the tick, loaded from
+    numba's cache at its first call, ~100 ms in the middle of the live loop); not 1-d: [nan], refused."""
+    a = np.array(v, dtype=np.float64)
+    return a if a.ndim == 1 else np.full(1, np.nan)
 
 
 def _array(v, name: str, n: int) -> np.ndarray:
