@@ -344,3 +344,52 @@ def test_bench_pacing_prints_every_strategy_by_priority_cell(tmp_path):
     assert got["normal"].startswith("other/0")
     if IS_ROOT:
         assert got["fifo10"] == "fifo/10@cpu0"
+
+
+_ONE_SPECIALISATION = textwrap.dedent("""
+    import sys
+    from numba.core.registry import CPUDispatcher
+    from motionbridge.config import load_config
+    from motionbridge.live import LiveSystem
+    from motionbridge.snapshot import Command
+    from motionbridge.supervisor import State
+
+    s = LiveSystem(load_config(), source="host", joystick=False, dashboard=None, realtime=False).start()
+    b = s.bridge
+    try:
+        def until(state, kind, limit_s):
+            reason = None
+            for i in range(int(limit_s / 0.1)):
+                if b.supervisor.state is state:
+                    return
+                if i % 5 == 0:  # (refused while the host's first frames are on their way)
+                    reason = b.apply_command(Command(kind), b.t_s)
+                b.run_live(0.1)
+            raise SystemExit(f"never reached {state.value}: {b.supervisor.state.value} {reason} "
+                             f"{dict(b.supervisor.faults)}")
+        until(State.NEUTRAL, "raise", 30.0)
+        until(State.ENGAGED, "engage", 10.0)
+        b.apply_command(Command("stick", {"pitch": 0.2, "roll": 0.1}), b.t_s)
+        b.run_live(1.0)
+        until(State.PARKED, "park", 30.0)
+    finally:
+        s.close()
+    multi = []
+    for name, mod in list(sys.modules.items()):
+        if name.startswith("motionbridge"):
+            for attr, f in vars(mod).items():
+                if isinstance(f, CPUDispatcher) and f.__module__ == name and len(f.signatures) > 1:
+                    multi.append(f"{name}.{attr}: {len(f.signatures)}")
+    print(";".join(multi))
+""")
+
+
+def test_a_live_session_compiles_one_specialisation_of_each_kernel():
+    """Raise, engage, fly and park through the live system: each compiled function ends with one
+    specialisation. A second one (a read-only array where a writable one came before) is loaded from
+    numba's cache at its first call, in the middle of the live loop: measured 110-170 ms for the servo's
+    tick at the first engaged tick, 5-8 ms for the plant's at the node's first active one."""
+    r = subprocess.run([sys.executable, "-c", _ONE_SPECIALISATION], capture_output=True, text=True, timeout=240,
+                       env=dict(os.environ, SDL_JOYSTICK_DEVICE="", SDL_VIDEODRIVER="dummy", SDL_AUDIODRIVER="dummy"))
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip().splitlines()[-1:] in ([], [""]), r.stdout[-2000:]

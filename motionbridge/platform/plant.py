@@ -247,8 +247,10 @@ def leg_kinematics(geom: PlatformGeometry, pos_B, vel_B, R_B_C, omega_C) -> LegK
     """:func:`~motionbridge.platform._plant_kernel.leg` for the seven legs (the plant's own kinematics)."""
     base = np.vstack([geom.base_joints_B_m, geom.mid_base_B_m])
     top = np.vstack([geom.top_joints_C_m, geom.mid_top_C_m])
-    pos, vel = np.asarray(pos_B, dtype=float), np.asarray(vel_B, dtype=float)
-    R, w = np.ascontiguousarray(R_B_C, dtype=float), np.asarray(omega_C, dtype=float)
+    # writable copies: one specialisation of the compiled leg for every caller (a read-only record's
+    # arrays would be another, loaded from numba's cache at its first call)
+    pos, vel = np.array(pos_B, dtype=float), np.array(vel_B, dtype=float)
+    R, w = np.array(R_B_C, dtype=float, order="C"), np.array(omega_C, dtype=float)
     J = np.empty((N_CYL, 6))
     L, Ld, bias = np.empty(N_CYL), np.empty(N_CYL), np.empty(N_CYL)
     for i in range(N_CYL):
@@ -563,7 +565,10 @@ class Plant:
 
     def step(self, u_cmd, dt_s: float) -> SensorReadings:
         """Hold the valve commands ``u_cmd`` (7) for ``dt_s`` (a whole number of substeps); read the sensors."""
-        u = np.asarray(u_cmd, dtype=float)
+        # a writable copy: one specialisation of the compiled tick whoever calls (a decoded frame's
+        # read-only command would be a second one, loaded from numba's cache at the node's first active
+        # tick, in the middle of the live loop)
+        u = np.array(u_cmd, dtype=float)
         if u.shape != _SHAPE7:
             raise ValueError(f"u_cmd must have {N_CYL} entries, got shape {u.shape}")
         if dt_s == self._dt_last:  # the same tick as before (every call of a control loop)
