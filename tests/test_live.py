@@ -48,6 +48,21 @@ def test_run_json_summary_of_the_host_and_motion_computer_with_a_keyed_link(tmp_
     assert r.returncode == (1 if s["faults"] else 0)
 
 
+def test_run_json_with_the_dashboard_prints_the_summary_object_alone():
+    """The dashboard's process (its server's banner) writes to standard error: standard output is the
+    one summary object a script parses."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    r = _run(["run", "--duration", "2", "--json", "--port", str(port)])
+    assert r.returncode in (0, 1), r.stderr[-2000:]
+    s = json.loads(r.stdout)  # the whole of stdout
+    assert s["final_state"] == "parked" and s["source"]["kind"] == "host"
+    assert "viser" in r.stderr  # (the banner is still there for the operator)
+
+
 def test_soak_reports_every_tick_of_the_engaged_flight():
     r = _run(["soak", "--duration", "3", "--json"])
     assert r.returncode in (0, 1), r.stderr[-2000:]

@@ -11,6 +11,7 @@ operator's commands from another. The child process runs the
 from __future__ import annotations
 
 import multiprocessing as mp
+import sys
 import time
 
 from motionbridge.errors import UserError
@@ -18,6 +19,9 @@ from motionbridge.io.channel import Channel
 
 
 def _child(cfg, host, port, token, snapshots, commands_out, started, stop) -> None:
+    # the parent's standard output is its own (``run --json`` and ``soak --json`` print one object there);
+    # the server's banner and messages go to standard error
+    sys.stdout = sys.stderr
     try:
         from motionbridge.dashboard.app import Dashboard
         from motionbridge.platform.geometry import geometry_from_config
