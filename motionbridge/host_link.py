@@ -61,7 +61,7 @@ class LinkedSource:
 
     def restart_gap_clock(self, forget: bool = False) -> None:
         """Before a live loop: the time the caller was not polling is not a gap of the source's
-        (``forget``: neither were the gaps so far, the start-up's)."""
+        (``forget``: neither were the gaps so far, nor the frames lost while nobody read them: the start-up's)."""
         self.receiver.restart_gap_clock(forget)
 
     def block(self, now_ns: int) -> np.ndarray:

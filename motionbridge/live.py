@@ -124,7 +124,8 @@ class LiveSystem:
         # the first ticks load every compiled function from numba's cache (a few hundred ms): run them
         # before the live loop's clock starts (the platform is off, pressurising: nothing moves)
         self.bridge.run_offline(0.05)
-        if source is not None:  # the warm-up's long first ticks were no gaps of the source's frames
+        if source is not None:  # the warm-up's long first ticks (and the frames that overflowed the socket's
+            # buffer while the dashboard started) were no gaps or losses of the source's
             source.restart_gap_clock(forget=True)
         if self.use_realtime:
             self._realtime()

@@ -472,6 +472,23 @@ def test_frame_time_is_the_nominal_clock_through_jitter_and_a_lost_packet():
         f.close()
 
 
+def test_a_restarted_gap_clock_skips_the_callers_pause_and_forget_clears_the_start_up():
+    f = Feeder()
+    try:
+        T = 1e9 / 60
+        f.send(_good(0), 0)
+        f.send(_good(1), int(20 * T))              # the caller was busy for 20 frames: a gap, 19 lost
+        assert f.source.max_gap_ms == pytest.approx(20 * T / 1e6) and f.source.lost == 19
+        f.source.restart_gap_clock(forget=True)
+        assert f.source.max_gap_ms == 0.0 and f.source.lost == 0
+        f.send(_good(2), int(60 * T))              # the first packet after the pause ends no gap
+        assert f.source.max_gap_ms == 0.0
+        f.send(_good(3), int(61 * T))
+        assert f.source.max_gap_ms == pytest.approx(T / 1e6)
+    finally:
+        f.close()
+
+
 # ---------------------------------------------------------------- who may listen
 @pytest.mark.parametrize("host", ["127.0.0.1", "127.0.0.2", "::1", "localhost"])
 def test_loopback_addresses_need_no_consent(host):

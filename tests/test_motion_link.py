@@ -514,3 +514,24 @@ def test_jsbsim_frames_over_udp_into_held_motion_arrive_unchanged_and_without_de
             np.testing.assert_allclose(b[1], sent.omega_B_radps + sent.omega_d1_B_radps2 * 0.010, rtol=0, atol=1e-15)
         assert r.frames == 30 and r.bad == 0 and r.lost == 0
         assert sent.omega_B_radps[1] > 0.01             # it really pitched (q, rad/s)
+
+
+def test_a_restarted_gap_clock_skips_the_pause_and_forgetting_clears_the_start_ups_counts(rx, raw):
+    """Before a live loop the motion computer is not polling (its warm-up, a collection): that pause is
+    no gap of the host's; the start-up's gaps and overflowed frames are forgotten once, at the loop."""
+    for seq, now in ((1, 0), (3, 200_000_000)):                 # a start-up: a frame lost, 200 ms apart
+        raw.sendto(encode(frame(seq=seq)), rx.address)
+        deliver(rx, rx.frames + 1, now_ns=now)
+    assert rx.lost == 1 and rx.max_gap_ms == pytest.approx(200.0)
+    rx.restart_gap_clock(forget=True)
+    assert rx.lost == 0 and rx.max_gap_ms == 0.0
+    raw.sendto(encode(frame(seq=4)), rx.address)
+    deliver(rx, rx.frames + 1, now_ns=900_000_000)              # the first frame after the pause: no gap
+    assert rx.max_gap_ms == 0.0
+    raw.sendto(encode(frame(seq=5)), rx.address)
+    deliver(rx, rx.frames + 1, now_ns=912_000_000)
+    assert rx.max_gap_ms == pytest.approx(12.0)
+    rx.restart_gap_clock()                                      # another pause: the largest gap is kept
+    raw.sendto(encode(frame(seq=6)), rx.address)
+    deliver(rx, rx.frames + 1, now_ns=2_000_000_000)
+    assert rx.max_gap_ms == pytest.approx(12.0) and rx.lost == 0

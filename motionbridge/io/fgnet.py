@@ -437,8 +437,9 @@ class FgnetSource:
         """The next good packet starts a new gap measurement (``max_gap_ms`` keeps the largest so far):
         the caller was not polling (start-up, the collection before a live loop)."""
         self._gap_open = False
-        if forget:  # (the gaps so far were the start-up's, not the source's)
+        if forget:  # the start-up's: gaps, and frames the socket's buffer dropped before the loop read it
             self.max_gap_ns = 0
+            self.lost = 0
 
     def fileno(self) -> int:
         """The socket's descriptor (for a caller that waits with select/poll before polling)."""

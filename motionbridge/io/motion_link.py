@@ -337,8 +337,9 @@ class MotionLinkReceiver:
         far): the caller was not polling (start-up, the collection before a live loop), which is no gap of
         the host's."""
         self._gap_open = False
-        if forget:  # (the gaps so far were the start-up's, not the source's)
+        if forget:  # the start-up's: gaps, and frames the socket's buffer dropped before the loop read it
             self.max_gap_ms = 0.0
+            self.lost = 0
 
     def reset_sequence(self) -> None:
         """Accept the next valid frame whatever its sequence (a host restarted on purpose; an operator's act)."""
