@@ -185,7 +185,8 @@ def test_a_client_without_the_token_cannot_engage_but_can_estop(browser, rig, ma
         other.page.get_by_role("button", name="Confirm engage").wait_for(timeout=10000)
         press(other.page, "Confirm engage")
         wait_until(lambda: rig.dash.stats().refused == refused0 + 1, 10.0, "the dashboard to refuse")
-        other.page.get_by_text("ENGAGE refused").first.wait_for(state="attached", timeout=10000)
+        # (a software-rendering Chromium on a loaded 2-core machine has taken over 10 s to draw it)
+        other.page.get_by_text("ENGAGE refused").first.wait_for(state="attached", timeout=30000)
         time.sleep(0.5)
         assert shown_state(other.page) == "neutral" and rig.feed.state == "neutral"
         assert not [c for c in rig.feed.applied if c.kind == "engage"]

@@ -93,14 +93,5 @@ class Channel:
         self._tx.close()
         self._rx.close()
 
-    def __getstate__(self):
-        state = self.__dict__.copy()
-        del state["_buf"]  # a fresh buffer on the other side
-        return state
-
-    def __setstate__(self, state) -> None:
-        self.__dict__.update(state)
-        self._buf = bytearray(MAX_MESSAGE_BYTES)
-
 
 __all__ = ["Channel", "MAX_MESSAGE_BYTES"]
