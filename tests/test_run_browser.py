@@ -1,6 +1,7 @@
-"""The real thing in a browser: `motionbridge run` (bridge, plant over the virtual bus, dashboard in its
-own process) driven from headless chromium: raise at start-up, engage, a latency test from the page,
-park. The dashboard tests of tests/test_dashboard_browser.py use a synthetic feed; this one the loop."""
+"""The real thing in a browser: `motionbridge run` as shipped (the host, the motion computer with the plant
+over the virtual bus, the dashboard, each in its own process, the real-time settings) driven from headless
+chromium: raise at start-up, engage, a latency test from the page, park, and no fault (no overrun) on the
+way. The dashboard tests of tests/test_dashboard_browser.py use a synthetic feed; this one the loop."""
 
 import socket
 import subprocess
@@ -25,17 +26,11 @@ def _free_port() -> int:
 
 @pytest.fixture
 def running(tmp_path):
-    # The page and the loop together are under test here, not the timing of a loaded test machine
-    # (a software-rendering browser shares its two cores): the overrun fault is relaxed here only.
-    cfg = tmp_path / "lenient.toml"
-    cfg.write_text("[runtime]\noverrun_fraction_max = 1.0\noverrun_episode_max_s = 60.0\n[can.bridge]\n"
-                   "sensor_timeout_s = 0.05\n")
+    # the embedded default as the operator starts it: host, motion computer and dashboard processes, the
+    # shipped settings (real-time where this machine grants it), a headless Chromium on the page
     port = _free_port()
-    # the page and the loop: the flight model in the loop's process (--source inprocess); the host process
-    # and its link are tests/test_live.py's and test_motion_computer.py's (a software-rendering browser on
-    # these two cores stalls the host's frames past the lost-host window now and then: docs/runtime.md)
     proc = subprocess.Popen([sys.executable, "-m", "motionbridge", "run", "--port", str(port), "--channel", "rb",
-                             "--config", str(cfg), "--duration", "400", "--source", "inprocess"],
+                             "--duration", "400"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines: list[str] = []
     threading.Thread(target=lambda: [lines.append(l) for l in proc.stdout], daemon=True).start()
@@ -107,3 +102,4 @@ def test_operator_drives_the_real_loop_from_the_page(running):
     proc.wait(60)
     out = "".join(lines)
     assert "exit in state parked" in out, out[-3000:]
+    assert "faults: none" in out, out[-3000:]  # no overrun fault (nor any other) with the page open
