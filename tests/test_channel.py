@@ -80,7 +80,7 @@ def test_a_spawned_process_gets_both_ends():
         outbox.close()
 
 
-def test_the_motion_computer_runs_without_a_helper_thread(monkeypatch):
+def test_the_motion_computer_runs_without_a_helper_thread():
     """The live system's host and dashboard links add no thread to the loop's process (an ordinary-priority
     thread holding the interpreter's lock stalls a real-time loop: docs/runtime.md)."""
     from motionbridge.live import LiveSystem

@@ -77,7 +77,7 @@ class _Flight:
         self.k_engaged = 0
         self._last_step = -1
         self.trim = None
-        self.steal_ms = [None, None]  # the motion computer's CPU stolen by the hypervisor: at engage, at the end
+        self.stolen_ms = [None, None]  # the motion computer's CPU stolen by the hypervisor: at engage, at the end
 
     def __call__(self, b) -> None:
         st = b.supervisor.state
@@ -101,7 +101,7 @@ class _Flight:
             self.phase = "engaging"
         elif self.phase == "engaging" and st is State.ENGAGED:
             self.phase, self.t_engaged, self.k_engaged = "flying", b.t_s, b.k
-            self.steal_ms[0] = steal_ms(self.system.rt_settings.cpu)
+            self.stolen_ms[0] = steal_ms(self.system.rt_settings.cpu)
             host = self.system.host
             self.trim = host.status.trim_pitch if host is not None and host.status is not None else 0.0
         elif self.phase == "flying":
@@ -115,7 +115,7 @@ class _Flight:
             if t_rel >= self.duration_s:
                 b.apply_command(Command("stick", {"pitch": self.trim, "roll": 0.0}), b.t_s)
                 self.phase, self.t_done = "done", b.t_s
-                self.steal_ms[1] = steal_ms(self.system.rt_settings.cpu)
+                self.stolen_ms[1] = steal_ms(self.system.rt_settings.cpu)
 
 
 def run(args) -> int:
@@ -170,7 +170,7 @@ def run(args) -> int:
             k1 = b.k if flight.t_done is None else int(round(flight.t_done / b.dt_s))
             late = b.lateness_log[k0:min(k1, b.lateness_log_n)].astype(float)
             tick_us = b.tick_log.tick_us()[max(0, k0 - k_logged):max(0, k1 - k_logged)]
-            stolen = flight.steal_ms
+            stolen = flight.stolen_ms
             # park
             if b.supervisor.state in (State.RAISING, State.NEUTRAL, State.ENGAGED):
                 b.apply_command(Command("park", client="soak"), b.t_s)
