@@ -244,6 +244,13 @@ class Bridge:
         self.tick_log = TickLog()  # every live tick's lateness and compute time (the newest 200k)
         self._late_p99_cache = (-1, 0.0)  # (tick it was computed at, value)
         self._snap_every = max(1, int(round(1.0 / (self.params.snapshot_hz * self.dt_s))))
+        # the snapshot's tick falls half a heartbeat period after the heartbeats' (both sides send theirs on
+        # the same tick): measured live, the ticks that built a snapshot were 93 % of those over 1 ms
+        hb_ticks = max(1, int(round(self.port.params.heartbeat_period_s / self.dt_s)))
+        self._snap_phase = (hb_ticks // 2) % self._snap_every
+        # and the snapshot is built on one tick and sent on the next: under load, measured live, each of
+        # the two took 130-150 us of the tick (the code runs cold, once in 20 ticks)
+        self._snap_to_send = None
         self._last_u = np.zeros(7)
         self._last_out = None
         self._last_sup = None
@@ -577,11 +584,15 @@ class Bridge:
             self.recorder.row(self._telemetry_row(t, ref, sup))
         for h in tuple(self.hooks):  # (a copy: a hook may remove itself)
             h(self)
-        if self.k % self._snap_every == 0:
+        if self._snap_to_send is not None:  # built on the previous tick, sent to the other processes now
+            for publish in self.publishers:
+                publish(self._snap_to_send)
+            self._snap_to_send = None
+        if self.k % self._snap_every == self._snap_phase:
             snap = self.snapshot()
             self.snapshots.publish(snap)
-            for publish in self.publishers:
-                publish(snap)
+            if self.publishers:
+                self._snap_to_send = snap
         self.k += 1
         self.t_s = self.k * self.dt_s
 

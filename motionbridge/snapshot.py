@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import queue
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Literal
 
 import numpy as np
@@ -85,6 +85,65 @@ class Snapshot:
     joystick_connected: bool = False
     source: str = "jsbsim in process"   # where the motion comes from, with its link's counters (one line)
     source_warning: str = ""            # e.g. an unauthenticated source beyond loopback, a lost host
+
+
+# ---------------------------------------------------------------------- to another process
+# A snapshot crosses to the dashboard's process a few dozen times a second, written in the control loop's
+# own thread. Pickled as it is, its 18 numpy arrays cost most of it (each array pickles through its
+# ``__reduce__``: 58 us for a whole snapshot here, measured, against 16 us for the wire form below, and
+# about 2.4 times that on a loaded machine, in the middle of a 1 kHz tick). The wire form is plain Python
+# values: each array as a list of its numbers, the nested records the same way.
+_WIRE_RECORDS = (AircraftView, DelayStats)  # the records a snapshot holds (Snapshot's own fields)
+_FIELD_NAMES: dict = {}
+
+
+def _field_names(cls) -> tuple[str, ...]:
+    names = _FIELD_NAMES.get(cls)
+    if names is None:
+        names = _FIELD_NAMES[cls] = tuple(f.name for f in fields(cls))
+    return names
+
+
+def _to_wire(record) -> tuple:
+    """(values, arrays, records): the field values in order, an array as the list of its numbers and a
+    record as its own wire form; ``arrays`` the (index, dtype) of each array, ``records`` the (index,
+    class name) of each record."""
+    values, arrays, records = [], [], []
+    for i, name in enumerate(_field_names(type(record))):
+        v = getattr(record, name)
+        t = type(v)
+        if t is np.ndarray:
+            arrays.append((i, v.dtype.str))
+            v = v.tolist()
+        elif t in _WIRE_RECORDS:
+            records.append((i, t.__name__))
+            v = _to_wire(v)
+        values.append(v)
+    return values, arrays, records
+
+
+def _from_wire(cls, wire: tuple):
+    values, arrays, records = wire
+    for i, dtype in arrays:
+        values[i] = np.array(values[i], dtype=dtype)
+    for i, name in records:
+        values[i] = _from_wire(_WIRE_RECORD_CLASSES[name], values[i])
+    return cls(*values)
+
+
+_WIRE_RECORD_CLASSES = {cls.__name__: cls for cls in _WIRE_RECORDS}
+
+
+def snapshot_to_wire(snap: Snapshot) -> tuple:
+    """``snap`` as plain Python values (tuples, lists, numbers, strings): cheap to pickle. The inverse is
+    :func:`snapshot_from_wire`."""
+    return _to_wire(snap)
+
+
+def snapshot_from_wire(values: tuple) -> Snapshot:
+    """The :class:`Snapshot` of :func:`snapshot_to_wire`'s values: equal field by field, arrays with
+    their dtypes."""
+    return _from_wire(Snapshot, values)
 
 
 @dataclass(frozen=True)

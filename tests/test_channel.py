@@ -1,6 +1,7 @@
 """The live system's threadless channels (motionbridge/io/channel.py): whole messages or none, never a
 block, every drop counted, across a spawned process; and no helper thread in the motion computer."""
 
+import dataclasses
 import multiprocessing as mp
 import threading
 import time
@@ -99,3 +100,48 @@ def test_the_motion_computer_runs_without_a_helper_thread():
         assert new == [], new
     finally:
         s.close()
+
+
+def _snapshot_for_the_wire():
+    from motionbridge.snapshot import AircraftView, DelayStats, Snapshot
+
+    v = np.arange(7.0)
+    aircraft = AircraftView(ias_mps=60.0, altitude_m=300.0, euler_rad=np.array([0.1, -0.2, 3.0]), load_factor=1.1,
+                            stick=np.array([0.1, 0.0, -0.1]), throttle=0.8, f_pilot_B_mps2=np.array([0.5, 0.0, -9.8]),
+                            omega_B_radps=np.array([0.01, 0.02, 0.03]), flight_events=("1.0 s gear up",))
+    delay = DelayStats(delays_ms=(91.0, 95.5), running=True, last_report={"verdict": "PASS", "median_ms": 93.2})
+    return Snapshot(t_s=12.5, wall_ns=123456789, state="engaged", faults=("warning: x",), events=("a", "b"),
+                    motion_fade=0.5, intensity=1.0, cueing_algorithm="c3", aircraft=aircraft,
+                    pose_ref=np.arange(6.0), pose_meas=np.arange(6.0) + 0.5, pose_limits_lo=-np.ones(6),
+                    pose_limits_hi=np.ones(6), stroke_m=v, stroke_ref_m=v + 1, stroke_max_m=v + 2, p1_pa=v * 1e5,
+                    p2_pa=v * 2e5, force_n=-v, force_ref_n=v * 3, valve_u=v / 10, p_supply_pa=7e5, overruns=3,
+                    lateness_p99_us=12.0, bus_load_percent=20.0, bad_frames=1, delay=delay, joystick_connected=True,
+                    source="host: 10 frames", source_warning="")
+
+
+def _assert_same_snapshot(a, b):
+    assert type(a) is type(b)
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray):
+            assert isinstance(y, np.ndarray) and y.dtype == x.dtype, f.name
+            np.testing.assert_array_equal(y, x, err_msg=f.name)
+        elif dataclasses.is_dataclass(x):
+            _assert_same_snapshot(x, y)
+        else:
+            assert y == x, f.name
+
+
+def test_a_snapshot_crosses_a_channel_in_its_wire_form_field_by_field():
+    from motionbridge.snapshot import snapshot_from_wire, snapshot_to_wire
+
+    snap = _snapshot_for_the_wire()
+    ch = Channel("t")
+    try:
+        assert ch.send(snapshot_to_wire(snap))
+        _assert_same_snapshot(snap, snapshot_from_wire(ch.recv()))
+        no_aircraft = dataclasses.replace(snap, aircraft=None)
+        assert ch.send(snapshot_to_wire(no_aircraft))
+        _assert_same_snapshot(no_aircraft, snapshot_from_wire(ch.recv()))
+    finally:
+        ch.close()

@@ -16,6 +16,7 @@ import time
 
 from motionbridge.errors import UserError
 from motionbridge.io.channel import Channel
+from motionbridge.snapshot import snapshot_to_wire
 
 
 def _child(cfg, host, port, token, snapshots, commands_out, started, stop) -> None:
@@ -25,7 +26,7 @@ def _child(cfg, host, port, token, snapshots, commands_out, started, stop) -> No
     try:
         from motionbridge.dashboard.app import Dashboard
         from motionbridge.platform.geometry import geometry_from_config
-        from motionbridge.snapshot import CommandQueue, SnapshotBox
+        from motionbridge.snapshot import CommandQueue, SnapshotBox, snapshot_from_wire
 
         box, commands = SnapshotBox(), CommandQueue()
         dash = Dashboard(box, commands, geometry_from_config(cfg), host=host, port=port, operator_token=token)
@@ -36,10 +37,10 @@ def _child(cfg, host, port, token, snapshots, commands_out, started, stop) -> No
     started.send(("ready", None))
     try:
         while not stop.is_set():
-            snap = snapshots.wait(0.05)
-            if snap is not None:
+            wire = snapshots.wait(0.05)
+            if wire is not None:
                 newer = snapshots.newest()  # keep only the newest
-                box.publish(newer if newer is not None else snap)
+                box.publish(snapshot_from_wire(newer if newer is not None else wire))
             for cmd in commands.drain():
                 commands_out.send(cmd)  # dropped (counted by the channel) when the loop is behind
     finally:
@@ -85,7 +86,9 @@ class DashboardProcess:
         raise UserError(f"dashboard: not ready after {timeout_s:.0f} s")
 
     def publish(self, snap) -> None:
-        self._snapshots.send(snap)
+        """Send ``snap`` in its wire form (:func:`~motionbridge.snapshot.snapshot_to_wire`: a pickled
+        snapshot's arrays would cost the loop's tick three times as much)."""
+        self._snapshots.send(snapshot_to_wire(snap))
 
     def drain(self) -> list:
         return self._commands.drain()

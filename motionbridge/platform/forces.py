@@ -86,39 +86,82 @@ def q_matrix_at(legs: LegJoints, pose):
 
 
 @njit(cache=True, error_model="numpy")
+def _guarded_q(legs: LegJoints, pose_meas, x_ref, cond_max):
+    """The Q a distribution uses (the guard of eq 70): (Q, LU, piv, cond, source, pose of Q). Q at the
+    measured pose if its condition is at most ``cond_max``; else Q at the reference pose
+    (SOURCE_REFERENCE); else the measured one again, to be solved in least squares
+    (SOURCE_LEAST_SQUARES, ``cond`` the measured one's)."""
+    Q = q_matrix_at(legs, pose_meas)
+    LU, piv, cond = factor_guarded(Q, cond_max)
+    if cond <= cond_max:
+        return Q, LU, piv, cond, SOURCE_MEASURED, pose_meas
+    Q_ref = q_matrix_at(legs, x_ref)
+    LU_ref, piv_ref, cond_ref = factor_guarded(Q_ref, cond_max)
+    if cond_ref <= cond_max:
+        return Q_ref, LU_ref, piv_ref, cond_ref, SOURCE_REFERENCE, x_ref
+    return Q, LU, piv, cond, SOURCE_LEAST_SQUARES, pose_meas
+
+
+@njit(cache=True, error_model="numpy")
+def _solve_q(Q, LU, piv, source, rhs, cond_max):
+    """Q tau = rhs with the factors of :func:`_guarded_q` (least squares when its source says so:
+    singular values below s_max / cond_max ignored)."""
+    if source == SOURCE_LEAST_SQUARES:
+        return np.linalg.lstsq(Q, rhs, 1.0 / cond_max)[0]
+    return lu_solve(LU, piv, rhs)
+
+
+@njit(cache=True, error_model="numpy")
+def _rhs(body: RigidBody, pose_meas, x_d1, x_d2):
+    """The right-hand side [wrench; 0] of eq 70 for x', x'' at the measured pose."""
+    rhs = np.zeros(7)
+    rhs[:6] = wrench_for_motion(body, pose_meas, x_d1, x_d2)
+    return rhs
+
+
+@njit(cache=True, error_model="numpy")
 def distribute(legs: LegJoints, body: RigidBody, pose_meas, x_ref, x_d1, x_d2, cond_max):
     """Eq 70, guarded: the seven forces for the reference's x', x'' at the measured pose. Returns
     (forces (7,), cond, source): Q at the measured pose if its condition is at most ``cond_max``, else Q
     at the reference pose (SOURCE_REFERENCE), else the least-squares solution at the measured pose
     (SOURCE_LEAST_SQUARES, singular values below s_max / cond_max ignored; the supervisor treats it as a
     fault). ``cond`` is the condition of the Q used (of the measured one for least squares)."""
-    rhs = np.zeros(7)
-    rhs[:6] = wrench_for_motion(body, pose_meas, x_d1, x_d2)
-    Q = q_matrix_at(legs, pose_meas)
-    LU, piv, cond = factor_guarded(Q, cond_max)
-    if cond <= cond_max:
-        return lu_solve(LU, piv, rhs), cond, SOURCE_MEASURED
-    LU, piv, cond_ref = factor_guarded(q_matrix_at(legs, x_ref), cond_max)
-    if cond_ref <= cond_max:
-        return lu_solve(LU, piv, rhs), cond_ref, SOURCE_REFERENCE
-    return np.linalg.lstsq(Q, rhs, 1.0 / cond_max)[0], cond, SOURCE_LEAST_SQUARES
+    Q, LU, piv, cond, source, _ = _guarded_q(legs, pose_meas, x_ref, cond_max)
+    return _solve_q(Q, LU, piv, source, _rhs(body, pose_meas, x_d1, x_d2), cond_max), cond, source
 
 
 @njit(cache=True, error_model="numpy")
 def distribute_with_rate(legs: LegJoints, body: RigidBody, pose_meas, x, x_d1, x_d2, x_d3, h_s, cond_max):
-    """The forces of :func:`distribute` and their rates: (forces, rates, cond, source) of the
-    distribution now. The rate is a central difference over +-h_s of the distribution on the
-    reference's Taylor expansion (x and its first two derivatives advanced with the next two), the
-    measured pose advanced with the reference's rate; its error is O(h^2) of the fourth derivative
-    (checked against a fine difference)."""
-    now, cond, source = distribute(legs, body, pose_meas, x, x_d1, x_d2, cond_max)
-    rate = np.zeros(7)
+    """The forces of :func:`distribute` and their rates: (forces, rates, cond, source).
+
+    The rate is the time derivative of tau = Q^-1 rhs along the reference: the measured pose advanced
+    with the reference's rate, the reference's pose and first two derivatives with the next ones.
+    Differentiating Q tau = rhs gives
+
+        Q tau' = rhs' - Q' tau
+
+    solved with the factors of the Q the forces used (one factorisation a tick). Q' (of the Q used, at
+    the measured or the reference pose) and rhs' are central differences over +-h_s along that path:
+    both are smooth, so the error is O(h_s^2) (checked against a fine difference of the whole
+    distribution in ``tests/test_dynamics.py``)."""
+    Q, LU, piv, cond, source, _ = _guarded_q(legs, pose_meas, x, cond_max)
+    now = _solve_q(Q, LU, piv, source, _rhs(body, pose_meas, x_d1, x_d2), cond_max)
+    d_rhs = np.zeros(7)
+    d_q = np.zeros((7, 7))
     for sign in (1.0, -1.0):
         h = sign * h_s
-        f, _, _ = distribute(legs, body, pose_meas + h * x_d1, x + h * x_d1 + 0.5 * h * h * x_d2,
-                             x_d1 + h * x_d2 + 0.5 * h * h * x_d3, x_d2 + h * x_d3, cond_max)
-        rate += sign * f
-    return now, rate / (2.0 * h_s), cond, source
+        pose_h = pose_meas + h * x_d1
+        d_rhs += sign * _rhs(body, pose_h, x_d1 + h * x_d2 + 0.5 * h * h * x_d3, x_d2 + h * x_d3)
+        at = x + h * x_d1 + 0.5 * h * h * x_d2 if source == SOURCE_REFERENCE else pose_h
+        d_q += sign * q_matrix_at(legs, at)
+    b = np.empty(7)  # rhs' - Q' tau
+    for i in range(7):
+        acc = d_rhs[i]
+        for j in range(7):
+            acc -= d_q[i, j] * now[j]
+        b[i] = acc / (2.0 * h_s)
+    rate = _solve_q(Q, LU, piv, source, b, cond_max)
+    return now, rate, cond, source
 
 
 # entry points from Python (plain tuples: see kinematics)
