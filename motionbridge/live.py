@@ -239,6 +239,10 @@ class LiveSystem:
 
     def close(self) -> None:
         try:
+            if self.rt_status is not None and self.rt_status.shield is not None:
+                from motionbridge.realtime import lift_shield
+
+                lift_shield(self.rt_status.shield)  # the other processes may use the CPU again
             if self.dashboard is not None:
                 self.dashboard.stop()
             if self.host is not None:

@@ -19,6 +19,7 @@ for :func:`waiter`).
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import ctypes.util
 import errno
@@ -60,6 +61,7 @@ class RealtimeSettings:
     wait: Literal["busy", "busy_yield", "hybrid", "hybrid_yield", "sleep"] = "hybrid"
     sleep_margin_us: float = 50.0  # hybrid: sleep until this long before the deadline, then spin
     sleep_min_us: float = 100.0     # hybrid: spin only (no sleep) when the deadline is nearer than this
+    shield: bool = False          # keep every other process off ``cpu`` while this one runs (:func:`shield_cpu`)
 
     def __post_init__(self) -> None:
         require(self.policy in _POLICIES, f"policy must be one of 'fifo', 'rr', 'other', got {self.policy!r}")
@@ -76,6 +78,7 @@ class RealtimeSettings:
                 f"wait must be one of {', '.join(map(repr, WAIT_STRATEGIES))}, got {self.wait!r}")
         check_range("sleep_margin_us", self.sleep_margin_us, 0.0, 100_000.0)
         check_range("sleep_min_us", self.sleep_min_us, self.sleep_margin_us, 100_000.0)
+        require(isinstance(self.shield, bool), f"shield must be true or false, got {self.shield!r}")
 
 
 def settings_from_config(cfg: Mapping[str, Any], table: str = "realtime") -> RealtimeSettings:
@@ -95,11 +98,14 @@ class RealtimeStatus:
     gc_frozen: bool
     timer_slack_ns: int | None    # prctl PR_GET_TIMERSLACK (None where there is no prctl)
     warnings: list[str] = field(default_factory=list)
+    shield: "CpuShield | None" = None  # the other processes kept off ``cpu`` (None: no shield)
 
     def as_dict(self) -> dict:
         return {"policy": self.policy, "priority": self.priority, "cpu": self.cpu,
                 "memory_locked": self.memory_locked, "gc_frozen": self.gc_frozen,
-                "timer_slack_ns": self.timer_slack_ns, "warnings": list(self.warnings)}
+                "timer_slack_ns": self.timer_slack_ns, "shielded": self.shield is not None,
+                "shield_moved": self.shield.moved if self.shield is not None else 0,
+                "warnings": list(self.warnings)}
 
 
 @dataclass(frozen=True)
@@ -185,6 +191,14 @@ def apply_realtime(settings: RealtimeSettings) -> RealtimeStatus:
             except OSError as exc:
                 warnings.append(f"realtime: cpu {settings.cpu} refused ({_errno_text(exc.errno)}); "
                                 f"left on CPUs {allowed}")
+    # 1b. the other processes off that CPU (only once this process is on it alone)
+    shield = None
+    if settings.shield and settings.cpu >= 0 and os.sched_getaffinity(0) == {settings.cpu}:
+        shield, why = shield_cpu(settings.cpu)
+        if why is not None:
+            warnings.append(why)
+        else:
+            atexit.register(lift_shield, shield)  # (lifted earlier by whoever ends the run)
     # 2. the scheduling policy (children reset to normal priority where the flag exists)
     if settings.policy != "other":
         want = _POLICIES[settings.policy]
@@ -221,7 +235,151 @@ def apply_realtime(settings: RealtimeSettings) -> RealtimeStatus:
     aff = os.sched_getaffinity(0)
     return RealtimeStatus(policy=_NAMES.get(pol, str(pol)), priority=prio,
                           cpu=next(iter(aff)) if len(aff) == 1 else None, memory_locked=locked,
-                          gc_frozen=frozen, timer_slack_ns=timer_slack_ns(), warnings=warnings)
+                          gc_frozen=frozen, timer_slack_ns=timer_slack_ns(), warnings=warnings, shield=shield)
+
+
+# ---------------------------------------------------------------- the CPU shield
+# Pinning the motion computer to a CPU does not keep other processes off that CPU: the kernel still
+# places any ordinary process there (on this VM, measured: a soak's CPU burner ran 66 % of its time on
+# the motion computer's CPU; the loop was late 1525 times in 24 s and faulted on overruns). With the
+# burner kept off that CPU the same soak was late 4 times in 60 s. A lab PC isolates the CPU at boot
+# (``isolcpus=``, docs/runtime.md); at run time the shield does it with the kernel's cpusets (cgroup v1,
+# Documentation/admin-guide/cgroup-v1/cpusets.rst; what ``cset shield`` does): every other process of the
+# top cpuset moves into a cpuset of the other CPUs while the motion computer runs, and back after. Kernel
+# threads bound to a CPU cannot move (counted, left). Processes started meanwhile stay with their parent's
+# cpuset: those of other processes are in the shield's, this process's children are pinned off its CPU
+# by the live system (``live.pin_elsewhere``).
+SHIELD_PREFIX = "motionbridge-shield-"
+
+
+@dataclass(frozen=True)
+class CpuShield:
+    """A shield in place: the cpuset ``path`` (the other CPUs) holding the processes moved off ``cpu``."""
+
+    root: str           # the cpuset hierarchy's top directory (its mount point)
+    path: str           # root / SHIELD_PREFIX + the motion computer's pid
+    cpu: int
+    moved: int          # processes moved off the CPU
+    left: int           # processes that could not move (kernel threads bound to a CPU)
+
+
+def cpuset_root(mounts: str = "/proc/mounts") -> str | None:
+    """The mount point of the cgroup v1 cpuset hierarchy, or None."""
+    try:
+        with open(mounts) as f:
+            for line in f:
+                parts = line.split()
+                if len(parts) >= 4 and parts[2] == "cgroup" and "cpuset" in parts[3].split(","):
+                    return parts[1]
+    except OSError:
+        return None
+    return None
+
+
+def _read(path: str) -> str:
+    with open(path) as f:
+        return f.read().strip()
+
+
+def _write(path: str, text: str) -> None:
+    """One write(2) of ``text`` (a cgroup file takes one value per write)."""
+    fd = os.open(path, os.O_WRONLY)
+    try:
+        os.write(fd, text.encode())
+    finally:
+        os.close(fd)
+
+
+def _pids(path: str) -> list[int]:
+    return [int(x) for x in _read(os.path.join(path, "cgroup.procs")).split()]
+
+
+def _move(pids, dest: str, keep=()) -> tuple[int, int]:
+    """Each pid into the cpuset ``dest`` (``keep`` excepted): (moved, refused)."""
+    moved = refused = 0
+    procs = os.path.join(dest, "cgroup.procs")
+    for pid in pids:
+        if pid in keep:
+            continue
+        try:
+            _write(procs, str(pid))
+            moved += 1
+        except ProcessLookupError:  # it exited meanwhile
+            pass
+        except OSError:  # EINVAL: a kernel thread bound to its CPU
+            refused += 1
+    return moved, refused
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _dissolve(root: str, path: str) -> None:
+    """Every process of the cpuset ``path`` back into the top one, then ``path`` removed."""
+    _move(_pids(path), root)
+    os.rmdir(path)
+
+
+def shield_cpu(cpu: int, root: str | None = None) -> tuple[CpuShield | None, str | None]:
+    """Keep every other process off ``cpu`` (see above): (the shield, None), or (None, one warning line).
+
+    A shield left by a motion computer that is gone (killed before it could lift it) is lifted first.
+    ``root``: the cpuset hierarchy (default: found in /proc/mounts)."""
+    root = root if root is not None else cpuset_root()
+    if root is None:
+        return None, ("realtime: shield refused (no cgroup v1 cpuset hierarchy mounted; on cgroup v2 isolate the "
+                      "CPU at boot, docs/runtime.md); other processes may run on CPU %d" % cpu)
+    try:
+        for name in os.listdir(root):
+            if name.startswith(SHIELD_PREFIX):
+                owner = int(name[len(SHIELD_PREFIX):]) if name[len(SHIELD_PREFIX):].isdigit() else -1
+                if owner != os.getpid() and _pid_alive(owner):
+                    return None, (f"realtime: shield refused: motion computer {owner} already shields a CPU "
+                                  f"({os.path.join(root, name)})")
+                _dissolve(root, os.path.join(root, name))
+        cpus = _parse_cpu_list(_read(os.path.join(root, "cpuset.cpus")))
+        others = sorted(cpus - {cpu})
+        if cpu not in cpus or not others:
+            return None, f"realtime: shield refused: the cpuset's CPUs are {sorted(cpus)}; CPU {cpu} needs another beside it"
+        path = os.path.join(root, f"{SHIELD_PREFIX}{os.getpid()}")
+        os.mkdir(path)
+        try:
+            _write(os.path.join(path, "cpuset.cpus"), ",".join(map(str, others)))
+            _write(os.path.join(path, "cpuset.mems"), _read(os.path.join(root, "cpuset.mems")))
+            moved, left = _move(_pids(root), path, keep={os.getpid()})
+        except BaseException:
+            _dissolve(root, path)
+            raise
+    except OSError as exc:
+        hint = " (needs root)" if exc.errno in (errno.EACCES, errno.EPERM) else ""
+        return None, f"realtime: shield refused ({_errno_text(exc.errno)}){hint}; other processes may run on CPU {cpu}"
+    return CpuShield(root, path, cpu, moved, left), None
+
+
+def lift_shield(shield: CpuShield) -> None:
+    """Every process the shield holds back into the top cpuset (children started meanwhile too)."""
+    try:
+        _dissolve(shield.root, shield.path)
+    except FileNotFoundError:  # lifted already
+        pass
+
+
+def _parse_cpu_list(text: str) -> set[int]:
+    """A cpuset CPU list ("0-3,6") as a set."""
+    out: set[int] = set()
+    for part in text.split(","):
+        if not part:
+            continue
+        lo, _, hi = part.partition("-")
+        out.update(range(int(lo), int(hi or lo) + 1))
+    return out
 
 
 def restore(state: ProcessState) -> None:
@@ -241,9 +399,13 @@ def restore(state: ProcessState) -> None:
 def realtime(settings: RealtimeSettings) -> Iterator[RealtimeStatus]:
     """``with realtime(settings) as status:`` applied inside, restored after (for tests and benches)."""
     before = process_state()
+    status = None
     try:
-        yield apply_realtime(settings)
+        status = apply_realtime(settings)
+        yield status
     finally:
+        if status is not None and status.shield is not None:
+            lift_shield(status.shield)
         restore(before)
 
 
@@ -306,4 +468,4 @@ class AllocationMeter:
 
 __all__ = ["WAIT_STRATEGIES", "RealtimeSettings", "RealtimeStatus", "ProcessState", "settings_from_config",
            "apply_realtime", "process_state", "restore", "realtime", "timer_slack_ns", "waiter", "gc_paused",
-           "AllocationMeter"]
+           "AllocationMeter", "CpuShield", "SHIELD_PREFIX", "cpuset_root", "shield_cpu", "lift_shield"]

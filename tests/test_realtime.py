@@ -19,7 +19,7 @@ import pytest
 
 import motionbridge.pacing as pacing
 from motionbridge.config import ConfigError, default_config, from_table, load_config
-from motionbridge.realtime import (AllocationMeter, RealtimeSettings, gc_paused,
+from motionbridge.realtime import (AllocationMeter, RealtimeSettings, cpuset_root, gc_paused,
                                    process_state, realtime, settings_from_config, waiter)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -165,6 +165,121 @@ def test_refused_settings_give_one_warning_line_each_and_the_loop_still_runs():
     assert "lock_memory refused" in w[2]
     assert st["gc_frozen"] is True  # nothing to refuse there
     assert r["early"] == 0  # every one of the 200 ticks waited until its deadline
+
+
+# ---------------------------------------------------------------- the CPU shield
+HAS_CPUSET = IS_ROOT and (os.cpu_count() or 1) >= 2 and cpuset_root() is not None
+
+
+def _affinity(pid: int) -> set:
+    return set(os.sched_getaffinity(pid))
+
+
+def _no_shield_left() -> bool:
+    from motionbridge.realtime import SHIELD_PREFIX
+
+    return not any(n.startswith(SHIELD_PREFIX) for n in os.listdir(cpuset_root()))
+
+
+@pytest.mark.skipif(not HAS_CPUSET, reason="needs root, two CPUs and a cgroup v1 cpuset hierarchy")
+def test_the_shield_keeps_every_other_process_off_the_cpu_and_gives_it_back():
+    cpu = max(os.sched_getaffinity(0))
+    sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        assert cpu in _affinity(sleeper.pid)
+        out = _py(f"""
+            import os, json
+            from motionbridge.realtime import RealtimeSettings, apply_realtime, lift_shield
+            st = apply_realtime(RealtimeSettings(policy="other", priority=0, cpu={cpu}, lock_memory=False,
+                                                 freeze_gc=False, shield=True))
+            during = sorted(os.sched_getaffinity({sleeper.pid}))
+            own = sorted(os.sched_getaffinity(0))
+            lift_shield(st.shield)
+            print(json.dumps({{"status": st.as_dict(), "during": during, "own": own,
+                              "after": sorted(os.sched_getaffinity({sleeper.pid}))}}))
+        """)
+        assert out.returncode == 0, out.stderr
+        r = json.loads(out.stdout)
+        assert r["status"]["shielded"] and r["status"]["warnings"] == [] and r["status"]["shield_moved"] > 0
+        assert cpu not in r["during"] and r["own"] == [cpu]  # the other process off the CPU, the shielded one on it
+        assert cpu in r["after"] and cpu in _affinity(sleeper.pid)
+        assert _no_shield_left()
+    finally:
+        sleeper.kill()
+        sleeper.wait()
+
+
+@pytest.mark.skipif(not HAS_CPUSET, reason="needs root, two CPUs and a cgroup v1 cpuset hierarchy")
+def test_a_shield_left_by_a_killed_motion_computer_is_lifted_by_the_next_one():
+    from motionbridge.realtime import lift_shield, shield_cpu
+
+    cpu = max(os.sched_getaffinity(0))
+    sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    killed = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+        import sys, time
+        from motionbridge.realtime import shield_cpu
+        shield, why = shield_cpu({cpu})
+        print("shielded" if why is None else why, flush=True)
+        time.sleep(60)
+    """)], stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        assert killed.stdout.readline().strip() == "shielded"
+        killed.kill()  # SIGKILL: no chance to lift it
+        killed.wait()
+        assert cpu not in _affinity(sleeper.pid) and not _no_shield_left()  # left behind
+        shield, why = shield_cpu(cpu)  # the next motion computer
+        assert why is None
+        lift_shield(shield)
+        assert cpu in _affinity(sleeper.pid) and _no_shield_left()
+    finally:
+        sleeper.kill()
+        sleeper.wait()
+        if killed.poll() is None:
+            killed.kill()
+
+
+@pytest.mark.skipif(not HAS_CPUSET, reason="needs root, two CPUs and a cgroup v1 cpuset hierarchy")
+def test_a_second_motion_computer_is_refused_the_shield_of_a_running_one():
+    from motionbridge.realtime import SHIELD_PREFIX, shield_cpu
+
+    cpu = max(os.sched_getaffinity(0))
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    path = os.path.join(cpuset_root(), f"{SHIELD_PREFIX}{holder.pid}")
+    os.mkdir(path)  # (an empty shield of a live process)
+    try:
+        shield, why = shield_cpu(cpu)
+        assert shield is None and "\n" not in why
+        assert why.startswith("realtime: shield refused: motion computer ") and str(holder.pid) in why
+    finally:
+        os.rmdir(path)
+        holder.kill()
+        holder.wait()
+
+
+def test_without_a_cpuset_hierarchy_the_shield_is_one_warning_line(tmp_path):
+    from motionbridge.realtime import shield_cpu
+
+    mounts = tmp_path / "mounts"
+    mounts.write_text("proc /proc proc rw 0 0\ncgroup2 /sys/fs/cgroup cgroup2 rw 0 0\n")
+    assert cpuset_root(str(mounts)) is None
+    shield, why = shield_cpu(1, root=str(tmp_path / "no-cpuset-here"))
+    assert shield is None and "\n" not in why and why.startswith("realtime: shield refused (ENOENT")
+    assert "other processes may run on CPU 1" in why
+
+
+@pytest.mark.skipif(not HAS_CPUSET, reason="needs root to drop privileges to nobody")
+def test_without_privilege_the_shield_is_refused_in_one_line_and_nothing_moves():
+    out = _py("""
+        import json, os
+        from motionbridge.realtime import shield_cpu
+        os.setgroups([]); os.setgid(65534); os.setuid(65534)
+        shield, why = shield_cpu(1)
+        print(json.dumps({"shield": shield is not None, "why": why}))
+    """)
+    assert out.returncode == 0, out.stderr
+    r = json.loads(out.stdout)
+    assert not r["shield"] and "needs root" in r["why"] and "\n" not in r["why"]
+    assert _no_shield_left()
 
 
 # ---------------------------------------------------------------- the collector
