@@ -135,10 +135,13 @@ def test_two_processes_over_the_remote_bus_raise_engage_and_park():
         s = json.loads(r.stdout)
         # the two processes interoperate: the platform raised, engaged, flew and parked. The loop's timing
         # on a shared machine is a figure, not asserted here (docs/runtime.md; soak): a timing fault ends
-        # the flight in the controlled descent, any other fault fails the test
+        # the flight in the controlled descent. The faults are listed in the order they latched; what
+        # latches after a timing fault belongs to its descent (the valve node timing out on the late
+        # commands and descending on its own, its valves then not following the bridge's commands), so
+        # the first fault must be a timing fault, and any other first fault fails the test
         assert s["final_state"] == "parked", (s, r.stderr[-3000:])
-        other = [f for f in s["faults"] if f.split(":")[0] not in TIMING_FAULTS]
-        assert other == [], (s, r.stderr[-3000:])
+        if s["faults"]:
+            assert s["faults"][0].split(":")[0] in TIMING_FAULTS, (s, r.stderr[-3000:])
         if not s["faults"]:
             assert max(abs(v) for v in s["platform"]["max_abs_pose"]) > 0.0, ("it never flew engaged", s)
         assert r.returncode == (1 if s["faults"] else 0)
