@@ -171,6 +171,8 @@ def run(args) -> int:
             late = b.lateness_log[k0:min(k1, b.lateness_log_n)].astype(float)
             tick_us = b.tick_log.tick_us()[max(0, k0 - k_logged):max(0, k1 - k_logged)]
             stolen = flight.stolen_ms
+            if stolen[0] is not None and stolen[1] is None:  # the flight ended early (a fault): steal until now
+                stolen[1] = steal_ms(system.rt_settings.cpu)
             # park
             if b.supervisor.state in (State.RAISING, State.NEUTRAL, State.ENGAGED):
                 b.apply_command(Command("park", client="soak"), b.t_s)
