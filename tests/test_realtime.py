@@ -267,7 +267,7 @@ def test_without_a_cpuset_hierarchy_the_shield_is_one_warning_line(tmp_path):
     assert "other processes may run on CPU 1" in why
 
 
-@pytest.mark.skipif(not HAS_CPUSET, reason="needs root to drop privileges to nobody")
+@pytest.mark.skipif(not HAS_CPUSET, reason="needs root (to become nobody) and a cgroup v1 cpuset hierarchy")
 def test_without_privilege_the_shield_is_refused_in_one_line_and_nothing_moves():
     out = _py("""
         import json, os
